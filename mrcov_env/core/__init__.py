@@ -1,0 +1,6 @@
+"""The world: pure state and dynamics (no RL vocabulary, no gymnasium import)."""
+
+from mrcov_env.core.view import WorldView
+from mrcov_env.core.world import StepRecord, World
+
+__all__ = ["StepRecord", "World", "WorldView"]

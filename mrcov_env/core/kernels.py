@@ -1,0 +1,300 @@
+"""numba kernels for the hot loops of a world step: motion, sensing, collisions, Voronoi labels.
+
+Everything here works on plain arrays so it can be compiled (and cached) by numba. Grids are indexed
+``[ix, iy]``; cell ``(ix, iy)`` has its centre at ``(ix + 0.5, iy + 0.5)``. The shared observation
+planes are padded by ``pad`` cells on every side so that observation crops are plain slices; the map
+interior of a plane is ``plane[pad:pad + width, pad:pad + height]``.
+
+Each kernel has a plain numpy counterpart in ``reference.py`` and is tested against it.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+# Indices of the shared uint8 planes (map-wide, padded) that sensing keeps up to date.
+EXPLORED, FRONTIER, GAIN, OBSTACLE, MINES = 0, 1, 2, 3, 4
+N_SHARED_PLANES = 5
+
+SENSOR_DISK, SENSOR_SECTOR = 0, 1
+UNICYCLE, HOLONOMIC = 0, 1
+
+
+@njit(cache=True)
+def wrap_angle(a):
+    """Map an angle into (-pi, pi]."""
+    r = (a + math.pi) % (2.0 * math.pi)  # Python's float modulo: r in [0, 2 pi)
+    if r == 0.0:
+        r = 2.0 * math.pi
+    return r - math.pi
+
+
+@njit(cache=True)
+def _segment_hit(x0, y0, dx, dy, ox, oy, r):
+    """Smallest t in [0, 1] at which x0 + t*dx enters the circle (ox, oy, r); 2.0 if it never does."""
+    fx, fy = x0 - ox, y0 - oy
+    a = dx * dx + dy * dy
+    c = fx * fx + fy * fy - r * r
+    if c <= 0.0:  # already touching or inside: may only move outward
+        return 0.0 if (fx * dx + fy * dy) < 0.0 else 2.0
+    if a == 0.0:
+        return 2.0
+    b = 2.0 * (fx * dx + fy * dy)
+    disc = b * b - 4.0 * a * c
+    if disc < 0.0:
+        return 2.0
+    t = (-b - math.sqrt(disc)) / (2.0 * a)
+    if 0.0 <= t <= 1.0:
+        return t
+    return 2.0
+
+
+@njit(cache=True)
+def move(positions, headings, controls, kinematics, width, height, obstacles, distance, blocked):
+    """Move every robot in place by its control; returns nothing, fills ``distance`` and ``blocked``.
+
+    unicycle controls are (turn [rad], speed [m]): turn first, then drive along the new heading
+    (thesis eq. 2.6, one Euler step). holonomic controls are (vx [m], vy [m], yaw [rad]) (eq. 4.1-4.3).
+    The map edge clamps the target; an obstacle stops the robot where the segment first touches it,
+    so no step can pass through one.
+    """
+    n = positions.shape[0]
+    for i in range(n):
+        if kinematics == UNICYCLE:
+            th = wrap_angle(headings[i] + controls[i, 0])
+            headings[i] = th
+            dx = controls[i, 1] * math.cos(th)
+            dy = controls[i, 1] * math.sin(th)
+        else:
+            headings[i] = wrap_angle(headings[i] + controls[i, 2])
+            dx = controls[i, 0]
+            dy = controls[i, 1]
+        x0, y0 = positions[i, 0], positions[i, 1]
+        tx = min(max(x0 + dx, 0.0), float(width))
+        ty = min(max(y0 + dy, 0.0), float(height))
+        dx, dy = tx - x0, ty - y0
+        t = 1.0
+        hit = False
+        for k in range(obstacles.shape[0]):
+            tk = _segment_hit(x0, y0, dx, dy, obstacles[k, 0], obstacles[k, 1], obstacles[k, 2])
+            if tk < t or (tk <= 1.0 and tk == t):
+                t = tk
+                hit = True
+        if hit:
+            # stop just short of the contact point so the robot stays outside the obstacle
+            seg = math.sqrt(dx * dx + dy * dy)
+            t = max(0.0, t - 1e-6 / seg) if seg > 0.0 else 0.0
+        positions[i, 0] = x0 + t * dx
+        positions[i, 1] = y0 + t * dy
+        distance[i] = t * math.sqrt(dx * dx + dy * dy)
+        blocked[i] = hit
+
+
+@njit(cache=True)
+def _mark_explored(ix, iy, robot, pad, planes, mine_grid, find_mines, mine_finder, new_cells,
+                   gcounts, gplanes, gfree, factor):
+    """Mark one free, unexplored cell explored; keep frontier, mines and global planes in step."""
+    width = mine_grid.shape[0]
+    height = mine_grid.shape[1]
+    px, py = ix + pad, iy + pad
+    planes[EXPLORED, px, py] = 255
+    new_cells[robot] += 1
+    bx, by = ix // factor, iy // factor
+    gcounts[0, bx, by] += 1
+    gplanes[EXPLORED, bx, by] = (255 * gcounts[0, bx, by]) // gfree[bx, by]
+    if planes[FRONTIER, px, py] != 0:
+        planes[FRONTIER, px, py] = 0
+        gcounts[1, bx, by] -= 1
+        if gcounts[1, bx, by] == 0:
+            gplanes[FRONTIER, bx, by] = 0
+    # Unexplored free 8-neighbours become frontier (cells outside the map are skipped: with
+    # edge-replicated padding they would only repeat cells inside it).
+    for ddx in range(-1, 2):
+        nx = ix + ddx
+        if nx < 0 or nx >= width:
+            continue
+        for ddy in range(-1, 2):
+            ny = iy + ddy
+            if ny < 0 or ny >= height:
+                continue
+            qx, qy = nx + pad, ny + pad
+            if planes[EXPLORED, qx, qy] == 0 and planes[OBSTACLE, qx, qy] == 0 \
+                    and planes[FRONTIER, qx, qy] == 0:
+                planes[FRONTIER, qx, qy] = 255
+                cbx, cby = nx // factor, ny // factor
+                gcounts[1, cbx, cby] += 1
+                gplanes[FRONTIER, cbx, cby] = 255
+    m = mine_grid[ix, iy]
+    if find_mines and m >= 0 and mine_finder[m] < 0:
+        mine_finder[m] = robot
+        planes[MINES, px, py] = 255
+        gplanes[MINES, bx, by] = 255
+
+
+@njit(cache=True)
+def sense(positions, headings, sensor, radius, half_angle, threshold, pad, planes, quality,
+          mine_grid, mine_finder, new_cells, gcounts, gplanes, gfree, factor):
+    """Sense from every robot's pose, in robot order; count each robot's newly explored cells.
+
+    disk: a cell is explored when its centre lies within ``radius``; a mine is found with its cell.
+    sector: each cell in the footprint accumulates ``q = 1 - (1 - q)(1 - p)`` with the quality
+    ``p = (d - R)^2 (alpha - Theta)^2 / (R^2 Theta^2)`` (BASELINES 5a) and is explored once
+    ``q >= threshold``; its mines are found by ``detect_mines_sector`` instead, by chance.
+    A newly explored cell is credited to the first robot (lowest index) that explores it.
+    """
+    width = mine_grid.shape[0]
+    height = mine_grid.shape[1]
+    r2 = radius * radius
+    for i in range(positions.shape[0]):
+        x, y = positions[i, 0], positions[i, 1]
+        ch, sh = math.cos(headings[i]), math.sin(headings[i])
+        ix0 = max(0, int(math.ceil(x - radius - 0.5)))
+        ix1 = min(width - 1, int(math.floor(x + radius - 0.5)))
+        iy0 = max(0, int(math.ceil(y - radius - 0.5)))
+        iy1 = min(height - 1, int(math.floor(y + radius - 0.5)))
+        for ix in range(ix0, ix1 + 1):
+            dx = ix + 0.5 - x
+            for iy in range(iy0, iy1 + 1):
+                dy = iy + 0.5 - y
+                d2 = dx * dx + dy * dy
+                if d2 > r2:
+                    continue
+                if planes[OBSTACLE, ix + pad, iy + pad] != 0:
+                    continue
+                if sensor == SENSOR_SECTOR:
+                    p = sector_quality(dx, dy, ch, sh, radius, half_angle)
+                    if p <= 0.0:
+                        continue
+                    quality[ix, iy] = 1.0 - (1.0 - quality[ix, iy]) * (1.0 - p)
+                    if quality[ix, iy] < threshold:
+                        continue
+                if planes[EXPLORED, ix + pad, iy + pad] == 0:
+                    _mark_explored(ix, iy, i, pad, planes, mine_grid, sensor == SENSOR_DISK,
+                                   mine_finder, new_cells, gcounts, gplanes, gfree, factor)
+
+
+@njit(cache=True)
+def sector_quality(dx, dy, ch, sh, radius, half_angle):
+    """Anisotropic sensing quality p(q) in [0, 1] of a point at offset (dx, dy) (BASELINES 5a)."""
+    d = math.sqrt(dx * dx + dy * dy)
+    if d > radius:
+        return 0.0
+    if d < 1e-9:
+        alpha = 0.0
+    else:
+        c = (dx * ch + dy * sh) / d
+        alpha = math.acos(min(1.0, max(-1.0, c)))
+    if alpha > half_angle:
+        return 0.0
+    return (d - radius) ** 2 * (alpha - half_angle) ** 2 / (radius * radius * half_angle * half_angle)
+
+
+@njit(cache=True)
+def pair_collisions(positions, collision_distance, counts):
+    """Count, per robot, the other robots closer than ``collision_distance``; return the pair count
+    and the minimum pairwise distance (inf for a single robot)."""
+    n = positions.shape[0]
+    pairs = 0
+    dmin = np.inf
+    for i in range(n):
+        counts[i] = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = positions[i, 0] - positions[j, 0]
+            dy = positions[i, 1] - positions[j, 1]
+            d = math.sqrt(dx * dx + dy * dy)
+            if d < dmin:
+                dmin = d
+            if d < collision_distance:
+                counts[i] += 1
+                counts[j] += 1
+                pairs += 1
+    return pairs, dmin
+
+
+@njit(cache=True)
+def voronoi_labels(positions, width, height, spacing):
+    """Label of every point ``((ix + .5) * spacing, (iy + .5) * spacing)``: index of the nearest
+    robot, ties to the lowest index (exactly ``argmin`` of the squared distances)."""
+    n = positions.shape[0]
+    out = np.empty((width, height), np.int32)
+    for ix in range(width):
+        cx = (ix + 0.5) * spacing
+        for iy in range(height):
+            cy = (iy + 0.5) * spacing
+            best = 0
+            dx = cx - positions[0, 0]
+            dy = cy - positions[0, 1]
+            bd = dx * dx + dy * dy
+            for j in range(1, n):
+                dx = cx - positions[j, 0]
+                dy = cy - positions[j, 1]
+                d = dx * dx + dy * dy
+                if d < bd:
+                    bd = d
+                    best = j
+            out[ix, iy] = best
+    return out
+
+
+@njit(cache=True)
+def voronoi_labels_of_cells(positions, cells):
+    """Voronoi label of each cell ``cells[k] = (ix, iy)`` (same rule as ``voronoi_labels``)."""
+    n = positions.shape[0]
+    out = np.empty(cells.shape[0], np.int32)
+    for k in range(cells.shape[0]):
+        cx = cells[k, 0] + 0.5
+        cy = cells[k, 1] + 0.5
+        best = 0
+        dx = cx - positions[0, 0]
+        dy = cy - positions[0, 1]
+        bd = dx * dx + dy * dy
+        for j in range(1, n):
+            dx = cx - positions[j, 0]
+            dy = cy - positions[j, 1]
+            d = dx * dx + dy * dy
+            if d < bd:
+                bd = d
+                best = j
+        out[k] = best
+    return out
+
+
+@njit(cache=True)
+def own_cell_crop(positions, i, x0, y0, out):
+    """Fill ``out[a, b] = 255`` where map cell ``(x0 + a, y0 + b)`` belongs to robot i's Voronoi cell.
+
+    Only robots that can own a crop cell are compared: a robot farther than twice the crop's
+    half-diagonal from robot i is farther than robot i from every cell in the crop.
+    """
+    size_x, size_y = out.shape
+    n = positions.shape[0]
+    xi, yi = positions[i, 0], positions[i, 1]
+    reach = math.sqrt(float(size_x * size_x + size_y * size_y)) + 2.0
+    near = np.empty(n, np.int64)
+    k = 0
+    for j in range(n):
+        if j != i:
+            dx = positions[j, 0] - xi
+            dy = positions[j, 1] - yi
+            if dx * dx + dy * dy <= reach * reach:
+                near[k] = j
+                k += 1
+    for a in range(size_x):
+        cx = x0 + a + 0.5
+        for b in range(size_y):
+            cy = y0 + b + 0.5
+            dx = cx - xi
+            dy = cy - yi
+            di = dx * dx + dy * dy
+            own = True
+            for m in range(k):
+                j = near[m]
+                dx = cx - positions[j, 0]
+                dy = cy - positions[j, 1]
+                dj = dx * dx + dy * dy
+                if dj < di or (dj == di and j < i):
+                    own = False
+                    break
+            out[a, b] = 255 if own else 0

@@ -1,0 +1,120 @@
+"""A read-only window on the world for scripted controllers, renderers and metrics.
+
+Every property returns a fresh copy (or an immutable value), so nothing a caller does with it can
+change the world. Copies of a 300 x 300 grid cost microseconds; safety is worth more here.
+"""
+
+import numpy as np
+
+from mrcov_env.core import kernels as K
+from mrcov_env.core.world import World
+from mrcov_env.scenario import Scenario
+
+
+class WorldView:
+    """Read-only view of a ``World``: what the thesis's robots share (map, poses, found mines)."""
+
+    __slots__ = ("_world",)
+
+    def __init__(self, world: World):
+        self._world = world
+
+    @property
+    def scenario(self) -> Scenario:
+        return self._world.scenario
+
+    @property
+    def n_robots(self) -> int:
+        return self._world.n
+
+    @property
+    def step_count(self) -> int:
+        return self._world.step_count
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 2) robot positions in metres."""
+        return self._world.positions.copy()
+
+    @property
+    def headings(self) -> np.ndarray:
+        """(N,) robot headings in radians, in (-pi, pi]."""
+        return self._world.headings.copy()
+
+    @property
+    def explored(self) -> np.ndarray:
+        """(width, height) bool, indexed [ix, iy]: explored free cells."""
+        return self._world.interior(K.EXPLORED) != 0
+
+    @property
+    def frontier(self) -> np.ndarray:
+        """(width, height) bool: unexplored free cells with an explored 8-neighbour."""
+        return self._world.interior(K.FRONTIER) != 0
+
+    def frontier_cells(self) -> np.ndarray:
+        """(K, 2) int64 (ix, iy) of the frontier cells, in row-major order."""
+        return np.argwhere(self._world.interior(K.FRONTIER))
+
+    @property
+    def free(self) -> np.ndarray:
+        """(width, height) bool: cells not covered by an obstacle."""
+        return self._world.free.copy()
+
+    @property
+    def obstacles(self) -> tuple[tuple[float, float, float], ...]:
+        """Circular obstacles as (x, y, radius) in metres."""
+        return self._world.scenario.obstacles
+
+    @property
+    def gain(self) -> np.ndarray:
+        """(width, height) float64: Phi = Phi_static + Phi_dynamic (VIG)."""
+        return self._world.gain.total.copy()
+
+    @property
+    def gain_static(self) -> np.ndarray:
+        """(width, height) float64: the static Gaussian Phi_static."""
+        return self._world.gain.static.copy()
+
+    @property
+    def gain_gaussians(self) -> tuple[tuple[float, float, float, float], ...]:
+        """The Gaussians of Phi_dynamic as (x, y, sigma, amplitude)."""
+        return tuple(self._world.gain.gaussians)
+
+    @property
+    def mines(self) -> np.ndarray:
+        """(M, 2) mine positions (cell centres, metres): the ground truth, found or not."""
+        return self._world.mine_cells + 0.5
+
+    @property
+    def mines_found(self) -> np.ndarray:
+        """(M,) bool: which mines have been found."""
+        return self._world.mine_finder >= 0
+
+    @property
+    def mine_found_step(self) -> np.ndarray:
+        """(M,) int: the step at which each mine was found (-1: not yet)."""
+        return self._world.mine_step.copy()
+
+    @property
+    def coverage(self) -> float:
+        """Explored fraction of the free cells, in [0, 1]."""
+        return self._world.coverage
+
+    @property
+    def distance(self) -> np.ndarray:
+        """(N,) metres travelled by each robot this episode."""
+        return self._world.distance.copy()
+
+    @property
+    def collision_steps(self) -> np.ndarray:
+        """(N,) steps each robot has spent closer than collision_distance to another."""
+        return self._world.collisions.copy()
+
+    def voronoi_labels(self) -> np.ndarray:
+        """(width, height) int32: index of the nearest robot per cell, ties to the lowest index."""
+        w = self._world
+        return K.voronoi_labels(w.positions, w.width, w.height, 1.0)
+
+    def voronoi_labels_of(self, cells: np.ndarray) -> np.ndarray:
+        """Voronoi label of each (ix, iy) in ``cells`` (K, 2), same rule as ``voronoi_labels``."""
+        return K.voronoi_labels_of_cells(self._world.positions, np.asarray(cells, np.int64).reshape(-1, 2))

@@ -1,0 +1,189 @@
+"""The world state and its step: robots, explored/frontier grids, mines, the gain field.
+
+Pure state + dynamics, no RL vocabulary. The state that observations read lives in uint8 planes
+padded by ``pad`` cells (so that crops are slices) and in a block-downsampled copy for the
+whole-map observation; both are updated incrementally by the sensing kernel, never recomputed.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mrcov_env.core import kernels as K
+from mrcov_env.core.gain import InformationGain
+from mrcov_env.core.mines import place_mines
+from mrcov_env.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What one step changed, per robot: the input of rewards and metrics."""
+
+    new_cells: np.ndarray  # (N,) cells this robot explored first
+    mines_found: np.ndarray  # (N,) mines this robot found
+    collisions: np.ndarray  # (N,) other robots now closer than collision_distance
+    blocked: np.ndarray  # (N,) bool: stopped by an obstacle this step
+    distance: np.ndarray  # (N,) metres moved
+    min_spacing: float  # smallest pairwise distance now (inf for one robot)
+
+
+class World:
+    """Mutable world state. Create once per scenario, then ``reset(rng)`` and ``step(controls)``."""
+
+    def __init__(self, scenario: Scenario, pad: int = 0, global_size: int = 32):
+        self.scenario = scenario
+        self.n = scenario.n_robots
+        self.width, self.height = w, h = scenario.width, scenario.height
+        self.pad = pad
+        self.free = ~scenario.obstacle_mask()
+        self.free.flags.writeable = False
+        self.n_free = int(self.free.sum())
+        self.obstacles = np.array(scenario.obstacles, np.float64).reshape(-1, 3)
+        self.sensor = K.SENSOR_SECTOR if scenario.sensor == "sector" else K.SENSOR_DISK
+        self.kinematics = K.HOLONOMIC if scenario.kinematics == "holonomic" else K.UNICYCLE
+
+        self.planes = np.zeros((K.N_SHARED_PLANES, w + 2 * pad, h + 2 * pad), np.uint8)
+        self.planes[K.OBSTACLE] = 255  # outside the map reads as a wall
+        self.planes[K.OBSTACLE, pad : pad + w, pad : pad + h] = np.where(self.free, 0, 255)
+        self.quality = np.zeros((w, h))  # accumulated sector coverage 1 - prod(1 - p)
+
+        # Whole-map observation: blocks of factor x factor cells.
+        self.global_size = g = global_size
+        self.factor = f = math.ceil(max(w, h) / g)
+        free_padded = np.zeros((f * g, f * g), bool)
+        free_padded[:w, :h] = self.free
+        self.block_free = free_padded.reshape(g, f, g, f).sum(axis=(1, 3)).astype(np.int64)
+        self.gplanes = np.zeros((K.N_SHARED_PLANES, g, g), np.uint8)
+        self.gplanes[K.OBSTACLE] = (255 * (f * f - self.block_free)) // (f * f)
+        self.block_free_div = np.maximum(self.block_free, 1)
+        self.gcounts = np.zeros((2, g, g), np.int64)  # explored and frontier cells per block
+
+        self.gain = InformationGain(scenario)
+        self.positions = np.zeros((self.n, 2))
+        self.headings = np.zeros(self.n)
+        self.distance = np.zeros(self.n)
+        self.collisions = np.zeros(self.n, np.int64)  # cumulative robot-steps in collision
+        self.mine_cells = np.zeros((0, 2), np.int64)
+        self.mine_grid = np.full((w, h), -1, np.int32)
+        self.mine_finder = np.zeros(0, np.int64)
+        self.mine_step = np.zeros(0, np.int64)
+        self.explored_count = 0
+        self.step_count = 0
+        self.rng: np.random.Generator | None = None
+        self._new = np.zeros(self.n, np.int64)
+        self._dist = np.zeros(self.n)
+        self._blocked = np.zeros(self.n, np.bool_)
+        self._coll = np.zeros(self.n, np.int64)
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self, rng: np.random.Generator) -> StepRecord:
+        """Start a new episode (start poses, mines) from ``rng`` and sense from the start poses."""
+        s = self.scenario
+        self.rng = rng
+        self.positions, self.headings = s.start_poses(rng)
+        self.mine_cells = place_mines(s, self.free, rng)
+        self.mine_grid.fill(-1)
+        self.mine_grid[self.mine_cells[:, 0], self.mine_cells[:, 1]] = np.arange(len(self.mine_cells))
+        self.mine_finder = np.full(len(self.mine_cells), -1, np.int64)
+        self.mine_step = np.full(len(self.mine_cells), -1, np.int64)
+        for p in (K.EXPLORED, K.FRONTIER, K.MINES):
+            self.planes[p] = 0
+            self.gplanes[p] = 0
+        self.gcounts[:] = 0
+        self.quality[:] = 0.0
+        self.gain.reset()
+        self._refresh_gain_planes((0, self.width, 0, self.height))
+        self.distance[:] = 0.0
+        self.collisions[:] = 0
+        self.explored_count = 0
+        self.step_count = 0
+        self._dist[:] = 0.0
+        self._blocked[:] = False
+        return self._sense()
+
+    def step(self, controls: np.ndarray) -> StepRecord:
+        """Move all robots (``controls``: (N, 2) turn [rad], speed [m], or holonomic (N, 3)
+        vx, vy [m], yaw [rad]), then sense from all new poses: the thesis's synchronous step."""
+        K.move(self.positions, self.headings, controls, self.kinematics, self.width, self.height,
+               self.obstacles, self._dist, self._blocked)
+        self.distance += self._dist
+        self.step_count += 1
+        return self._sense()
+
+    # ------------------------------------------------------------------ internals
+    def _sense(self) -> StepRecord:
+        s = self.scenario
+        new = self._new
+        new[:] = 0
+        found_before = self.mine_finder >= 0
+        K.sense(self.positions, self.headings, self.sensor, s.vision_radius, s.sensor_half_angle,
+                s.sector_coverage_threshold, self.pad, self.planes, self.quality, self.mine_grid,
+                self.mine_finder, new, self.gcounts, self.gplanes, self.block_free_div, self.factor)
+        if self.sensor == K.SENSOR_SECTOR:
+            self._detect_mines_sector()
+        self.explored_count += int(new.sum())
+        newly = np.flatnonzero((self.mine_finder >= 0) & ~found_before)
+        mines_found = np.zeros(self.n, np.int64)
+        if len(newly):
+            self.mine_step[newly] = self.step_count
+            np.add.at(mines_found, self.mine_finder[newly], 1)
+            found = self.mine_cells[self.mine_finder >= 0] + 0.5
+            box = self.gain.update(found, self.mine_cells[newly] + 0.5, self.explored_count)
+            if box is not None:
+                self._refresh_gain_planes(box)
+        _, dmin = K.pair_collisions(self.positions, s.collision_distance, self._coll)
+        self.collisions += self._coll > 0
+        return StepRecord(new.copy(), mines_found, self._coll.copy(), self._blocked.copy(),
+                          self._dist.copy(), float(dmin))
+
+    def _detect_mines_sector(self) -> None:
+        """Each unfound mine is found with probability 1 - prod_i(1 - p_i) (one draw per mine)."""
+        s = self.scenario
+        idx = np.flatnonzero(self.mine_finder < 0)
+        if len(idx) == 0:
+            return
+        d = self.mine_cells[idx][None, :, :] + 0.5 - self.positions[:, None, :]
+        dist = np.hypot(d[..., 0], d[..., 1])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            c = (d[..., 0] * np.cos(self.headings)[:, None] + d[..., 1] * np.sin(self.headings)[:, None]) / dist
+        alpha = np.where(dist < 1e-9, 0.0, np.arccos(np.clip(c, -1.0, 1.0)))
+        r, th = s.vision_radius, s.sensor_half_angle
+        inside = (dist <= r) & (alpha <= th)
+        p = np.where(inside, (dist - r) ** 2 * (alpha - th) ** 2 / (r * r * th * th), 0.0)
+        p_found = 1.0 - np.prod(1.0 - p, axis=0)
+        hit = self.rng.random(len(idx)) < p_found
+        for m, finder in zip(idx[hit], np.argmax(p[:, hit], axis=0), strict=True):
+            self.mine_finder[m] = finder
+            ix, iy = self.mine_cells[m]
+            self.planes[K.MINES, ix + self.pad, iy + self.pad] = 255
+            self.gplanes[K.MINES, ix // self.factor, iy // self.factor] = 255
+
+    def _refresh_gain_planes(self, box) -> None:
+        ix0, ix1, iy0, iy1 = box
+        img = self.gain.image()
+        p = self.pad
+        self.planes[K.GAIN, p + ix0 : p + ix1, p + iy0 : p + iy1] = img[ix0:ix1, iy0:iy1]
+        g, f = self.global_size, self.factor
+        full = np.zeros((g * f, g * f))
+        full[: self.width, : self.height] = self.gain.total
+        inside = np.zeros((g * f, g * f))
+        inside[: self.width, : self.height] = 1.0
+        mean = full.reshape(g, f, g, f).sum(axis=(1, 3)) / np.maximum(
+            inside.reshape(g, f, g, f).sum(axis=(1, 3)), 1.0)
+        self.gplanes[K.GAIN] = np.minimum(mean * self.gain.scale, 255.0).astype(np.uint8)
+
+    # ------------------------------------------------------------------ derived state
+    @property
+    def coverage(self) -> float:
+        """Explored fraction of the free cells."""
+        return self.explored_count / self.n_free
+
+    @property
+    def n_mines_found(self) -> int:
+        return int(np.count_nonzero(self.mine_finder >= 0))
+
+    def interior(self, plane: int) -> np.ndarray:
+        """The map part of a padded plane (a view)."""
+        p = self.pad
+        return self.planes[plane, p : p + self.width, p : p + self.height]

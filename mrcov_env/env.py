@@ -1,0 +1,237 @@
+"""The PettingZoo ``ParallelEnv`` around the world: spaces, action checks, observations, flags.
+
+See ``mrcov_v0`` for the user-facing documentation (arguments, spaces, rewards, version history).
+"""
+
+import functools
+from numbers import Integral, Real
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from mrcov_env.core import World, WorldView
+from mrcov_env.observations import ObservationBuilder, observation_space
+from mrcov_env.rewards import step_rewards
+from mrcov_env.scenario import Scenario, get_scenario
+
+
+def _resolve(scenario: str | Scenario, overrides: dict) -> Scenario:
+    if "max_cycles" in overrides:  # PettingZoo's name for the episode limit (max_cycles_test)
+        overrides = dict(overrides)
+        overrides["max_steps"] = overrides.pop("max_cycles")
+    return get_scenario(scenario, **overrides)
+
+
+class MrcovParallelEnv(ParallelEnv):
+    """Multi-robot coverage and mine clearance, all robots acting at once."""
+
+    metadata = {"name": "mrcov_v0", "render_modes": ["human", "rgb_array"], "render_fps": 10,
+                "is_parallelizable": True}
+
+    def __init__(self, scenario: str | Scenario = "thesis-multi5", render_mode: str | None = None,
+                 **overrides):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode = {render_mode!r} is invalid: expected None or one of "
+                             f"{self.metadata['render_modes']}")
+        self.scenario = s = _resolve(scenario, overrides)
+        self.render_mode = render_mode
+        self.possible_agents = [f"robot_{i}" for i in range(s.n_robots)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._world = World(s, pad=s.obs_local_size // 2, global_size=s.obs_global_size)
+        self._obs = ObservationBuilder(self._world)
+        self._view = WorldView(self._world)
+        self._rng: np.random.Generator | None = None
+        self._turns = (np.linspace(-1.0, 1.0, s.discrete_turns) * s.max_turn_rate
+                       if s.discrete_turns else None)
+        self._trails: list[np.ndarray] = []
+        self._renderer = None
+        self._window = None
+
+    # ------------------------------------------------------------------ spaces
+    # Every robot gets the same space object on every call, as PettingZoo expects.
+    def observation_space(self, agent: str) -> spaces.Dict:
+        self._check_agent(agent)
+        return self._observation_space
+
+    def action_space(self, agent: str) -> spaces.Space:
+        self._check_agent(agent)
+        return self._action_space
+
+    @functools.cached_property
+    def _observation_space(self) -> spaces.Dict:
+        return observation_space(self.scenario.obs_local_size, self.scenario.obs_global_size)
+
+    @functools.cached_property
+    def _action_space(self) -> spaces.Space:
+        s = self.scenario
+        if s.discrete_turns:
+            return spaces.Discrete(s.discrete_turns)
+        dim = 3 if s.kinematics == "holonomic" else 2 if s.speed_control else 1
+        return spaces.Box(-1.0, 1.0, (dim,), np.float32)
+
+    @functools.cached_property
+    def state_space(self) -> spaces.Box:
+        """Whole-map planes (explored, frontier, gain, obstacles, mines found) in [0, 1], flattened,
+        then each robot's (x / width, y / height, cos, sin): for centralised critics."""
+        g = self.scenario.obs_global_size
+        return spaces.Box(-1.0, 1.0, (5 * g * g + 4 * self.scenario.n_robots,), np.float32)
+
+    def _check_agent(self, agent) -> None:
+        if agent not in self._index:
+            raise KeyError(f"unknown agent {agent!r}: expected one of robot_0 ... "
+                           f"robot_{len(self.possible_agents) - 1}")
+
+    # ------------------------------------------------------------------ API
+    @property
+    def world(self) -> WorldView:
+        """Read-only view of the world, for scripted controllers and metrics."""
+        return self._view
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
+        self._world.reset(self._rng)
+        self.agents = list(self.possible_agents)
+        self._trails = [self._world.positions.copy()]
+        obs = self._observations()
+        infos = self._infos()
+        return obs, infos
+
+    def step(self, actions: dict):
+        if not self.agents:
+            raise RuntimeError("step() called with no live agents: call reset() first "
+                               "(before the first step, and after an episode ends)")
+        controls = self._controls(actions)  # validates everything before any state changes
+        w = self._world
+        record = w.step(controls)
+        if self.render_mode is not None:
+            self._trails.append(w.positions.copy())
+        s = self.scenario
+        rew = step_rewards(s, record)
+        done = w.explored_count >= s.goal_coverage * w.n_free or (
+            s.goal_all_mines and w.n_mines_found == len(w.mine_finder))
+        trunc = not done and w.step_count >= s.max_steps
+        agents = self.agents
+        obs = self._observations()
+        rewards = {a: float(rew[self._index[a]]) for a in agents}
+        terminations = dict.fromkeys(agents, bool(done))
+        truncations = dict.fromkeys(agents, bool(trunc))
+        infos = self._infos()
+        if done or trunc:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        w = self._world
+        shared = w.gplanes.astype(np.float32).ravel() / np.float32(255.0)
+        poses = np.column_stack([w.positions[:, 0] / w.width, w.positions[:, 1] / w.height,
+                                 np.cos(w.headings), np.sin(w.headings)]).astype(np.float32)
+        return np.clip(np.concatenate([shared, poses.ravel()]), -1.0, 1.0)
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        from mrcov_env.render import HumanWindow, Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self.scenario)
+        frame = self._renderer.draw(self._view, np.stack(self._trails) if self._trails else None)
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._window is None:
+            self._window = HumanWindow(self.metadata["name"])
+        self._window.show(frame)
+        return None
+
+    def close(self):
+        if self._window is not None:
+            self._window.close()
+            self._window = None
+
+    # ------------------------------------------------------------------ helpers
+    def _observations(self) -> dict:
+        local, glob, state = self._obs.build()
+        return {a: {"local": local[self._index[a]], "global": glob[self._index[a]],
+                    "state": state[self._index[a]]} for a in self.agents}
+
+    def _infos(self) -> dict:
+        w = self._world
+        coverage, found = w.coverage, w.n_mines_found
+        return {a: {"coverage": coverage, "mines_found": found,
+                    "distance": float(w.distance[i]), "collisions": int(w.collisions[i])}
+                for a, i in ((a, self._index[a]) for a in self.agents)}
+
+    def _controls(self, actions) -> np.ndarray:
+        """Check every action and turn them into physical controls; raise before changing anything."""
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        live = set(self.agents)
+        unknown = [a for a in actions if a not in live]
+        if unknown:
+            raise KeyError(f"actions for unknown or finished agent(s) {unknown}: live agents are "
+                           f"{self.agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise KeyError(f"no action for agent(s) {missing}: every live agent must act each step")
+        s = self.scenario
+        n = s.n_robots
+        if s.kinematics == "holonomic":
+            controls = np.zeros((n, 3))
+        else:
+            controls = np.zeros((n, 2))
+            controls[:, 1] = s.speed
+        for agent, action in actions.items():
+            i = self._index[agent]
+            if self._turns is not None:
+                controls[i, 0] = self._turns[self._discrete(agent, action)]
+                continue
+            a = self._continuous(agent, action)
+            if s.kinematics == "holonomic":
+                v = a[:2] * s.speed
+                norm = float(np.hypot(v[0], v[1]))
+                if norm > s.speed:  # the speed is the largest step in any direction
+                    v *= s.speed / norm
+                controls[i] = (v[0], v[1], a[2] * s.max_turn_rate)
+            else:
+                controls[i, 0] = a[0] * s.max_turn_rate
+                if s.speed_control:
+                    controls[i, 1] = (a[1] + 1.0) / 2.0 * s.speed
+        return controls
+
+    def _continuous(self, agent, action) -> np.ndarray:
+        shape = self._action_space.shape
+        if isinstance(action, (bool, np.bool_)) or not (
+                isinstance(action, (np.ndarray, list, tuple, Real))):
+            raise TypeError(f"action for {agent} must be a float array of shape {shape}, got "
+                            f"{type(action).__name__}")
+        a = np.asarray(action)
+        if a.dtype.kind not in "fiu":
+            raise TypeError(f"action for {agent} must be numeric with shape {shape}, got dtype "
+                            f"{a.dtype}")
+        if a.shape != shape:
+            raise ValueError(f"action for {agent} has shape {a.shape}, expected {shape}")
+        a = a.astype(np.float64)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action for {agent} is {a.tolist()}: NaN and infinite values are not "
+                             f"allowed (finite values outside [-1, 1] are clipped)")
+        return np.clip(a, -1.0, 1.0)
+
+    def _discrete(self, agent, action) -> int:
+        k = self.scenario.discrete_turns
+        a = action.item() if isinstance(action, np.ndarray) and action.shape == () else action
+        if isinstance(a, (bool, np.bool_)) or not isinstance(a, Integral):
+            raise TypeError(f"action for {agent} must be an integer in [0, {k - 1}], got {action!r}")
+        if not 0 <= a < k:
+            raise ValueError(f"action for {agent} is {a}, expected an integer in [0, {k - 1}]")
+        return int(a)
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        state["_window"] = None
+        return state
+

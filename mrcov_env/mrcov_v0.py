@@ -1,0 +1,64 @@
+"""# mrcov_v0: multi-robot coverage and mine clearance
+
+A team of unicycle robots with a sensing footprint explores a 2-D map of 1 m cells and finds the
+mines in it, after the thesis *Multi Robot Coverage Methods* (Turanli, 2011) and DisCoverage
+(Haumann et al., 2010). All robots act at once (``ParallelEnv``); ``env()`` gives the AEC version.
+
+| | |
+|---|---|
+| Import | ``from mrcov_env import mrcov_v0`` |
+| Actions | continuous ``Box(-1, 1, (1,))`` heading rate (x ``max_turn_rate``); ``(2,)`` with ``speed_control``; ``(3,)`` (vx, vy, yaw) when ``kinematics="holonomic"``; ``Discrete(k)`` with ``discrete_turns=k`` |
+| Parallel API | yes |
+| Agents | ``robot_0 ... robot_{N-1}`` (``n_robots``) |
+| Observation | ``Dict(local=uint8 (7, S, S), global=uint8 (7, G, G), state=float32 (7,))`` |
+| State | ``float32 (5 G^2 + 4 N,)`` |
+
+## Arguments
+``parallel_env(scenario="thesis-multi5", render_mode=None, **overrides)``: ``scenario`` is a preset
+name from ``mrcov_env.SCENARIOS`` or a ``Scenario``; every ``Scenario`` field can be overridden by
+keyword (``n_robots=10``, ``n_mines=300``, ``sensor="sector"``, ...). ``max_cycles`` is accepted as
+PettingZoo's name for ``max_steps``. An unknown keyword is a ``TypeError`` naming the nearest field.
+
+## Observation
+Image channels: explored, frontier, gain (Phi), obstacles (outside the map included), mines found,
+robots (others 255, self 128), own Voronoi cell. ``local`` is an axis-aligned crop of
+``obs_local_size`` cells centred on the robot; ``global`` the whole map in ``obs_global_size`` blocks.
+``state``: x / width, y / height, cos and sin of the heading, team coverage, time left, fraction of
+mines found.
+
+## Rewards
+``reward_explore`` per newly explored cell + ``reward_mine`` per mine found - ``penalty_collision``
+per robot closer than ``collision_distance`` - ``penalty_obstacle`` when stopped by an obstacle -
+``penalty_time``; per robot (``reward_mode="individual"``) or their mean (``"team"``).
+
+## Episode end
+Terminated when the explored free fraction reaches ``goal_coverage`` (and, with ``goal_all_mines``,
+when every mine is found); truncated at ``max_steps``. All robots end together.
+
+## Version history
+- v0: first release.
+"""
+
+from mrcov_env.env import MrcovParallelEnv
+from mrcov_env.scenario import Scenario
+
+
+def parallel_env(scenario: str | Scenario = "thesis-multi5", render_mode: str | None = None,
+                 **overrides) -> MrcovParallelEnv:
+    """The ``ParallelEnv``."""
+    return MrcovParallelEnv(scenario, render_mode=render_mode, **overrides)
+
+
+def raw_env(scenario: str | Scenario = "thesis-multi5", render_mode: str | None = None,
+            **overrides):
+    """The AEC version without PettingZoo's order-enforcing wrapper."""
+    from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+
+    return parallel_to_aec_wrapper(parallel_env(scenario, render_mode, **overrides))
+
+
+def env(scenario: str | Scenario = "thesis-multi5", render_mode: str | None = None, **overrides):
+    """The AEC version (``parallel_to_aec`` with PettingZoo's order-enforcing wrapper)."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(scenario, render_mode, **overrides))

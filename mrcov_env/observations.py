@@ -1,0 +1,100 @@
+"""Per-robot observations: an egocentric crop, the whole map downsampled, and a state vector.
+
+Image channels (uint8, channel-first), the same for ``local`` and ``global``:
+``explored, frontier, gain, obstacles, mines_found, robots, own_cell``. In ``robots`` the other
+robots are 255 and the robot itself 128; ``own_cell`` is 255 on the robot's own Voronoi cell.
+The crop is axis-aligned and centred on the robot's cell (the heading is in ``state``); outside the
+map reads as obstacle. The first five channels are copied straight from the world's padded planes,
+which sensing keeps up to date, so building observations allocates one array per step and per key.
+"""
+
+import math
+
+import numpy as np
+from gymnasium import spaces
+from numba import njit
+
+from mrcov_env.core import World
+from mrcov_env.core import kernels as K
+
+CHANNELS = ("explored", "frontier", "gain", "obstacles", "mines_found", "robots", "own_cell")
+ROBOTS, OWN_CELL = 5, 6
+STATE_FIELDS = ("x", "y", "cos_heading", "sin_heading", "coverage", "time_left", "mines_found")
+
+
+def observation_space(local_size: int, global_size: int) -> spaces.Dict:
+    n_ch = len(CHANNELS)
+    return spaces.Dict({
+        "local": spaces.Box(0, 255, (n_ch, local_size, local_size), np.uint8),
+        "global": spaces.Box(0, 255, (n_ch, global_size, global_size), np.uint8),
+        "state": spaces.Box(-1.0, 1.0, (len(STATE_FIELDS),), np.float32),
+    })
+
+
+@njit(cache=True)
+def _local(positions, planes, pad, width, height, out):
+    n, _, size, _ = out.shape
+    half = size // 2
+    for i in range(n):
+        cx = min(max(int(math.floor(positions[i, 0])), 0), width - 1)
+        cy = min(max(int(math.floor(positions[i, 1])), 0), height - 1)
+        x0, y0 = cx - half, cy - half
+        for c in range(K.N_SHARED_PLANES):
+            out[i, c] = planes[c, x0 + pad : x0 + pad + size, y0 + pad : y0 + pad + size]
+        out[i, ROBOTS] = 0
+        for j in range(n):
+            a = min(max(int(math.floor(positions[j, 0])), 0), width - 1) - x0
+            b = min(max(int(math.floor(positions[j, 1])), 0), height - 1) - y0
+            if 0 <= a < size and 0 <= b < size:
+                out[i, ROBOTS, a, b] = 128 if j == i else 255
+        K.own_cell_crop(positions, i, x0, y0, out[i, OWN_CELL])
+
+
+@njit(cache=True)
+def _global(positions, gplanes, factor, out):
+    n, _, size, _ = out.shape
+    labels = K.voronoi_labels(positions, size, size, float(factor))
+    for i in range(n):
+        out[i, : K.N_SHARED_PLANES] = gplanes
+        out[i, ROBOTS] = 0
+        for a in range(size):
+            for b in range(size):
+                out[i, OWN_CELL, a, b] = 255 if labels[a, b] == i else 0
+    for i in range(n):
+        a = min(int(positions[i, 0] // factor), size - 1)
+        b = min(int(positions[i, 1] // factor), size - 1)
+        for j in range(n):
+            out[j, ROBOTS, a, b] = max(out[j, ROBOTS, a, b], 128 if j == i else 255)
+
+
+class ObservationBuilder:
+    """Builds every robot's observation from the world after a step."""
+
+    def __init__(self, world: World):
+        s = world.scenario
+        if world.pad < s.obs_local_size // 2:
+            raise ValueError(f"world.pad = {world.pad} must be >= obs_local_size / 2")
+        self.world = world
+        self.n = world.n
+        self.local_size = s.obs_local_size
+        self.global_size = world.global_size
+
+    def build(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(local (N, C, S, S), global (N, C, G, G), state (N, F)) as fresh arrays."""
+        w = self.world
+        s = w.scenario
+        n_ch = len(CHANNELS)
+        local = np.empty((self.n, n_ch, self.local_size, self.local_size), np.uint8)
+        _local(w.positions, w.planes, w.pad, w.width, w.height, local)
+        glob = np.empty((self.n, n_ch, self.global_size, self.global_size), np.uint8)
+        _global(w.positions, w.gplanes, w.factor, glob)
+        state = np.empty((self.n, len(STATE_FIELDS)), np.float32)
+        state[:, 0] = w.positions[:, 0] / w.width
+        state[:, 1] = w.positions[:, 1] / w.height
+        state[:, 2] = np.cos(w.headings)
+        state[:, 3] = np.sin(w.headings)
+        state[:, 4] = w.coverage
+        state[:, 5] = max(0.0, 1.0 - w.step_count / s.max_steps)
+        state[:, 6] = w.n_mines_found / s.n_mines if s.n_mines else 0.0
+        np.clip(state, -1.0, 1.0, out=state)
+        return local, glob, state
