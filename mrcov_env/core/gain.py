@@ -34,10 +34,6 @@ class InformationGain:
         np.copyto(self.total, self.static)
         self.gaussians.clear()
 
-    def image(self) -> np.ndarray:
-        """uint8 image of Phi for the observation planes."""
-        return np.minimum(self.total * self.scale, 255.0).astype(np.uint8)
-
     def update(self, found_xy: np.ndarray, new_xy: np.ndarray, explored_free: int):
         """Add the Gaussians earned by the mines ``new_xy`` (all found mines: ``found_xy``).
 

@@ -262,11 +262,30 @@ def voronoi_labels_of_cells(positions, cells):
 
 
 @njit(cache=True)
+def _owns(positions, i, near, k, cx, cy):
+    """Exact test: robot i is the nearest robot to (cx, cy) among ``near[:k]``, ties to lower index."""
+    dx = cx - positions[i, 0]
+    dy = cy - positions[i, 1]
+    di = dx * dx + dy * dy
+    for m in range(k):
+        j = near[m]
+        dx = cx - positions[j, 0]
+        dy = cy - positions[j, 1]
+        dj = dx * dx + dy * dy
+        if dj < di or (dj == di and j < i):
+            return False
+    return True
+
+
+@njit(cache=True)
 def own_cell_crop(positions, i, x0, y0, out):
     """Fill ``out[a, b] = 255`` where map cell ``(x0 + a, y0 + b)`` belongs to robot i's Voronoi cell.
 
     Only robots that can own a crop cell are compared: a robot farther than twice the crop's
-    half-diagonal from robot i is farther than robot i from every cell in the crop.
+    half-diagonal from robot i is farther than robot i from every cell in the crop. A Voronoi cell is
+    convex, so each crop column is one interval: its ends come from the linear bisector inequalities
+    and are then settled by the exact test (the same arithmetic as ``voronoi_labels``), so the result
+    equals the brute-force labels while costing O(k) per column instead of O(k) per cell.
     """
     size_x, size_y = out.shape
     n = positions.shape[0]
@@ -281,20 +300,46 @@ def own_cell_crop(positions, i, x0, y0, out):
             if dx * dx + dy * dy <= reach * reach:
                 near[k] = j
                 k += 1
+    out[:, :] = 0
     for a in range(size_x):
         cx = x0 + a + 0.5
-        for b in range(size_y):
-            cy = y0 + b + 0.5
-            dx = cx - xi
-            dy = cy - yi
-            di = dx * dx + dy * dy
-            own = True
-            for m in range(k):
-                j = near[m]
-                dx = cx - positions[j, 0]
-                dy = cy - positions[j, 1]
-                dj = dx * dx + dy * dy
-                if dj < di or (dj == di and j < i):
-                    own = False
+        # robot j does not beat i at (cx, y) iff  2 y (yi - yj) + c_j >= 0
+        lo_y, hi_y = -np.inf, np.inf
+        for m in range(k):
+            j = near[m]
+            xj, yj = positions[j, 0], positions[j, 1]
+            slope = 2.0 * (yi - yj)
+            c = (cx - xj) ** 2 - (cx - xi) ** 2 + yj * yj - yi * yi
+            if slope > 0.0:
+                lo_y = max(lo_y, -c / slope)
+            elif slope < 0.0:
+                hi_y = min(hi_y, -c / slope)
+            elif c < 0.0:
+                lo_y, hi_y = np.inf, -np.inf
+        fl = min(max(lo_y - y0 - 0.5, -2.0), size_y + 2.0)
+        fh = min(max(hi_y - y0 - 0.5, -2.0), size_y + 2.0)
+        lo = max(int(math.ceil(fl)), 0)
+        hi = min(int(math.floor(fh)), size_y - 1)
+        if lo <= hi:
+            while lo <= hi and not _owns(positions, i, near, k, cx, y0 + lo + 0.5):
+                lo += 1
+            while lo > 0 and _owns(positions, i, near, k, cx, y0 + lo - 0.5):
+                lo -= 1
+            while hi >= lo and not _owns(positions, i, near, k, cx, y0 + hi + 0.5):
+                hi -= 1
+            while hi >= lo and hi < size_y - 1 and _owns(positions, i, near, k, cx, y0 + hi + 1.5):
+                hi += 1
+        else:
+            # rounding can only hide a cell or two next to where the bounds cross
+            seed = -1
+            for b in range(max(min(lo, hi) - 1, 0), min(max(lo, hi) + 2, size_y)):
+                if _owns(positions, i, near, k, cx, y0 + b + 0.5):
+                    seed = b
                     break
-            out[a, b] = 255 if own else 0
+            if seed < 0:
+                continue
+            lo = hi = seed
+            while hi < size_y - 1 and _owns(positions, i, near, k, cx, y0 + hi + 1.5):
+                hi += 1
+        for b in range(lo, hi + 1):
+            out[a, b] = 255

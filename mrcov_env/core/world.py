@@ -60,6 +60,11 @@ class World:
         self.gcounts = np.zeros((2, g, g), np.int64)  # explored and frontier cells per block
 
         self.gain = InformationGain(scenario)
+        inside = np.zeros((f * g, f * g), bool)
+        inside[:w, :h] = True
+        self.block_cells = np.maximum(inside.reshape(g, f, g, f).sum(axis=(1, 3)), 1)
+        self._refresh_gain_planes((0, w, 0, h))
+        self._static_gain_planes = (self.interior(K.GAIN).copy(), self.gplanes[K.GAIN].copy())
         self.positions = np.zeros((self.n, 2))
         self.headings = np.zeros(self.n)
         self.distance = np.zeros(self.n)
@@ -93,7 +98,8 @@ class World:
         self.gcounts[:] = 0
         self.quality[:] = 0.0
         self.gain.reset()
-        self._refresh_gain_planes((0, self.width, 0, self.height))
+        self.interior(K.GAIN)[:] = self._static_gain_planes[0]
+        self.gplanes[K.GAIN] = self._static_gain_planes[1]
         self.distance[:] = 0.0
         self.collisions[:] = 0
         self.explored_count = 0
@@ -160,18 +166,18 @@ class World:
             self.gplanes[K.MINES, ix // self.factor, iy // self.factor] = 255
 
     def _refresh_gain_planes(self, box) -> None:
+        """Requantise Phi into the observation planes inside ``box`` = (ix0, ix1, iy0, iy1)."""
         ix0, ix1, iy0, iy1 = box
-        img = self.gain.image()
-        p = self.pad
-        self.planes[K.GAIN, p + ix0 : p + ix1, p + iy0 : p + iy1] = img[ix0:ix1, iy0:iy1]
-        g, f = self.global_size, self.factor
-        full = np.zeros((g * f, g * f))
-        full[: self.width, : self.height] = self.gain.total
-        inside = np.zeros((g * f, g * f))
-        inside[: self.width, : self.height] = 1.0
-        mean = full.reshape(g, f, g, f).sum(axis=(1, 3)) / np.maximum(
-            inside.reshape(g, f, g, f).sum(axis=(1, 3)), 1.0)
-        self.gplanes[K.GAIN] = np.minimum(mean * self.gain.scale, 255.0).astype(np.uint8)
+        total, scale, p, f = self.gain.total, self.gain.scale, self.pad, self.factor
+        img = np.minimum(total[ix0:ix1, iy0:iy1] * scale, 255.0).astype(np.uint8)
+        self.planes[K.GAIN, p + ix0 : p + ix1, p + iy0 : p + iy1] = img
+        bx0, bx1, by0, by1 = ix0 // f, -(-ix1 // f), iy0 // f, -(-iy1 // f)
+        sub = np.zeros(((bx1 - bx0) * f, (by1 - by0) * f))
+        part = total[bx0 * f : bx1 * f, by0 * f : by1 * f]
+        sub[: part.shape[0], : part.shape[1]] = part
+        sums = sub.reshape(bx1 - bx0, f, by1 - by0, f).sum(axis=(1, 3))
+        mean = sums / self.block_cells[bx0:bx1, by0:by1]
+        self.gplanes[K.GAIN, bx0:bx1, by0:by1] = np.minimum(mean * scale, 255.0).astype(np.uint8)
 
     # ------------------------------------------------------------------ derived state
     @property

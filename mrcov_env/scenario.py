@@ -1,0 +1,674 @@
+"""Scenario: everything that defines one coverage / mine-clearance experiment, in one frozen value.
+
+A :class:`Scenario` is the only configuration the world (``mrcov_env.core``), the PettingZoo env and
+the scripted baselines read. It is immutable and hashable, so it can be shared between processes,
+used as a cache key and compared for equality (the TOML round trip gives an equal value).
+
+Every value is checked once, when the scenario is built: an impossible value raises ``ValueError``
+(or ``TypeError`` for a wrong type) naming the field, the value and what is allowed, and an unknown
+keyword raises ``TypeError`` naming the closest valid field. Nothing downstream has to re-validate
+and nothing is silently reinterpreted.
+
+Presets (:data:`SCENARIOS`, :func:`get_scenario`) reproduce the thesis's chapter-5 experiments
+(Turanli 2011) and a few harder settings; :data:`PRESET_SOURCES` says where each comes from.
+Geometry: cells are 1 m, cell ``[ix, iy]`` has its centre at ``(ix + 0.5, iy + 0.5)`` and the map
+covers ``[0, width] x [0, height]`` (``shared/BASELINES.md`` §0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import functools
+import math
+from collections.abc import Mapping
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "KINEMATICS",
+    "MINE_LAYOUTS",
+    "PRESET_SOURCES",
+    "REWARD_MODES",
+    "SCENARIOS",
+    "SENSORS",
+    "START_LAYOUTS",
+    "VIG_MODES",
+    "Scenario",
+    "get_scenario",
+]
+
+START_LAYOUTS = ("line", "grid", "spread", "random")
+MINE_LAYOUTS = ("uniform", "clustered")
+SENSORS = ("disk", "sector")
+KINEMATICS = ("unicycle", "holonomic")
+VIG_MODES = ("density", "unit")
+REWARD_MODES = ("team", "individual")
+
+_LINE_SPACING = 10.0  # metres between neighbours on the "line" layout (BASELINES §3, §8b)
+_GRID_SPACING = 20.0  # metres between neighbours on the "grid" layout (4 robots: ±10 m square)
+_RANDOM_START_ROUNDS = 10_000  # rejection-sampling rounds before "random" starts give up
+
+_INT_FIELDS = (
+    "width", "height", "n_robots", "n_mines", "mine_clusters", "discrete_turns", "max_steps",
+    "obs_local_size", "obs_global_size",
+)  # fmt: skip
+_FLOAT_FIELDS = (
+    "start_jitter", "mine_cluster_sigma", "vision_radius", "sensor_half_angle",
+    "sector_coverage_threshold", "speed", "max_turn_rate", "collision_distance", "gain_sigma",
+    "vig_radius", "vig_max_amplitude", "reward_explore", "reward_mine", "penalty_collision",
+    "penalty_obstacle", "penalty_time", "goal_coverage",
+)  # fmt: skip
+_BOOL_FIELDS = ("speed_control", "goal_all_mines")
+_CHOICE_FIELDS = {
+    "mine_layout": MINE_LAYOUTS,
+    "sensor": SENSORS,
+    "kinematics": KINEMATICS,
+    "vig_mode": VIG_MODES,
+    "reward_mode": REWARD_MODES,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """One experiment's map, robots, mines, sensor, dynamics, rewards and limits.
+
+    Lengths are in metres (1 cell = 1 m), angles in radians, rates per step. ``start_positions``
+    is either explicit ``(x, y)`` points, one per robot, or a layout name from
+    :data:`START_LAYOUTS`; the actual poses come from :meth:`start_poses`. Lists given for tuple
+    fields are stored as tuples of floats, so equal inputs give equal, hashable scenarios.
+    """
+
+    width: int = 300
+    height: int = 300
+    n_robots: int = 5
+    start_positions: str | tuple[tuple[float, float], ...] = "line"
+    start_headings: float | tuple[float, ...] = 0.0
+    start_jitter: float = 0.0
+    n_mines: int = 150
+    mine_layout: str = "uniform"
+    mine_clusters: int = 4
+    mine_cluster_sigma: float = 20.0
+    vision_radius: float = 20.0
+    sensor: str = "disk"
+    sensor_half_angle: float = math.pi / 4
+    sector_coverage_threshold: float = 0.5
+    speed: float = 4.5
+    max_turn_rate: float = math.pi
+    kinematics: str = "unicycle"
+    speed_control: bool = False
+    discrete_turns: int = 0
+    collision_distance: float = 1.0
+    obstacles: tuple[tuple[float, float, float], ...] = ()
+    gain_mu: tuple[float, float] | None = None
+    gain_sigma: float = 50.0
+    vig_radius: float = 20.0
+    vig_max_amplitude: float = 1.0
+    vig_mode: str = "density"
+    reward_explore: float = 0.01
+    reward_mine: float = 1.0
+    penalty_collision: float = 0.5
+    penalty_obstacle: float = 0.5
+    penalty_time: float = 0.01
+    reward_mode: str = "team"
+    goal_coverage: float = 1.0
+    goal_all_mines: bool = False
+    max_steps: int = 1000
+    obs_local_size: int = 64
+    obs_global_size: int = 32
+
+    # ------------------------------------------------------------------ construction
+
+    def __post_init__(self) -> None:
+        """Normalise containers and numbers (so equal inputs compare equal), then validate."""
+        self._normalise()
+        self.validate()
+
+    def _normalise(self) -> None:
+        def put(name: str, value: Any) -> None:
+            object.__setattr__(self, name, value)
+
+        for name in _INT_FIELDS:
+            put(name, _as_int(name, getattr(self, name)))
+        for name in _FLOAT_FIELDS:
+            put(name, _as_float(name, getattr(self, name)))
+        for name in _BOOL_FIELDS:
+            put(name, _as_bool(name, getattr(self, name)))
+        for name in _CHOICE_FIELDS:
+            value = getattr(self, name)
+            if not isinstance(value, str):
+                raise TypeError(_type_msg(name, value, "a string"))
+
+        sp = self.start_positions
+        if not isinstance(sp, str):
+            put("start_positions", _as_points("start_positions", sp, 2, "(x, y)"))
+        sh = self.start_headings
+        if isinstance(sh, (list, tuple, np.ndarray)):
+            put(
+                "start_headings",
+                tuple(_as_float(f"start_headings[{i}]", h) for i, h in enumerate(sh)),
+            )
+        else:
+            put(
+                "start_headings",
+                _as_float("start_headings", sh, "a real number or a sequence of numbers"),
+            )
+        put("obstacles", _as_points("obstacles", self.obstacles, 3, "(x, y, radius)"))
+        if self.gain_mu is not None:
+            if isinstance(self.gain_mu, str) or not isinstance(
+                self.gain_mu, (list, tuple, np.ndarray)
+            ):
+                raise TypeError(_type_msg("gain_mu", self.gain_mu, "None or a sequence (x, y)"))
+            put("gain_mu", _as_point("gain_mu", self.gain_mu, 2, "(x, y)"))
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the field, the value and the allowed range if any is invalid.
+
+        Called on construction (and so by :meth:`replace`); public so callers can re-assert it.
+        """
+        for name in _INT_FIELDS + _FLOAT_FIELDS:
+            value = getattr(self, name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(_bad(name, value, "a finite number"))
+
+        _at_least("width", self.width, 1)
+        _at_least("height", self.height, 1)
+        _at_least("n_robots", self.n_robots, 1)
+        _at_least("n_mines", self.n_mines, 0)
+        _at_least("mine_clusters", self.mine_clusters, 1)
+        _at_least("max_steps", self.max_steps, 1)
+        _at_least("obs_global_size", self.obs_global_size, 4)
+        if self.obs_local_size < 8 or self.obs_local_size % 2:
+            raise ValueError(_bad("obs_local_size", self.obs_local_size, "an even integer >= 8"))
+        if self.discrete_turns < 0 or self.discrete_turns == 1:
+            raise ValueError(
+                _bad(
+                    "discrete_turns",
+                    self.discrete_turns,
+                    "0 (continuous Box actions) or an integer >= 2 (Discrete turn rates)",
+                )
+            )
+
+        for name in _CHOICE_FIELDS:
+            _check_choice(name, getattr(self, name), _CHOICE_FIELDS[name])
+
+        _positive("mine_cluster_sigma", self.mine_cluster_sigma)
+        _positive("vision_radius", self.vision_radius)
+        _positive("speed", self.speed)
+        _positive("gain_sigma", self.gain_sigma)
+        _positive("vig_radius", self.vig_radius)
+        _positive("vig_max_amplitude", self.vig_max_amplitude)
+        _non_negative("start_jitter", self.start_jitter)
+        _non_negative("collision_distance", self.collision_distance)
+        _in_half_open("sensor_half_angle", self.sensor_half_angle, math.pi, "(0, pi]")
+        _in_half_open("max_turn_rate", self.max_turn_rate, math.pi, "(0, pi]")
+        _in_half_open("sector_coverage_threshold", self.sector_coverage_threshold, 1.0, "(0, 1]")
+        _in_half_open("goal_coverage", self.goal_coverage, 1.0, "(0, 1]")
+
+        if self.discrete_turns > 0 and (self.speed_control or self.kinematics != "unicycle"):
+            raise ValueError(
+                f"Scenario.discrete_turns = {self.discrete_turns} is invalid with "
+                f"kinematics={self.kinematics!r}, speed_control={self.speed_control}: discrete "
+                "actions are supported only for unicycle turn rates at constant speed (not "
+                "supported: holonomic kinematics or speed_control); set discrete_turns=0 for "
+                "continuous Box actions"
+            )
+
+        for i, (x, y, r) in enumerate(self.obstacles):
+            if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(r)) or r <= 0:
+                raise ValueError(
+                    _bad(f"obstacles[{i}]", (x, y, r), "finite (x, y, radius) with radius > 0")
+                )
+        if self.gain_mu is not None and not all(math.isfinite(v) for v in self.gain_mu):
+            raise ValueError(_bad("gain_mu", self.gain_mu, "None or a finite (x, y)"))
+
+        if isinstance(self.start_headings, tuple):
+            if len(self.start_headings) != self.n_robots:
+                raise ValueError(
+                    f"Scenario.start_headings has {len(self.start_headings)} entries: expected one "
+                    f"number for all robots or exactly n_robots = {self.n_robots} numbers"
+                )
+            for i, h in enumerate(self.start_headings):
+                if not math.isfinite(h):
+                    raise ValueError(_bad(f"start_headings[{i}]", h, "a finite number (radians)"))
+        elif not math.isfinite(self.start_headings):
+            raise ValueError(
+                _bad("start_headings", self.start_headings, "a finite number (radians)")
+            )
+
+        free = self.free_cell_count()
+        if free < 1:
+            raise ValueError(
+                f"Scenario.obstacles = {self.obstacles!r} is invalid: they cover every cell of the "
+                f"{self.width} x {self.height} map; expected at least one free cell"
+            )
+        if self.n_mines > free:
+            raise ValueError(
+                _bad("n_mines", self.n_mines, f"at most the number of free cells ({free})")
+            )
+
+        self._validate_starts()
+
+    def _validate_starts(self) -> None:
+        sp = self.start_positions
+        if isinstance(sp, str):
+            if sp not in START_LAYOUTS:
+                _check_choice("start_positions", sp, START_LAYOUTS, "a layout name in")
+            if sp == "random":
+                return
+            pos = _layout_positions(sp, self.n_robots, self.width, self.height)
+            where = f"layout {sp!r} puts"
+            fix = "; pass explicit start_positions=((x, y), ...) or use the 'random' layout"
+        else:
+            if len(sp) != self.n_robots:
+                raise ValueError(
+                    f"Scenario.start_positions has {len(sp)} points: expected exactly n_robots = "
+                    f"{self.n_robots} (x, y) points, or a layout name in {START_LAYOUTS}"
+                )
+            pos = np.asarray(sp, dtype=np.float64).reshape(-1, 2)
+            where = "start_positions puts"
+            fix = ""
+        w, h = self.width, self.height
+        for i, (x, y) in enumerate(pos):
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ValueError(_bad(f"start_positions[{i}]", (x, y), "finite (x, y)"))
+            if not (0.0 <= x <= w and 0.0 <= y <= h):
+                raise ValueError(
+                    f"Scenario.start_positions = {_short(sp)} is invalid: {where} robot {i} at "
+                    f"({x:g}, {y:g}), outside the map: expected every start in "
+                    f"[0, {w}] x [0, {h}]{fix}"
+                )
+        inside = _inside_obstacles(pos, self.obstacles)
+        if inside.any():
+            i = int(np.flatnonzero(inside)[0])
+            x, y = pos[i]
+            j = int(np.flatnonzero(_inside_obstacles(pos[i : i + 1], self.obstacles, each=True))[0])
+            raise ValueError(
+                f"Scenario.start_positions = {_short(sp)} is invalid: {where} robot {i} at "
+                f"({x:g}, {y:g}), inside obstacles[{j}] = {self.obstacles[j]}: expected every "
+                f"start at distance >= radius from each obstacle centre{fix}"
+            )
+
+    def replace(self, **overrides: Any) -> Scenario:
+        """A validated copy with some fields changed; an unknown key raises ``TypeError``."""
+        return dataclasses.replace(self, **overrides)
+
+    # ------------------------------------------------------------------ derived geometry
+
+    @property
+    def gain_centre(self) -> tuple[float, float]:
+        """Centre of the static information gain: ``gain_mu``, or the map centre when None."""
+        if self.gain_mu is not None:
+            return self.gain_mu
+        return (self.width / 2.0, self.height / 2.0)
+
+    def obstacle_mask(self) -> np.ndarray:
+        """Read-only bool ``(width, height)`` array ``[ix, iy]``: True where a cell is blocked.
+
+        A cell is blocked when its centre lies within distance <= radius of an obstacle's centre.
+        The array is cached per (width, height, obstacles) and shared, hence read-only.
+        """
+        return _obstacle_mask(self.width, self.height, self.obstacles)
+
+    def free_cell_count(self) -> int:
+        """Number of cells not blocked by obstacles: the coverage denominator."""
+        if not self.obstacles:
+            return self.width * self.height
+        return _free_cell_count(self.width, self.height, self.obstacles)
+
+    def start_poses(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Start positions ``(N, 2)`` and headings ``(N,)``, both fresh float64 arrays.
+
+        Deterministic for a given ``rng`` state. ``rng`` is drawn from only for the "random"
+        layout and for ``start_jitter > 0`` (it may be None otherwise). Jitter moves each start
+        uniformly within ±start_jitter per axis, clamped to the map; a jittered start that lands
+        strictly inside an obstacle keeps its unjittered position.
+        """
+        n, w, h = self.n_robots, self.width, self.height
+        sp = self.start_positions
+        needs_rng = sp == "random" or self.start_jitter > 0
+        if needs_rng and not isinstance(rng, np.random.Generator):
+            raise TypeError(
+                "Scenario.start_poses needs a numpy.random.Generator when start_positions is "
+                f"'random' or start_jitter > 0; got {type(rng).__name__}"
+            )
+        if sp == "random":
+            pos = self._random_positions(rng)
+        elif isinstance(sp, str):
+            pos = _layout_positions(sp, n, w, h)
+        else:
+            pos = np.array(sp, dtype=np.float64).reshape(n, 2)
+
+        if self.start_jitter > 0:
+            j = self.start_jitter
+            moved = pos + rng.uniform(-j, j, size=(n, 2))
+            np.clip(moved[:, 0], 0.0, float(w), out=moved[:, 0])
+            np.clip(moved[:, 1], 0.0, float(h), out=moved[:, 1])
+            blocked = _inside_obstacles(moved, self.obstacles)
+            moved[blocked] = pos[blocked]
+            pos = moved
+
+        if isinstance(self.start_headings, tuple):
+            headings = np.array(self.start_headings, dtype=np.float64)
+        else:
+            headings = np.full(n, self.start_headings, dtype=np.float64)
+        return pos, headings
+
+    def _random_positions(self, rng: np.random.Generator) -> np.ndarray:
+        n = self.n_robots
+        high = np.array([self.width, self.height], dtype=np.float64)
+        found: list[np.ndarray] = []
+        missing = n
+        for _ in range(_RANDOM_START_ROUNDS):
+            cand = rng.uniform(0.0, 1.0, size=(missing, 2)) * high
+            ok = cand[~_inside_obstacles(cand, self.obstacles)]
+            found.append(ok)
+            missing -= len(ok)
+            if missing == 0:
+                return np.concatenate(found)
+        raise RuntimeError(
+            f"Scenario.start_positions = 'random': no free start found for {missing} robot(s) "
+            f"after {_RANDOM_START_ROUNDS} rounds; the obstacles leave almost no free space"
+        )
+
+    # ------------------------------------------------------------------ serialisation
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain ``{field: value}`` with lists for tuples (JSON/TOML-ready); gain_mu may be None."""
+        return {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Scenario:
+        """Build from a mapping of fields (missing ones take their defaults; unknown ones raise)."""
+        if not isinstance(d, Mapping):
+            raise TypeError(f"Scenario.from_dict expects a mapping, got {type(d).__name__}")
+        return cls(**dict(d))
+
+    def to_toml(self, path: str | PathLike[str] | None = None) -> str:
+        """TOML text of the fields (None omitted: TOML has no null); written to ``path`` too."""
+        import tomli_w
+
+        data = {k: v for k, v in self.to_dict().items() if v is not None}
+        text = tomli_w.dumps(data)
+        if path is not None:
+            Path(path).write_text(text, encoding="utf-8")
+        return text
+
+    @classmethod
+    def from_toml(cls, path: str | PathLike[str]) -> Scenario:
+        """Load a scenario file: top-level keys are fields, omitted ones take their defaults."""
+        try:
+            import tomllib
+        except ModuleNotFoundError:  # Python 3.10: the same parser, packaged as tomli
+            try:
+                import tomli as tomllib
+            except ModuleNotFoundError as exc:
+                raise ImportError(
+                    "Scenario.from_toml needs Python >= 3.11 (tomllib) or `pip install tomli`"
+                ) from exc
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+        return cls.from_dict(data)
+
+
+# ---------------------------------------------------------------------- keyword checking
+
+_FIELD_NAMES = tuple(f.name for f in dataclasses.fields(Scenario))
+_generated_init = Scenario.__init__
+
+
+def _check_keys(keys: Any) -> None:
+    unknown = [k for k in keys if k not in _FIELD_NAMES]
+    if not unknown:
+        return
+    parts = []
+    for key in unknown:
+        close = difflib.get_close_matches(str(key), _FIELD_NAMES, n=1, cutoff=0.6)
+        parts.append(f"{key!r} (did you mean {close[0]!r}?)" if close else repr(key))
+    hint = "" if all("did you mean" in p for p in parts) else f"; valid fields: {_FIELD_NAMES}"
+    raise TypeError(f"Scenario got unexpected keyword argument(s): {', '.join(parts)}{hint}")
+
+
+@functools.wraps(_generated_init)
+def _checked_init(self: Scenario, *args: Any, **kwargs: Any) -> None:
+    # The dataclass __init__'s own error ("unexpected keyword argument") gives no suggestion.
+    _check_keys(kwargs)
+    _generated_init(self, *args, **kwargs)
+
+
+Scenario.__init__ = _checked_init  # type: ignore[method-assign]
+
+
+# ---------------------------------------------------------------------- helpers
+
+
+def _bad(name: str, value: Any, expected: str) -> str:
+    return f"Scenario.{name} = {value!r} is invalid: expected {expected}"
+
+
+def _type_msg(name: str, value: Any, expected: str) -> str:
+    return f"Scenario.{name} must be {expected}, got {type(value).__name__} {value!r}"
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _as_int(name: str, value: Any) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(_type_msg(name, value, "an integer"))
+    return int(value)
+
+
+def _as_float(name: str, value: Any, expected: str = "a real number") -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.integer, np.floating)
+    ):
+        raise TypeError(_type_msg(name, value, expected))
+    return float(value)
+
+
+def _as_bool(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(_type_msg(name, value, "a bool (True or False)"))
+    return bool(value)
+
+
+def _as_point(name: str, value: Any, dim: int, shape: str) -> tuple[float, ...]:
+    if isinstance(value, str) or not isinstance(value, (list, tuple, np.ndarray)):
+        raise TypeError(_type_msg(name, value, f"a sequence {shape}"))
+    if len(value) != dim:
+        raise ValueError(_bad(name, value, f"{dim} numbers {shape}"))
+    return tuple(_as_float(f"{name}[{i}]", v) for i, v in enumerate(value))
+
+
+def _as_points(name: str, value: Any, dim: int, shape: str) -> tuple[tuple[float, ...], ...]:
+    if isinstance(value, str) or not isinstance(value, (list, tuple, np.ndarray)):
+        raise TypeError(_type_msg(name, value, f"a sequence of {shape}"))
+    return tuple(_as_point(f"{name}[{i}]", p, dim, shape) for i, p in enumerate(value))
+
+
+def _at_least(name: str, value: int, lo: int) -> None:
+    if value < lo:
+        raise ValueError(_bad(name, value, f"an integer >= {lo}"))
+
+
+def _positive(name: str, value: float) -> None:
+    if not value > 0:
+        raise ValueError(_bad(name, value, "a finite number > 0"))
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not value >= 0:
+        raise ValueError(_bad(name, value, "a finite number >= 0"))
+
+
+def _in_half_open(name: str, value: float, hi: float, text: str) -> None:
+    if not 0 < value <= hi:
+        raise ValueError(_bad(name, value, f"a number in {text}"))
+
+
+def _check_choice(name: str, value: str, choices: tuple[str, ...], what: str = "one of") -> None:
+    if value in choices:
+        return
+    close = difflib.get_close_matches(value, choices, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise ValueError(_bad(name, value, f"{what} {', '.join(map(repr, choices))}{hint}"))
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _layout_positions(layout: str, n: int, width: int, height: int) -> np.ndarray:
+    """Positions of a deterministic layout ("line", "grid", "spread"), float64 ``(n, 2)``."""
+    cx, cy = width / 2.0, height / 2.0
+    k = np.arange(n, dtype=np.float64)
+    pos = np.empty((n, 2), dtype=np.float64)
+    if layout == "line":
+        spacing = _LINE_SPACING
+        if n > 1 and (n - 1) * spacing > width - 2:  # keep the line inside [1, width - 1]
+            spacing = max(0.0, (width - 2) / (n - 1))
+        pos[:, 0] = cx + (k - (n - 1) / 2.0) * spacing
+        pos[:, 1] = cy
+    elif layout == "grid":
+        cols = math.ceil(math.sqrt(n))
+        rows = math.ceil(n / cols)
+        r, c = np.divmod(np.arange(n), cols)
+        pos[:, 0] = cx + (c - (cols - 1) / 2.0) * _GRID_SPACING
+        pos[:, 1] = cy + (r - (rows - 1) / 2.0) * _GRID_SPACING
+    elif layout == "spread":
+        side = math.ceil(math.sqrt(n))
+        r, c = np.divmod(np.arange(n), side)
+        pos[:, 0] = (c + 0.5) * (width / side)
+        pos[:, 1] = (r + 0.5) * (height / side)
+    else:  # pragma: no cover - guarded by validation
+        raise ValueError(f"no deterministic positions for layout {layout!r}")
+    return pos
+
+
+def _inside_obstacles(
+    pos: np.ndarray, obstacles: tuple[tuple[float, float, float], ...], each: bool = False
+) -> np.ndarray:
+    """Points strictly inside (distance < radius) any obstacle; per obstacle if ``each``."""
+    if not obstacles:
+        return np.zeros(len(pos), dtype=bool)
+    obs = np.asarray(obstacles, dtype=np.float64)
+    d2 = ((pos[:, None, :] - obs[None, :, :2]) ** 2).sum(axis=-1)
+    inside = d2 < obs[None, :, 2] ** 2
+    return inside[0] if each else inside.any(axis=1)
+
+
+@functools.lru_cache(maxsize=16)
+def _obstacle_mask(
+    width: int, height: int, obstacles: tuple[tuple[float, float, float], ...]
+) -> np.ndarray:
+    mask = np.zeros((width, height), dtype=bool)
+    for x, y, r in obstacles:
+        # Only the obstacle's bounding box can contain blocked cell centres.
+        x0, x1 = max(0, math.floor(x - r - 0.5)), min(width, math.ceil(x + r + 0.5))
+        y0, y1 = max(0, math.floor(y - r - 0.5)), min(height, math.ceil(y + r + 0.5))
+        if x0 >= x1 or y0 >= y1:
+            continue
+        gx = np.arange(x0, x1, dtype=np.float64)[:, None] + 0.5 - x
+        gy = np.arange(y0, y1, dtype=np.float64)[None, :] + 0.5 - y
+        mask[x0:x1, y0:y1] |= gx * gx + gy * gy <= r * r
+    mask.flags.writeable = False
+    return mask
+
+
+@functools.lru_cache(maxsize=16)
+def _free_cell_count(
+    width: int, height: int, obstacles: tuple[tuple[float, float, float], ...]
+) -> int:
+    return int(width * height - np.count_nonzero(_obstacle_mask(width, height, obstacles)))
+
+
+# ---------------------------------------------------------------------- presets
+
+# Six circular obstacles, radius 12-25 m, in the top and bottom thirds: at least 40 m clear of the
+# y = 150 start line (BASELINES §4 has no reference layout; these are this project's choice).
+_OBSTACLES_5 = (
+    (60.0, 60.0, 20.0),
+    (150.0, 45.0, 25.0),
+    (245.0, 75.0, 15.0),
+    (65.0, 240.0, 18.0),
+    (155.0, 250.0, 12.0),
+    (235.0, 225.0, 22.0),
+)
+
+SCENARIOS: dict[str, Scenario] = {
+    "thesis-single": Scenario(n_robots=1, start_positions="line", n_mines=100, max_steps=3000),
+    "thesis-multi5": Scenario(n_robots=5, start_positions="line", n_mines=150, max_steps=1000),
+    "thesis-collision6": Scenario(
+        n_robots=6, start_positions="line", n_mines=150, collision_distance=20.0, max_steps=1000
+    ),
+    "thesis-vig4": Scenario(n_robots=4, start_positions="grid", n_mines=150, max_steps=1000),
+    "clustered-5": Scenario(
+        n_robots=5,
+        start_positions="line",
+        n_mines=150,
+        mine_layout="clustered",
+        mine_clusters=4,
+        mine_cluster_sigma=20.0,
+        max_steps=1000,
+    ),
+    "obstacles-5": Scenario(
+        n_robots=5, start_positions="line", n_mines=150, obstacles=_OBSTACLES_5, max_steps=1000
+    ),
+    "swarm-20": Scenario(n_robots=20, start_positions="line", n_mines=300, max_steps=500),
+    "large-10": Scenario(
+        width=600,
+        height=600,
+        n_robots=10,
+        start_positions="grid",
+        n_mines=600,
+        gain_mu=None,
+        gain_sigma=100.0,
+        max_steps=2000,
+    ),
+    "sector-5": Scenario(
+        n_robots=5, start_positions="line", sensor="sector", n_mines=150, max_steps=1500
+    ),
+}
+
+PRESET_SOURCES: dict[str, str] = {
+    "thesis-single": "thesis §5.2: one robot at the centre (150, 150), 100 mines, 910 iterations "
+    "reported (BASELINES §8b prototype: 917)",
+    "thesis-multi5": "thesis §5.3: 5 robots, 150 mines, 267 iterations reported; starts unknown, "
+    "line x = 130..170 from BASELINES §8b",
+    "thesis-collision6": "thesis §5.4: 6 robots 10 m apart with R_c = 20 m (BASELINES §3)",
+    "thesis-vig4": "thesis §5.5: 4 robots, VIG vs DISC, 150 mines; ±10 m square (BASELINES §8b)",
+    "clustered-5": "BASELINES §2: VIG needs clustered mines (4 Gaussian clusters, sigma 20 m)",
+    "obstacles-5": "BASELINES §4: circular-obstacle avoidance; obstacle layout is this project's",
+    "swarm-20": "harder: many robots (thesis §5.5 mentions 20-robot runs)",
+    "large-10": "harder: 600 x 600 map, 10 robots, Φ centred with sigma 100 m",
+    "sector-5": "thesis ch. 4: anisotropic (sector) sensor, Θ = pi/4",
+}
+
+
+def get_scenario(name_or_scenario: str | Scenario, **overrides: Any) -> Scenario:
+    """A preset by name (or a given Scenario), with ``overrides`` applied and validated."""
+    if isinstance(name_or_scenario, Scenario):
+        base = name_or_scenario
+    elif isinstance(name_or_scenario, str):
+        base = SCENARIOS.get(name_or_scenario)
+        if base is None:
+            close = difflib.get_close_matches(name_or_scenario, SCENARIOS, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ValueError(
+                f"unknown scenario {name_or_scenario!r}{hint}: expected a Scenario or one of "
+                f"{', '.join(map(repr, SCENARIOS))}"
+            )
+    else:
+        raise TypeError(
+            "get_scenario expects a preset name or a Scenario, got "
+            f"{type(name_or_scenario).__name__} {name_or_scenario!r}"
+        )
+    return base.replace(**overrides) if overrides else base
