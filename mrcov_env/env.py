@@ -179,6 +179,9 @@ class MrcovParallelEnv(ParallelEnv):
             raise KeyError(f"no action for agent(s) {missing}: every live agent must act each step")
         s = self.scenario
         n = s.n_robots
+        fast = self._controls_fast(actions)
+        if fast is not None:
+            return fast
         if s.kinematics == "holonomic":
             controls = np.zeros((n, 3))
         else:
@@ -200,6 +203,25 @@ class MrcovParallelEnv(ParallelEnv):
                 controls[i, 0] = a[0] * s.max_turn_rate
                 if s.speed_control:
                     controls[i, 1] = (a[1] + 1.0) / 2.0 * s.speed
+        return controls
+
+    def _controls_fast(self, actions: dict) -> np.ndarray | None:
+        """The common case, vectorised: every robot alive and acting with a finite float array of
+        the right shape on the 1-D unicycle. None means: take the checked per-robot path."""
+        s = self.scenario
+        if (self._turns is not None or s.speed_control or s.kinematics == "holonomic"
+                or len(self.agents) != s.n_robots):
+            return None
+        acts = [actions[a] for a in self.possible_agents]
+        if not all(type(a) is np.ndarray and a.shape == (1,) and a.dtype.kind == "f" for a in acts):
+            return None
+        turns = np.concatenate(acts).astype(np.float64)
+        if not np.isfinite(turns).all():
+            return None
+        controls = np.empty((s.n_robots, 2))
+        np.clip(turns, -1.0, 1.0, out=controls[:, 0])
+        controls[:, 0] *= s.max_turn_rate
+        controls[:, 1] = s.speed
         return controls
 
     def _continuous(self, agent, action) -> np.ndarray:

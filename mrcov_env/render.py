@@ -75,8 +75,9 @@ def _colour_lut() -> np.ndarray:
     """(2 * _EDGE, 3) uint8 RGB colour of every cell code."""
     bgr = cv2.applyColorMap(np.arange(256, dtype=np.uint8).reshape(-1, 1), cv2.COLORMAP_VIRIDIS)
     bright = bgr.reshape(256, 3)[:, ::-1].astype(np.float64)
-    base = np.concatenate([bright, bright * _UNEXPLORED_BRIGHTNESS,
-                           [OBSTACLE_COLOUR, FRONTIER_COLOUR]])
+    base = np.concatenate(
+        [bright, bright * _UNEXPLORED_BRIGHTNESS, [OBSTACLE_COLOUR, FRONTIER_COLOUR]]
+    )
     edge = base * (1.0 - _VORONOI_ALPHA) + np.array(VORONOI_COLOUR) * _VORONOI_ALPHA
     edge[_OBSTACLE] = OBSTACLE_COLOUR
     return np.concatenate([base, edge]).round().astype(np.uint8)
@@ -105,6 +106,7 @@ class Renderer:
         self._half_angle = float(scenario.sensor_half_angle)
         self._radius = float(scenario.vision_radius)
         self._obstacles: np.ndarray | None = None  # static obstacle cells, set on the first draw
+        self._trails = _TrailLayer(self.shape[:2], 1 if scale < 2 else 2)
         # pixel sizes of the vector overlays
         self._robot_r = max(4, round(1.5 * scale) + 2)
         self._line_w = 1 if scale < 2 else 2
@@ -132,8 +134,9 @@ class Renderer:
         cells = self._cells(view)
         s = self.scale
         if s > 1:
-            img = cv2.resize(cells, (self.shape[1], self.shape[0]),
-                             interpolation=cv2.INTER_NEAREST_EXACT)
+            img = cv2.resize(
+                cells, (self.shape[1], self.shape[0]), interpolation=cv2.INTER_NEAREST_EXACT
+            )
         else:
             img = cells
         self._draw_obstacles(img)
@@ -166,7 +169,7 @@ class Renderer:
             edge[:, 1:] |= lab[:, 1:] != lab[:, :-1]
             edge &= ~self._obstacles
             code[edge] += _EDGE
-        return self._lut[code.T[::-1]]
+        return np.take(self._lut, code.T[::-1], axis=0)
 
     def _draw_obstacles(self, img: np.ndarray) -> None:
         """Smooth the obstacles' cell outline with anti-aliased discs."""
@@ -175,8 +178,15 @@ class Renderer:
             return
         centres = self._fixed(obstacles[:, :2])
         for (cx, cy), r in zip(centres, obstacles[:, 2], strict=True):
-            cv2.circle(img, (int(cx), int(cy)), int(round(r * self.scale * _ONE)),
-                       OBSTACLE_COLOUR, -1, cv2.LINE_AA, _SHIFT)
+            cv2.circle(
+                img,
+                (int(cx), int(cy)),
+                int(round(r * self.scale * _ONE)),
+                OBSTACLE_COLOUR,
+                -1,
+                cv2.LINE_AA,
+                _SHIFT,
+            )
 
     def _draw_mines(self, img: np.ndarray, view: WorldView) -> None:
         mines = view.mines
@@ -185,20 +195,16 @@ class Renderer:
         found = view.mines_found
         pts = self._fixed(mines)
         r = max(2, round(0.8 * self.scale) + 1) * _ONE
-        for (x, y) in pts[~found]:
+        for x, y in pts[~found]:
             cv2.circle(img, (int(x), int(y)), r, UNFOUND_MINE_COLOUR, 1, cv2.LINE_AA, _SHIFT)
-        for (x, y) in pts[found]:
+        for x, y in pts[found]:
             cv2.circle(img, (int(x), int(y)), r, FOUND_MINE_COLOUR, -1, cv2.LINE_AA, _SHIFT)
 
     def _draw_trails(self, img: np.ndarray, trails: np.ndarray) -> None:
         if trails.ndim != 3 or trails.shape[-1] != 2:
             raise ValueError(f"trails must be (T, N, 2) positions, got shape {trails.shape}")
-        if trails.shape[0] < 2:
-            return
-        pts = self._fixed(trails)
-        for i in range(pts.shape[1]):
-            cv2.polylines(img, [np.ascontiguousarray(pts[:, i])], False, robot_colour(i), self._line_w,
-                          cv2.LINE_AA, _SHIFT)
+        self._trails.update(self._fixed(trails))
+        self._trails.blend_onto(img)
 
     def _draw_robots(self, img: np.ndarray, positions: np.ndarray, headings: np.ndarray) -> None:
         s, r_px = self.scale, self._robot_r
@@ -211,27 +217,34 @@ class Renderer:
                 a = th + np.linspace(-self._half_angle, self._half_angle, 33)
                 arc = positions[i] + self._radius * np.column_stack([np.cos(a), np.sin(a)])
                 poly = np.vstack([positions[i][None], arc])
-                cv2.polylines(img, [self._fixed(poly)], True, colour, self._line_w,
-                              cv2.LINE_AA, _SHIFT)
+                cv2.polylines(
+                    img, [self._fixed(poly)], True, colour, self._line_w, cv2.LINE_AA, _SHIFT
+                )
             else:
-                cv2.circle(img, (int(cx), int(cy)), radius, colour, self._line_w,
-                           cv2.LINE_AA, _SHIFT)
+                cv2.circle(
+                    img, (int(cx), int(cy)), radius, colour, self._line_w, cv2.LINE_AA, _SHIFT
+                )
         for i, ((cx, cy), th) in enumerate(zip(centres, headings, strict=True)):
             colour = robot_colour(i)
-            tip = (int(cx + 2.2 * r_px * _ONE * math.cos(th)),
-                   int(cy - 2.2 * r_px * _ONE * math.sin(th)))
-            cv2.line(img, (int(cx), int(cy)), tip, (0, 0, 0), self._line_w + 2, cv2.LINE_AA,
-                     _SHIFT)
-            cv2.line(img, (int(cx), int(cy)), tip, (255, 255, 255), self._line_w, cv2.LINE_AA,
-                     _SHIFT)
-            cv2.circle(img, (int(cx), int(cy)), (r_px + 1) * _ONE, (0, 0, 0), -1, cv2.LINE_AA,
-                       _SHIFT)
+            tip = (
+                int(cx + 2.2 * r_px * _ONE * math.cos(th)),
+                int(cy - 2.2 * r_px * _ONE * math.sin(th)),
+            )
+            cv2.line(img, (int(cx), int(cy)), tip, (0, 0, 0), self._line_w + 2, cv2.LINE_AA, _SHIFT)
+            cv2.line(
+                img, (int(cx), int(cy)), tip, (255, 255, 255), self._line_w, cv2.LINE_AA, _SHIFT
+            )
+            cv2.circle(
+                img, (int(cx), int(cy)), (r_px + 1) * _ONE, (0, 0, 0), -1, cv2.LINE_AA, _SHIFT
+            )
             cv2.circle(img, (int(cx), int(cy)), r_px * _ONE, colour, -1, cv2.LINE_AA, _SHIFT)
 
     def _draw_header(self, img: np.ndarray, view: WorldView) -> None:
         found = view.mines_found
-        text = (f"step {view.step_count}   coverage {100.0 * view.coverage:.1f}%   "
-                f"mines {int(found.sum())}/{len(found)}")
+        text = (
+            f"step {view.step_count}   coverage {100.0 * view.coverage:.1f}%   "
+            f"mines {int(found.sum())}/{len(found)}"
+        )
         font, fs, fw = cv2.FONT_HERSHEY_SIMPLEX, self._font_scale, self._font_w
         (tw, th), base = cv2.getTextSize(text, font, fs, fw)
         pad = max(3, th // 3)
@@ -240,6 +253,76 @@ class Renderer:
         band = img[:h, :w]
         band[:] = (band * 0.35).astype(np.uint8)
         cv2.putText(img, text, (pad, pad + th), font, fs, TEXT_COLOUR, fw, cv2.LINE_AA)
+
+
+class _TrailLayer:
+    """Trajectories kept in their own layer and drawn incrementally.
+
+    Each frame draws only the segments added since the previous one (the layer is rebuilt when the
+    trails given are not a continuation of the ones drawn: a new episode), then alpha-blends the
+    layer over the frame: constant cost per frame however long the episode.
+    """
+
+    def __init__(self, shape: tuple[int, int], line_w: int):
+        self.shape, self.line_w = shape, line_w
+        self.colour = np.zeros((*shape, 3), np.uint8)
+        self.alpha = np.zeros(shape, np.uint8)
+        self.n = 0  # points drawn per robot
+        self.first = self.last = None  # fixed-point (N, 2) first and last points drawn
+        self.box = None  # (r0, r1, c0, c1) pixel box holding every stroke
+        self.weights = None  # float32 alpha and 1 - alpha inside box, made on demand
+
+    def update(self, pts: np.ndarray) -> None:
+        """Bring the layer up to the fixed-point trails ``pts`` (T, N, 2)."""
+        t = pts.shape[0]
+        fresh = (
+            self.n == 0
+            or t < self.n
+            or pts.shape[1:] != self.first.shape
+            or not np.array_equal(pts[0], self.first)
+            or not np.array_equal(pts[self.n - 1], self.last)
+        )
+        if fresh:
+            self.colour[:] = 0
+            self.alpha[:] = 0
+            self.n, self.box, self.weights = 0, None, None
+        if t == 0 or t == self.n:
+            return
+        new = pts[max(self.n - 1, 0) :]
+        if len(new) >= 2:
+            lines = np.ascontiguousarray(new.transpose(1, 0, 2))  # (N, k, 2)
+            for i, line in enumerate(lines):
+                cv2.polylines(
+                    self.colour, [line], False, robot_colour(i), self.line_w + 2, cv2.LINE_8, _SHIFT
+                )
+                cv2.polylines(self.alpha, [line], False, 255, self.line_w, cv2.LINE_AA, _SHIFT)
+            m = self.line_w + 3
+            lo = new.reshape(-1, 2).min(axis=0) // _ONE - m
+            hi = new.reshape(-1, 2).max(axis=0) // _ONE + m + 1
+            h, w = self.shape
+            box = (max(int(lo[1]), 0), min(int(hi[1]), h), max(int(lo[0]), 0), min(int(hi[0]), w))
+            if self.box is not None:
+                box = (
+                    min(box[0], self.box[0]),
+                    max(box[1], self.box[1]),
+                    min(box[2], self.box[2]),
+                    max(box[3], self.box[3]),
+                )
+            self.box, self.weights = box, None
+        self.n, self.first, self.last = t, pts[0].copy(), pts[-1].copy()
+
+    def blend_onto(self, img: np.ndarray) -> None:
+        if self.box is None:
+            return
+        r0, r1, c0, c1 = self.box
+        if r0 >= r1 or c0 >= c1:
+            return
+        if self.weights is None:
+            a = self.alpha[r0:r1, c0:c1].astype(np.float32) * np.float32(1 / 255)
+            self.weights = (a, 1.0 - a)
+        a, b = self.weights
+        region = img[r0:r1, c0:c1]
+        region[:] = cv2.blendLinear(self.colour[r0:r1, c0:c1], np.ascontiguousarray(region), a, b)
 
 
 def _display_available() -> bool:

@@ -102,9 +102,9 @@ def test_frontier_colour_and_y_axis(rendered):
     cols = cells[:, 0] * s + s // 2
     hits_up = _has_colour(img[rows_up, cols], FRONTIER_COLOUR).mean()
     hits_down = _has_colour(img[rows_down, cols], FRONTIER_COLOUR).mean()
-    # overlays (footprints, trails, mines) may cover some frontier cells, but not most
-    assert hits_up > 0.5
-    assert hits_down < 0.2
+    # overlays (footprints on the frontier's edge, trails, mines) cover some frontier cells
+    assert hits_up > 0.3
+    assert hits_down < hits_up / 3
 
 
 def test_robot_colour_at_robot_pixel(rendered):
@@ -179,11 +179,12 @@ def test_footprint_shape(sensor):
     world.reset(np.random.default_rng(0))
     renderer = Renderer(scenario)
     img = renderer.draw(WorldView(world), None)
-    pos, th, rad = world.positions[0], world.headings[0], scenario.vision_radius
+    i = scenario.n_robots - 1  # the last robot: drawn on top, at one end of the line
+    pos, th, rad = world.positions[i], world.headings[i], scenario.vision_radius
     ahead = pos + rad * np.array([np.cos(th), np.sin(th)])
     aside = pos + rad * np.array([np.cos(th + np.pi / 2), np.sin(th + np.pi / 2)])
-    assert _near(img, _pixel(renderer, ahead), robot_colour(0))
-    assert _near(img, _pixel(renderer, aside), robot_colour(0)) == (sensor == "disk")
+    assert _near(img, _pixel(renderer, ahead), robot_colour(i))
+    assert _near(img, _pixel(renderer, aside), robot_colour(i)) == (sensor == "disk")
 
 
 def test_scale_and_bad_input():
@@ -243,7 +244,34 @@ def test_human_window_agg_backend_subprocess():
     )
     env = dict(os.environ, MPLBACKEND="Agg", DISPLAY=":0")
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    out = subprocess.run([sys.executable, "-W", "error::UserWarning", "-c", code], cwd=root,
-                         env=env, capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-W", "error::UserWarning", "-c", code],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+def test_trail_layer_incremental_and_reset():
+    scenario = get_scenario("thesis-single", start_headings=0.3)
+    world = World(scenario, pad=32, global_size=32)
+    world.reset(np.random.default_rng(0))
+    view = WorldView(world)
+    renderer = Renderer(scenario)
+    trails = [world.positions.copy()]
+    for t in range(25):
+        world.step(np.array([[0.08 * np.sin(t / 3.0), scenario.speed]]))
+        trails.append(world.positions.copy())
+        frame = renderer.draw(view, np.array(trails))
+    # drawn step by step, the trail looks as if drawn at once (up to anti-aliasing at the joints)
+    fresh = Renderer(scenario).draw(view, np.array(trails))
+    assert np.abs(frame.astype(int) - fresh).max() <= 32
+    # a new episode (shorter trails) clears the old trajectory
+    world.reset(np.random.default_rng(1))
+    again = renderer.draw(view, world.positions[None])
+    np.testing.assert_array_equal(again, Renderer(scenario).draw(view, world.positions[None]))
+    np.testing.assert_array_equal(again, Renderer(scenario).draw(view, None))

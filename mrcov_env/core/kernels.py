@@ -330,7 +330,10 @@ def own_cell_crop(positions, i, x0, y0, out):
             while hi >= lo and hi < size_y - 1 and _owns(positions, i, near, k, cx, y0 + hi + 1.5):
                 hi += 1
         else:
-            # rounding can only hide a cell or two next to where the bounds cross
+            # The interval is empty, unless rounding hid a cell next to where the bounds cross
+            # (bound errors are ~1e-11 m, so a gap of more than a cell is a truly empty column).
+            if not (lo_y - hi_y < 2.0):
+                continue
             seed = -1
             for b in range(max(min(lo, hi) - 1, 0), min(max(lo, hi) + 2, size_y)):
                 if _owns(positions, i, near, k, cx, y0 + b + 0.5):

@@ -1,0 +1,103 @@
+"""Throughput of mrcov_v0 against PettingZoo peers, measured side by side in one run.
+
+Random actions, resets included, every env stepped through its ParallelEnv API for the same wall
+time. Prints a markdown table (and writes it with --out): steps/s, agent-steps/s, the ratio to
+mpe2's simple_spread_v3 with the same number of agents, reset time and memory per env.
+
+    python benchmarks/bench_env.py --seconds 10
+"""
+
+import argparse
+import gc
+import time
+import tracemalloc
+
+import numpy as np
+
+
+def make_envs(n_robots: int):
+    """(label, n_agents, factory) for mrcov and its peers at ``n_robots`` agents."""
+    import mrcov_env
+
+    scenario = "thesis-multi5" if n_robots == 5 else "swarm-20"
+    out = [(f"mrcov_v0 {scenario}", n_robots,
+            lambda: mrcov_env.parallel_env(scenario, n_robots=n_robots))]
+    try:
+        from mpe2 import simple_spread_v3
+
+        out.append((f"mpe2 simple_spread_v3 N={n_robots}", n_robots,
+                    lambda: simple_spread_v3.parallel_env(N=n_robots, max_cycles=25,
+                                                          continuous_actions=True)))
+    except ImportError:
+        print("mpe2 not installed: pip install mrcov[bench]")
+    try:
+        from pettingzoo.sisl import pursuit_v5
+
+        out.append(("pettingzoo pursuit_v5 (8 pursuers)", 8, lambda: pursuit_v5.parallel_env()))
+    except ImportError:
+        print("pursuit_v5 needs pettingzoo[sisl]: pip install mrcov[bench]")
+    return out
+
+
+def measure(factory, seconds: float, seed: int = 0) -> dict:
+    """Steps/s with random actions (resets included), mean reset time and memory of one env."""
+    gc.collect()
+    tracemalloc.start()
+    env = factory()
+    env.reset(seed=seed)
+    memory = tracemalloc.get_traced_memory()[0]
+    tracemalloc.stop()
+    spaces = {a: env.action_space(a) for a in env.possible_agents}
+    for i, a in enumerate(env.possible_agents):
+        spaces[a].seed(seed + i)
+    # warm-up (numba kernels load from cache, first allocations)
+    for _ in range(20):
+        if not env.agents:
+            env.reset()
+        env.step({a: spaces[a].sample() for a in env.agents})
+    t_reset = time.perf_counter()
+    for k in range(10):
+        env.reset(seed=seed + k)
+    reset_ms = (time.perf_counter() - t_reset) / 10 * 1e3
+    steps = 0
+    start = time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        for _ in range(50):
+            if not env.agents:
+                env.reset()
+            env.step({a: spaces[a].sample() for a in env.agents})
+        steps += 50
+    elapsed = time.perf_counter() - start
+    env.close()
+    return {"steps_s": steps / elapsed, "reset_ms": reset_ms, "memory_mb": memory / 2**20}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=10.0,
+                        help="wall time each env is stepped for (default 10)")
+    parser.add_argument("--robots", type=int, nargs="+", default=[5, 20],
+                        help="team sizes to compare at (default 5 20)")
+    parser.add_argument("--out", default=None, help="also write the markdown table to this file")
+    args = parser.parse_args()
+    rows = ["| env | agents | steps/s | agent-steps/s | vs simple_spread | reset ms | memory MB |",
+            "|---|---|---|---|---|---|---|"]
+    for n in args.robots:
+        results = [(label, n_agents, measure(factory, args.seconds))
+                   for label, n_agents, factory in make_envs(n)]
+        ref = next((r["steps_s"] * k for lab, k, r in results if "simple_spread" in lab), np.nan)
+        for label, n_agents, r in results:
+            agent_steps = r["steps_s"] * n_agents
+            rows.append(f"| {label} | {n_agents} | {r['steps_s']:,.0f} | {agent_steps:,.0f} | "
+                        f"{agent_steps / ref:.2f}x | {r['reset_ms']:.2f} | {r['memory_mb']:.1f} |")
+            print(rows[-1], flush=True)
+    table = "\n".join(rows)
+    print("\n" + table)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(table + "\n")
+
+
+if __name__ == "__main__":
+    main()
