@@ -47,14 +47,17 @@ def measure(factory, seconds: float, seed: int = 0) -> dict:
     env.reset(seed=seed)
     memory = tracemalloc.get_traced_memory()[0]
     tracemalloc.stop()
+    # Actions are drawn with space.sample() beforehand and replayed, so that what is timed is the
+    # env, not gymnasium's sampler (which costs about as much as a fast env step).
     spaces = {a: env.action_space(a) for a in env.possible_agents}
     for i, a in enumerate(env.possible_agents):
         spaces[a].seed(seed + i)
+    pool = [{a: sp.sample() for a, sp in spaces.items()} for _ in range(500)]
     # warm-up (numba kernels load from cache, first allocations)
-    for _ in range(20):
+    for k in range(20):
         if not env.agents:
             env.reset()
-        env.step({a: spaces[a].sample() for a in env.agents})
+        env.step({a: pool[k][a] for a in env.agents})
     t_reset = time.perf_counter()
     for k in range(10):
         env.reset(seed=seed + k)
@@ -62,10 +65,11 @@ def measure(factory, seconds: float, seed: int = 0) -> dict:
     steps = 0
     start = time.perf_counter()
     while time.perf_counter() - start < seconds:
-        for _ in range(50):
+        for k in range(50):
             if not env.agents:
                 env.reset()
-            env.step({a: spaces[a].sample() for a in env.agents})
+            actions = pool[(steps + k) % len(pool)]
+            env.step({a: actions[a] for a in env.agents})
         steps += 50
     elapsed = time.perf_counter() - start
     env.close()

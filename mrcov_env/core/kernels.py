@@ -130,6 +130,8 @@ def _mark_explored(ix, iy, robot, pad, planes, mine_grid, find_mines, mine_finde
         mine_finder[m] = robot
         planes[MINES, px, py] = 255
         gplanes[MINES, bx, by] = 255
+        return 1
+    return 0
 
 
 @njit(cache=True)
@@ -142,7 +144,9 @@ def sense(positions, headings, sensor, radius, half_angle, threshold, pad, plane
     ``p = (d - R)^2 (alpha - Theta)^2 / (R^2 Theta^2)`` (BASELINES 5a) and is explored once
     ``q >= threshold``; its mines are found by ``detect_mines_sector`` instead, by chance.
     A newly explored cell is credited to the first robot (lowest index) that explores it.
+    Returns the number of mines found.
     """
+    found = 0
     width = mine_grid.shape[0]
     height = mine_grid.shape[1]
     r2 = radius * radius
@@ -170,8 +174,10 @@ def sense(positions, headings, sensor, radius, half_angle, threshold, pad, plane
                     if quality[ix, iy] < threshold:
                         continue
                 if planes[EXPLORED, ix + pad, iy + pad] == 0:
-                    _mark_explored(ix, iy, i, pad, planes, mine_grid, sensor == SENSOR_DISK,
-                                   mine_finder, new_cells, gcounts, gplanes, gfree, factor)
+                    found += _mark_explored(ix, iy, i, pad, planes, mine_grid,
+                                            sensor == SENSOR_DISK, mine_finder, new_cells,
+                                            gcounts, gplanes, gfree, factor)
+    return found
 
 
 @njit(cache=True)

@@ -122,16 +122,16 @@ class World:
         s = self.scenario
         new = self._new
         new[:] = 0
-        found_before = self.mine_finder >= 0
-        K.sense(self.positions, self.headings, self.sensor, s.vision_radius, s.sensor_half_angle,
-                s.sector_coverage_threshold, self.pad, self.planes, self.quality, self.mine_grid,
-                self.mine_finder, new, self.gcounts, self.gplanes, self.block_free_div, self.factor)
+        n_found = K.sense(self.positions, self.headings, self.sensor, s.vision_radius,
+                          s.sensor_half_angle, s.sector_coverage_threshold, self.pad, self.planes,
+                          self.quality, self.mine_grid, self.mine_finder, new, self.gcounts,
+                          self.gplanes, self.block_free_div, self.factor)
         if self.sensor == K.SENSOR_SECTOR:
-            self._detect_mines_sector()
+            n_found += self._detect_mines_sector()
         self.explored_count += int(new.sum())
-        newly = np.flatnonzero((self.mine_finder >= 0) & ~found_before)
         mines_found = np.zeros(self.n, np.int64)
-        if len(newly):
+        if n_found:
+            newly = np.flatnonzero((self.mine_finder >= 0) & (self.mine_step < 0))
             self.mine_step[newly] = self.step_count
             np.add.at(mines_found, self.mine_finder[newly], 1)
             found = self.mine_cells[self.mine_finder >= 0] + 0.5
@@ -143,12 +143,13 @@ class World:
         return StepRecord(new.copy(), mines_found, self._coll.copy(), self._blocked.copy(),
                           self._dist.copy(), float(dmin))
 
-    def _detect_mines_sector(self) -> None:
-        """Each unfound mine is found with probability 1 - prod_i(1 - p_i) (one draw per mine)."""
+    def _detect_mines_sector(self) -> int:
+        """Each unfound mine is found with probability 1 - prod_i(1 - p_i) (one draw per mine);
+        returns how many were found."""
         s = self.scenario
         idx = np.flatnonzero(self.mine_finder < 0)
         if len(idx) == 0:
-            return
+            return 0
         d = self.mine_cells[idx][None, :, :] + 0.5 - self.positions[:, None, :]
         dist = np.hypot(d[..., 0], d[..., 1])
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -164,6 +165,7 @@ class World:
             ix, iy = self.mine_cells[m]
             self.planes[K.MINES, ix + self.pad, iy + self.pad] = 255
             self.gplanes[K.MINES, ix // self.factor, iy // self.factor] = 255
+        return int(hit.sum())
 
     def _refresh_gain_planes(self, box) -> None:
         """Requantise Phi into the observation planes inside ``box`` = (ix0, ix1, iy0, iy1)."""
