@@ -20,14 +20,25 @@ def make_envs(n_robots: int):
     import mrcov_env
 
     scenario = "thesis-multi5" if n_robots == 5 else "swarm-20"
-    out = [(f"mrcov_v0 {scenario}", n_robots,
-            lambda: mrcov_env.parallel_env(scenario, n_robots=n_robots))]
+    out = [
+        (
+            f"mrcov_v0 {scenario}",
+            n_robots,
+            lambda: mrcov_env.parallel_env(scenario, n_robots=n_robots),
+        )
+    ]
     try:
         from mpe2 import simple_spread_v3
 
-        out.append((f"mpe2 simple_spread_v3 N={n_robots}", n_robots,
-                    lambda: simple_spread_v3.parallel_env(N=n_robots, max_cycles=25,
-                                                          continuous_actions=True)))
+        out.append(
+            (
+                f"mpe2 simple_spread_v3 N={n_robots}",
+                n_robots,
+                lambda: simple_spread_v3.parallel_env(
+                    N=n_robots, max_cycles=25, continuous_actions=True
+                ),
+            )
+        )
     except ImportError:
         print("mpe2 not installed: pip install mrcov[bench]")
     try:
@@ -77,24 +88,37 @@ def measure(factory, seconds: float, seed: int = 0) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seconds", type=float, default=10.0,
-                        help="wall time each env is stepped for (default 10)")
-    parser.add_argument("--robots", type=int, nargs="+", default=[5, 20],
-                        help="team sizes to compare at (default 5 20)")
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--seconds", type=float, default=10.0, help="wall time each env is stepped for (default 10)"
+    )
+    parser.add_argument(
+        "--robots",
+        type=int,
+        nargs="+",
+        default=[5, 20],
+        help="team sizes to compare at (default 5 20)",
+    )
     parser.add_argument("--out", default=None, help="also write the markdown table to this file")
     args = parser.parse_args()
-    rows = ["| env | agents | steps/s | agent-steps/s | vs simple_spread | reset ms | memory MB |",
-            "|---|---|---|---|---|---|---|"]
+    rows = [
+        "| env | agents | steps/s | agent-steps/s | vs simple_spread | reset ms | memory MB |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for n in args.robots:
-        results = [(label, n_agents, measure(factory, args.seconds))
-                   for label, n_agents, factory in make_envs(n)]
+        results = [
+            (label, n_agents, measure(factory, args.seconds))
+            for label, n_agents, factory in make_envs(n)
+        ]
         ref = next((r["steps_s"] * k for lab, k, r in results if "simple_spread" in lab), np.nan)
         for label, n_agents, r in results:
             agent_steps = r["steps_s"] * n_agents
-            rows.append(f"| {label} | {n_agents} | {r['steps_s']:,.0f} | {agent_steps:,.0f} | "
-                        f"{agent_steps / ref:.2f}x | {r['reset_ms']:.2f} | {r['memory_mb']:.1f} |")
+            rows.append(
+                f"| {label} | {n_agents} | {r['steps_s']:,.0f} | {agent_steps:,.0f} | "
+                f"{agent_steps / ref:.2f}x | {r['reset_ms']:.2f} | {r['memory_mb']:.1f} |"
+            )
             print(rows[-1], flush=True)
     table = "\n".join(rows)
     print("\n" + table)

@@ -26,14 +26,24 @@ def _resolve(scenario: str | Scenario, overrides: dict) -> Scenario:
 class MrcovParallelEnv(ParallelEnv):
     """Multi-robot coverage and mine clearance, all robots acting at once."""
 
-    metadata = {"name": "mrcov_v0", "render_modes": ["human", "rgb_array"], "render_fps": 10,
-                "is_parallelizable": True}
+    metadata = {
+        "name": "mrcov_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
 
-    def __init__(self, scenario: str | Scenario = "thesis-multi5", render_mode: str | None = None,
-                 **overrides):
+    def __init__(
+        self,
+        scenario: str | Scenario = "thesis-multi5",
+        render_mode: str | None = None,
+        **overrides,
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode = {render_mode!r} is invalid: expected None or one of "
-                             f"{self.metadata['render_modes']}")
+            raise ValueError(
+                f"render_mode = {render_mode!r} is invalid: expected None or one of "
+                f"{self.metadata['render_modes']}"
+            )
         self.scenario = s = _resolve(scenario, overrides)
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{i}" for i in range(s.n_robots)]
@@ -43,8 +53,9 @@ class MrcovParallelEnv(ParallelEnv):
         self._obs = ObservationBuilder(self._world)
         self._view = WorldView(self._world)
         self._rng: np.random.Generator | None = None
-        self._turns = (np.linspace(-1.0, 1.0, s.discrete_turns) * s.max_turn_rate
-                       if s.discrete_turns else None)
+        self._turns = (
+            np.linspace(-1.0, 1.0, s.discrete_turns) * s.max_turn_rate if s.discrete_turns else None
+        )
         self._trails: list[np.ndarray] = []
         self._renderer = None
         self._window = None
@@ -80,8 +91,10 @@ class MrcovParallelEnv(ParallelEnv):
 
     def _check_agent(self, agent) -> None:
         if agent not in self._index:
-            raise KeyError(f"unknown agent {agent!r}: expected one of robot_0 ... "
-                           f"robot_{len(self.possible_agents) - 1}")
+            raise KeyError(
+                f"unknown agent {agent!r}: expected one of robot_0 ... "
+                f"robot_{len(self.possible_agents) - 1}"
+            )
 
     # ------------------------------------------------------------------ API
     @property
@@ -101,8 +114,10 @@ class MrcovParallelEnv(ParallelEnv):
 
     def step(self, actions: dict):
         if not self.agents:
-            raise RuntimeError("step() called with no live agents: call reset() first "
-                               "(before the first step, and after an episode ends)")
+            raise RuntimeError(
+                "step() called with no live agents: call reset() first "
+                "(before the first step, and after an episode ends)"
+            )
         controls = self._controls(actions)  # validates everything before any state changes
         w = self._world
         record = w.step(controls)
@@ -111,7 +126,8 @@ class MrcovParallelEnv(ParallelEnv):
         s = self.scenario
         rew = step_rewards(s, record)
         done = w.explored_count >= s.goal_coverage * w.n_free or (
-            s.goal_all_mines and w.n_mines_found == len(w.mine_finder))
+            s.goal_all_mines and w.n_mines_found == len(w.mine_finder)
+        )
         trunc = not done and w.step_count >= s.max_steps
         agents = self.agents
         obs = self._observations()
@@ -128,8 +144,14 @@ class MrcovParallelEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         w = self._world
         shared = w.gplanes.astype(np.float32).ravel() / np.float32(255.0)
-        poses = np.column_stack([w.positions[:, 0] / w.width, w.positions[:, 1] / w.height,
-                                 np.cos(w.headings), np.sin(w.headings)]).astype(np.float32)
+        poses = np.column_stack(
+            [
+                w.positions[:, 0] / w.width,
+                w.positions[:, 1] / w.height,
+                np.cos(w.headings),
+                np.sin(w.headings),
+            ]
+        ).astype(np.float32)
         return np.clip(np.concatenate([shared, poses.ravel()]), -1.0, 1.0)
 
     def render(self):
@@ -155,25 +177,40 @@ class MrcovParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------ helpers
     def _observations(self) -> dict:
         local, glob, state = self._obs.build()
-        return {a: {"local": local[self._index[a]], "global": glob[self._index[a]],
-                    "state": state[self._index[a]]} for a in self.agents}
+        return {
+            a: {
+                "local": local[self._index[a]],
+                "global": glob[self._index[a]],
+                "state": state[self._index[a]],
+            }
+            for a in self.agents
+        }
 
     def _infos(self) -> dict:
         w = self._world
         coverage, found = w.coverage, w.n_mines_found
-        return {a: {"coverage": coverage, "mines_found": found,
-                    "distance": float(w.distance[i]), "collisions": int(w.collisions[i])}
-                for a, i in ((a, self._index[a]) for a in self.agents)}
+        return {
+            a: {
+                "coverage": coverage,
+                "mines_found": found,
+                "distance": float(w.distance[i]),
+                "collisions": int(w.collisions[i]),
+            }
+            for a, i in ((a, self._index[a]) for a in self.agents)
+        }
 
     def _controls(self, actions) -> np.ndarray:
         """Check every action and turn them into physical controls; raise before changing anything."""
         if not isinstance(actions, dict):
-            raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+            raise TypeError(
+                f"actions must be a dict {{agent: action}}, got {type(actions).__name__}"
+            )
         live = set(self.agents)
         unknown = [a for a in actions if a not in live]
         if unknown:
-            raise KeyError(f"actions for unknown or finished agent(s) {unknown}: live agents are "
-                           f"{self.agents}")
+            raise KeyError(
+                f"actions for unknown or finished agent(s) {unknown}: live agents are {self.agents}"
+            )
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise KeyError(f"no action for agent(s) {missing}: every live agent must act each step")
@@ -209,8 +246,12 @@ class MrcovParallelEnv(ParallelEnv):
         """The common case, vectorised: every robot alive and acting with a finite float array of
         the right shape on the 1-D unicycle. None means: take the checked per-robot path."""
         s = self.scenario
-        if (self._turns is not None or s.speed_control or s.kinematics == "holonomic"
-                or len(self.agents) != s.n_robots):
+        if (
+            self._turns is not None
+            or s.speed_control
+            or s.kinematics == "holonomic"
+            or len(self.agents) != s.n_robots
+        ):
             return None
         acts = [actions[a] for a in self.possible_agents]
         if not all(type(a) is np.ndarray and a.shape == (1,) and a.dtype.kind == "f" for a in acts):
@@ -227,26 +268,34 @@ class MrcovParallelEnv(ParallelEnv):
     def _continuous(self, agent, action) -> np.ndarray:
         shape = self._action_space.shape
         if isinstance(action, (bool, np.bool_)) or not (
-                isinstance(action, (np.ndarray, list, tuple, Real))):
-            raise TypeError(f"action for {agent} must be a float array of shape {shape}, got "
-                            f"{type(action).__name__}")
+            isinstance(action, (np.ndarray, list, tuple, Real))
+        ):
+            raise TypeError(
+                f"action for {agent} must be a float array of shape {shape}, got "
+                f"{type(action).__name__}"
+            )
         a = np.asarray(action)
         if a.dtype.kind not in "fiu":
-            raise TypeError(f"action for {agent} must be numeric with shape {shape}, got dtype "
-                            f"{a.dtype}")
+            raise TypeError(
+                f"action for {agent} must be numeric with shape {shape}, got dtype {a.dtype}"
+            )
         if a.shape != shape:
             raise ValueError(f"action for {agent} has shape {a.shape}, expected {shape}")
         a = a.astype(np.float64)
         if not np.all(np.isfinite(a)):
-            raise ValueError(f"action for {agent} is {a.tolist()}: NaN and infinite values are not "
-                             f"allowed (finite values outside [-1, 1] are clipped)")
+            raise ValueError(
+                f"action for {agent} is {a.tolist()}: NaN and infinite values are not "
+                f"allowed (finite values outside [-1, 1] are clipped)"
+            )
         return np.clip(a, -1.0, 1.0)
 
     def _discrete(self, agent, action) -> int:
         k = self.scenario.discrete_turns
         a = action.item() if isinstance(action, np.ndarray) and action.shape == () else action
         if isinstance(a, (bool, np.bool_)) or not isinstance(a, Integral):
-            raise TypeError(f"action for {agent} must be an integer in [0, {k - 1}], got {action!r}")
+            raise TypeError(
+                f"action for {agent} must be an integer in [0, {k - 1}], got {action!r}"
+            )
         if not 0 <= a < k:
             raise ValueError(f"action for {agent} is {a}, expected an integer in [0, {k - 1}]")
         return int(a)
@@ -256,4 +305,3 @@ class MrcovParallelEnv(ParallelEnv):
         state["_renderer"] = None
         state["_window"] = None
         return state
-

@@ -43,14 +43,16 @@ from mrcov_env.env import MrcovParallelEnv
 from mrcov_env.scenario import Scenario
 
 
-def parallel_env(scenario: str | Scenario = "thesis-multi5", render_mode: str | None = None,
-                 **overrides) -> MrcovParallelEnv:
+def parallel_env(
+    scenario: str | Scenario = "thesis-multi5", render_mode: str | None = None, **overrides
+) -> MrcovParallelEnv:
     """The ``ParallelEnv``."""
     return MrcovParallelEnv(scenario, render_mode=render_mode, **overrides)
 
 
-def raw_env(scenario: str | Scenario = "thesis-multi5", render_mode: str | None = None,
-            **overrides):
+def raw_env(
+    scenario: str | Scenario = "thesis-multi5", render_mode: str | None = None, **overrides
+):
     """The AEC version without PettingZoo's order-enforcing wrapper."""
     from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 

@@ -24,11 +24,13 @@ STATE_FIELDS = ("x", "y", "cos_heading", "sin_heading", "coverage", "time_left",
 
 def observation_space(local_size: int, global_size: int) -> spaces.Dict:
     n_ch = len(CHANNELS)
-    return spaces.Dict({
-        "local": spaces.Box(0, 255, (n_ch, local_size, local_size), np.uint8),
-        "global": spaces.Box(0, 255, (n_ch, global_size, global_size), np.uint8),
-        "state": spaces.Box(-1.0, 1.0, (len(STATE_FIELDS),), np.float32),
-    })
+    return spaces.Dict(
+        {
+            "local": spaces.Box(0, 255, (n_ch, local_size, local_size), np.uint8),
+            "global": spaces.Box(0, 255, (n_ch, global_size, global_size), np.uint8),
+            "state": spaces.Box(-1.0, 1.0, (len(STATE_FIELDS),), np.float32),
+        }
+    )
 
 
 def crop_origins(positions: np.ndarray, width: int, height: int, size: int) -> np.ndarray:

@@ -14,11 +14,13 @@ from mrcov_env.scenario import Scenario
 def step_rewards(scenario: Scenario, record: StepRecord) -> np.ndarray:
     """(N,) float64 rewards for one step."""
     s = scenario
-    r = (s.reward_explore * record.new_cells
-         + s.reward_mine * record.mines_found
-         - s.penalty_collision * record.collisions
-         - s.penalty_obstacle * record.blocked
-         - s.penalty_time)
+    r = (
+        s.reward_explore * record.new_cells
+        + s.reward_mine * record.mines_found
+        - s.penalty_collision * record.collisions
+        - s.penalty_obstacle * record.blocked
+        - s.penalty_time
+    )
     if s.reward_mode == "team":
         r = np.full(len(r), r.mean())
     return r

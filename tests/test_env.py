@@ -69,7 +69,12 @@ def test_observations_inside_spaces_and_typed(kw):
                 assert obs[a][key].dtype == sub.dtype
         obs, rewards, terms, truncs, infos = env.step(random_actions(env, rng))
         assert all(type(r) is float for r in rewards.values())
-        assert set(infos[next(iter(infos))]) >= {"coverage", "mines_found", "distance", "collisions"}
+        assert set(infos[next(iter(infos))]) >= {
+            "coverage",
+            "mines_found",
+            "distance",
+            "collisions",
+        }
 
 
 def test_state_api():
@@ -131,8 +136,9 @@ def test_different_seeds_differ():
         assert_same(a, b)
 
 
-@pytest.mark.parametrize("clone", [copy.deepcopy, lambda e: pickle.loads(pickle.dumps(e))],
-                         ids=["deepcopy", "pickle"])
+@pytest.mark.parametrize(
+    "clone", [copy.deepcopy, lambda e: pickle.loads(pickle.dumps(e))], ids=["deepcopy", "pickle"]
+)
 def test_clone_mid_episode_has_identical_future(clone):
     env = small_env(**{**GRID[2], "max_steps": 200})
     rng = np.random.default_rng(3)
@@ -187,8 +193,18 @@ def test_world_view_cannot_change_the_world():
     env.reset(seed=0)
     w = env.unwrapped.world
     before = (w.explored.copy(), w.positions.copy(), w.gain.copy())
-    for name in ("explored", "frontier", "positions", "headings", "gain", "gain_static", "mines",
-                 "mines_found", "free", "distance"):
+    for name in (
+        "explored",
+        "frontier",
+        "positions",
+        "headings",
+        "gain",
+        "gain_static",
+        "mines",
+        "mines_found",
+        "free",
+        "distance",
+    ):
         arr = getattr(w, name)
         arr[...] = 0 if arr.dtype != bool else True
     w.voronoi_labels()[...] = 7
@@ -304,8 +320,13 @@ def test_holonomic_and_speed_control_actions_move_as_documented():
 
 
 def test_obstacles_block_motion():
-    env = small_env(n_robots=1, start_positions=((10.0, 40.0),), obstacles=((30.0, 40.0, 5.0),),
-                    n_mines=0, max_steps=30)
+    env = small_env(
+        n_robots=1,
+        start_positions=((10.0, 40.0),),
+        obstacles=((30.0, 40.0, 5.0),),
+        n_mines=0,
+        max_steps=30,
+    )
     env.reset(seed=0)
     blocked = False
     for _ in range(10):

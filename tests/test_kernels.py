@@ -39,8 +39,7 @@ def random_scenario(rng: np.random.Generator) -> Scenario:
 
 def random_controls(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
     n = scenario.n_robots
-    return np.column_stack(
-        [rng.uniform(-np.pi, np.pi, n), rng.uniform(0, scenario.speed, n)])
+    return np.column_stack([rng.uniform(-np.pi, np.pi, n), rng.uniform(0, scenario.speed, n)])
 
 
 @pytest.mark.parametrize("seed", range(N_WORLDS))
@@ -62,8 +61,14 @@ def test_incremental_state_matches_reference(seed):
         if s.sensor == "disk":
             explored |= R.disk_footprint(view.positions, s.vision_radius, s.width, s.height) & free
         else:
-            p = R.sector_quality(view.positions, view.headings, s.vision_radius,
-                                 s.sensor_half_angle, s.width, s.height)
+            p = R.sector_quality(
+                view.positions,
+                view.headings,
+                s.vision_radius,
+                s.sensor_half_angle,
+                s.width,
+                s.height,
+            )
             for p_i in p:
                 quality = 1.0 - (1.0 - quality) * (1.0 - p_i)
                 explored |= (quality >= s.sector_coverage_threshold) & free
@@ -75,7 +80,9 @@ def test_incremental_state_matches_reference(seed):
         cells = np.argwhere(np.ones((s.width, s.height), bool))
         assert np.array_equal(view.voronoi_labels_of(cells), labels.ravel())
     if s.sensor == "disk":  # a mine is found exactly when its cell is sensed
-        assert np.array_equal(view.mines_found, explored[world.mine_cells[:, 0], world.mine_cells[:, 1]])
+        assert np.array_equal(
+            view.mines_found, explored[world.mine_cells[:, 0], world.mine_cells[:, 1]]
+        )
     # no robot ever inside an obstacle or outside the map
     for pos, _ in pose_history:
         assert np.all((pos >= 0) & (pos <= (s.width, s.height)))
@@ -98,15 +105,18 @@ def test_observation_crops_match_reference(seed):
     for i, (x, y) in enumerate(world.positions):
         cx = min(max(int(np.floor(x)), 0), s.width - 1) - half
         cy = min(max(int(np.floor(y)), 0), s.height - 1) - half
-        gx, gy = np.meshgrid(np.arange(cx, cx + size) + 0.5, np.arange(cy, cy + size) + 0.5,
-                             indexing="ij")
+        gx, gy = np.meshgrid(
+            np.arange(cx, cx + size) + 0.5, np.arange(cy, cy + size) + 0.5, indexing="ij"
+        )
         d2 = (gx[None] - world.positions[:, 0, None, None]) ** 2 + (
-            gy[None] - world.positions[:, 1, None, None]) ** 2
+            gy[None] - world.positions[:, 1, None, None]
+        ) ** 2
         expected = np.where(np.argmin(d2, axis=0) == i, 255, 0)
         assert np.array_equal(local[i, OWN_CELL], expected), f"robot {i}"
         # the explored channel is the explored grid, outside the map reads as 0
-        explored = np.pad(WorldView(world).explored, half)[cx + half : cx + half + size,
-                                                         cy + half : cy + half + size]
+        explored = np.pad(WorldView(world).explored, half)[
+            cx + half : cx + half + size, cy + half : cy + half + size
+        ]
         assert np.array_equal(local[i, 0] != 0, explored)
 
 
@@ -116,7 +126,9 @@ def test_own_cell_crop_with_coincident_robots():
     for i in range(3):
         K.own_cell_crop(positions, i, 2, 2, out)
         gx, gy = np.meshgrid(np.arange(2, 18) + 0.5, np.arange(2, 18) + 0.5, indexing="ij")
-        d2 = (gx[None] - positions[:, 0, None, None]) ** 2 + (gy[None] - positions[:, 1, None, None]) ** 2
+        d2 = (gx[None] - positions[:, 0, None, None]) ** 2 + (
+            gy[None] - positions[:, 1, None, None]
+        ) ** 2
         assert np.array_equal(out, np.where(np.argmin(d2, axis=0) == i, 255, 0))
 
 

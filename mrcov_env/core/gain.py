@@ -56,8 +56,11 @@ class InformationGain:
                 amplitude = min(s.vig_max_amplitude, rel)
             self.gaussians.append((float(x), float(y), r, amplitude))
             b = self._add(x, y, r, amplitude)
-            box = b if box is None else (min(box[0], b[0]), max(box[1], b[1]),
-                                         min(box[2], b[2]), max(box[3], b[3]))
+            box = (
+                b
+                if box is None
+                else (min(box[0], b[0]), max(box[1], b[1]), min(box[2], b[2]), max(box[3], b[3]))
+            )
         return box
 
     def _add(self, x: float, y: float, sigma: float, amplitude: float):
@@ -69,5 +72,7 @@ class InformationGain:
         gy = (np.arange(iy0, iy1) + 0.5 - y) ** 2
         bump = amplitude * np.exp(-(gx[:, None] + gy[None, :]) / (2.0 * sigma * sigma))
         self.dynamic[ix0:ix1, iy0:iy1] += bump
-        self.total[ix0:ix1, iy0:iy1] = self.static[ix0:ix1, iy0:iy1] + self.dynamic[ix0:ix1, iy0:iy1]
+        self.total[ix0:ix1, iy0:iy1] = (
+            self.static[ix0:ix1, iy0:iy1] + self.dynamic[ix0:ix1, iy0:iy1]
+        )
         return ix0, ix1, iy0, iy1

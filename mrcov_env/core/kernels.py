@@ -92,8 +92,21 @@ def move(positions, headings, controls, kinematics, width, height, obstacles, di
 
 
 @njit(cache=True)
-def _mark_explored(ix, iy, robot, pad, planes, mine_grid, find_mines, mine_finder, new_cells,
-                   gcounts, gplanes, gfree, factor):
+def _mark_explored(
+    ix,
+    iy,
+    robot,
+    pad,
+    planes,
+    mine_grid,
+    find_mines,
+    mine_finder,
+    new_cells,
+    gcounts,
+    gplanes,
+    gfree,
+    factor,
+):
     """Mark one free, unexplored cell explored; keep frontier, mines and global planes in step."""
     width = mine_grid.shape[0]
     height = mine_grid.shape[1]
@@ -119,8 +132,11 @@ def _mark_explored(ix, iy, robot, pad, planes, mine_grid, find_mines, mine_finde
             if ny < 0 or ny >= height:
                 continue
             qx, qy = nx + pad, ny + pad
-            if planes[EXPLORED, qx, qy] == 0 and planes[OBSTACLE, qx, qy] == 0 \
-                    and planes[FRONTIER, qx, qy] == 0:
+            if (
+                planes[EXPLORED, qx, qy] == 0
+                and planes[OBSTACLE, qx, qy] == 0
+                and planes[FRONTIER, qx, qy] == 0
+            ):
                 planes[FRONTIER, qx, qy] = 255
                 cbx, cby = nx // factor, ny // factor
                 gcounts[1, cbx, cby] += 1
@@ -135,8 +151,24 @@ def _mark_explored(ix, iy, robot, pad, planes, mine_grid, find_mines, mine_finde
 
 
 @njit(cache=True)
-def sense(positions, headings, sensor, radius, half_angle, threshold, pad, planes, quality,
-          mine_grid, mine_finder, new_cells, gcounts, gplanes, gfree, factor):
+def sense(
+    positions,
+    headings,
+    sensor,
+    radius,
+    half_angle,
+    threshold,
+    pad,
+    planes,
+    quality,
+    mine_grid,
+    mine_finder,
+    new_cells,
+    gcounts,
+    gplanes,
+    gfree,
+    factor,
+):
     """Sense from every robot's pose, in robot order; count each robot's newly explored cells.
 
     disk: a cell is explored when its centre lies within ``radius``; a mine is found with its cell.
@@ -174,9 +206,21 @@ def sense(positions, headings, sensor, radius, half_angle, threshold, pad, plane
                     if quality[ix, iy] < threshold:
                         continue
                 if planes[EXPLORED, ix + pad, iy + pad] == 0:
-                    found += _mark_explored(ix, iy, i, pad, planes, mine_grid,
-                                            sensor == SENSOR_DISK, mine_finder, new_cells,
-                                            gcounts, gplanes, gfree, factor)
+                    found += _mark_explored(
+                        ix,
+                        iy,
+                        i,
+                        pad,
+                        planes,
+                        mine_grid,
+                        sensor == SENSOR_DISK,
+                        mine_finder,
+                        new_cells,
+                        gcounts,
+                        gplanes,
+                        gfree,
+                        factor,
+                    )
     return found
 
 
@@ -193,7 +237,9 @@ def sector_quality(dx, dy, ch, sh, radius, half_angle):
         alpha = math.acos(min(1.0, max(-1.0, c)))
     if alpha > half_angle:
         return 0.0
-    return (d - radius) ** 2 * (alpha - half_angle) ** 2 / (radius * radius * half_angle * half_angle)
+    return (
+        (d - radius) ** 2 * (alpha - half_angle) ** 2 / (radius * radius * half_angle * half_angle)
+    )
 
 
 @njit(cache=True)

@@ -53,5 +53,7 @@ def frontier(explored: np.ndarray, free: np.ndarray) -> np.ndarray:
 def voronoi_labels(positions: np.ndarray, width: int, height: int) -> np.ndarray:
     """Index of the nearest robot for every cell centre, ties to the lowest index."""
     cx, cy = cell_centres(width, height)
-    d2 = (cx[None] - positions[:, 0, None, None]) ** 2 + (cy[None] - positions[:, 1, None, None]) ** 2
+    d2 = (cx[None] - positions[:, 0, None, None]) ** 2 + (
+        cy[None] - positions[:, 1, None, None]
+    ) ** 2
     return np.argmin(d2, axis=0).astype(np.int32)

@@ -117,4 +117,6 @@ class WorldView:
 
     def voronoi_labels_of(self, cells: np.ndarray) -> np.ndarray:
         """Voronoi label of each (ix, iy) in ``cells`` (K, 2), same rule as ``voronoi_labels``."""
-        return K.voronoi_labels_of_cells(self._world.positions, np.asarray(cells, np.int64).reshape(-1, 2))
+        return K.voronoi_labels_of_cells(
+            self._world.positions, np.asarray(cells, np.int64).reshape(-1, 2)
+        )

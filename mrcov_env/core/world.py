@@ -89,7 +89,9 @@ class World:
         self.positions, self.headings = s.start_poses(rng)
         self.mine_cells = place_mines(s, self.free, rng)
         self.mine_grid.fill(-1)
-        self.mine_grid[self.mine_cells[:, 0], self.mine_cells[:, 1]] = np.arange(len(self.mine_cells))
+        self.mine_grid[self.mine_cells[:, 0], self.mine_cells[:, 1]] = np.arange(
+            len(self.mine_cells)
+        )
         self.mine_finder = np.full(len(self.mine_cells), -1, np.int64)
         self.mine_step = np.full(len(self.mine_cells), -1, np.int64)
         for p in (K.EXPLORED, K.FRONTIER, K.MINES):
@@ -111,8 +113,17 @@ class World:
     def step(self, controls: np.ndarray) -> StepRecord:
         """Move all robots (``controls``: (N, 2) turn [rad], speed [m], or holonomic (N, 3)
         vx, vy [m], yaw [rad]), then sense from all new poses: the thesis's synchronous step."""
-        K.move(self.positions, self.headings, controls, self.kinematics, self.width, self.height,
-               self.obstacles, self._dist, self._blocked)
+        K.move(
+            self.positions,
+            self.headings,
+            controls,
+            self.kinematics,
+            self.width,
+            self.height,
+            self.obstacles,
+            self._dist,
+            self._blocked,
+        )
         self.distance += self._dist
         self.step_count += 1
         return self._sense()
@@ -122,10 +133,24 @@ class World:
         s = self.scenario
         new = self._new
         new[:] = 0
-        n_found = K.sense(self.positions, self.headings, self.sensor, s.vision_radius,
-                          s.sensor_half_angle, s.sector_coverage_threshold, self.pad, self.planes,
-                          self.quality, self.mine_grid, self.mine_finder, new, self.gcounts,
-                          self.gplanes, self.block_free_div, self.factor)
+        n_found = K.sense(
+            self.positions,
+            self.headings,
+            self.sensor,
+            s.vision_radius,
+            s.sensor_half_angle,
+            s.sector_coverage_threshold,
+            self.pad,
+            self.planes,
+            self.quality,
+            self.mine_grid,
+            self.mine_finder,
+            new,
+            self.gcounts,
+            self.gplanes,
+            self.block_free_div,
+            self.factor,
+        )
         if self.sensor == K.SENSOR_SECTOR:
             n_found += self._detect_mines_sector()
         self.explored_count += int(new.sum())
@@ -140,8 +165,14 @@ class World:
                 self._refresh_gain_planes(box)
         _, dmin = K.pair_collisions(self.positions, s.collision_distance, self._coll)
         self.collisions += self._coll > 0
-        return StepRecord(new.copy(), mines_found, self._coll.copy(), self._blocked.copy(),
-                          self._dist.copy(), float(dmin))
+        return StepRecord(
+            new.copy(),
+            mines_found,
+            self._coll.copy(),
+            self._blocked.copy(),
+            self._dist.copy(),
+            float(dmin),
+        )
 
     def _detect_mines_sector(self) -> int:
         """Each unfound mine is found with probability 1 - prod_i(1 - p_i) (one draw per mine);
@@ -153,7 +184,10 @@ class World:
         d = self.mine_cells[idx][None, :, :] + 0.5 - self.positions[:, None, :]
         dist = np.hypot(d[..., 0], d[..., 1])
         with np.errstate(invalid="ignore", divide="ignore"):
-            c = (d[..., 0] * np.cos(self.headings)[:, None] + d[..., 1] * np.sin(self.headings)[:, None]) / dist
+            c = (
+                d[..., 0] * np.cos(self.headings)[:, None]
+                + d[..., 1] * np.sin(self.headings)[:, None]
+            ) / dist
         alpha = np.where(dist < 1e-9, 0.0, np.arccos(np.clip(c, -1.0, 1.0)))
         r, th = s.vision_radius, s.sensor_half_angle
         inside = (dist <= r) & (alpha <= th)
