@@ -52,6 +52,7 @@ def make_envs(n_robots: int):
 
 def measure(factory, seconds: float, seed: int = 0) -> dict:
     """Steps/s with random actions (resets included), mean reset time and memory of one env."""
+    factory().reset(seed=seed)  # imports, numba caches and first-use allocations are not the env's
     gc.collect()
     tracemalloc.start()
     env = factory()

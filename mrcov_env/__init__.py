@@ -1,7 +1,23 @@
-"""mrcov: multi-robot coverage and mine clearance as a PettingZoo environment."""
+"""mrcov: multi-robot coverage and mine clearance as a PettingZoo environment.
+
+``mrcov_env.parallel_env("thesis-multi5")`` is the ParallelEnv, ``mrcov_env.env(...)`` the AEC one;
+importing the package also registers ``mrcov/mrcov-v0`` in PettingZoo's registry.
+"""
 
 from mrcov_env.core import WorldView
 from mrcov_env.mrcov_v0 import env, parallel_env, raw_env
+from mrcov_env.registration import ENV_ID, register_pettingzoo
 from mrcov_env.scenario import SCENARIOS, Scenario, get_scenario
 
-__all__ = ["SCENARIOS", "Scenario", "WorldView", "env", "get_scenario", "parallel_env", "raw_env"]
+register_pettingzoo()
+
+__all__ = [
+    "ENV_ID",
+    "SCENARIOS",
+    "Scenario",
+    "WorldView",
+    "env",
+    "get_scenario",
+    "parallel_env",
+    "raw_env",
+]

@@ -346,3 +346,13 @@ def test_no_global_numpy_random_use():
 def test_env_module_documented():
     assert "mrcov_v0" in mrcov_v0.__doc__ and "Version history" in mrcov_v0.__doc__
     assert os.path.basename(mrcov_v0.__file__) == "mrcov_v0.py"
+
+
+def test_pettingzoo_registry():
+    import pettingzoo
+
+    par = pettingzoo.make("parallel", mrcov_env.ENV_ID, n_robots=2, **SMALL)
+    assert par.possible_agents == ["robot_0", "robot_1"]
+    aec = pettingzoo.make("aec", mrcov_env.ENV_ID, max_cycles=7, **{**SMALL, "max_steps": 99})
+    aec.reset(seed=0)
+    assert aec.unwrapped.scenario.max_steps == 7
