@@ -48,6 +48,12 @@ KINEMATICS = ("unicycle", "holonomic")
 VIG_MODES = ("density", "unit")
 REWARD_MODES = ("team", "individual")
 
+MAX_MAP_SIDE = 4096  # cells; the world holds a few float64 grids of width x height
+MAX_ROBOTS = 1024
+MAX_CLUSTERS = 10_000
+MAX_OBS_SIZE = 512
+MIN_LENGTH, MAX_LENGTH = 1e-3, 1e6  # metres, for radii, speeds and Gaussian widths
+
 _LINE_SPACING = 10.0  # metres between neighbours on the "line" layout (BASELINES §3, §8b)
 _GRID_SPACING = 20.0  # metres between neighbours on the "grid" layout (4 robots: ±10 m square)
 _RANDOM_START_ROUNDS = 10_000  # rejection-sampling rounds before "random" starts give up
@@ -174,15 +180,19 @@ class Scenario:
             if isinstance(value, float) and not math.isfinite(value):
                 raise ValueError(_bad(name, value, "a finite number"))
 
-        _at_least("width", self.width, 1)
-        _at_least("height", self.height, 1)
-        _at_least("n_robots", self.n_robots, 1)
+        # Upper bounds keep every allocation a machine can hold: a size that validates never
+        # fails later with a MemoryError or an overflow.
+        _int_in("width", self.width, 1, MAX_MAP_SIDE)
+        _int_in("height", self.height, 1, MAX_MAP_SIDE)
+        _int_in("n_robots", self.n_robots, 1, MAX_ROBOTS)
         _at_least("n_mines", self.n_mines, 0)
-        _at_least("mine_clusters", self.mine_clusters, 1)
+        _int_in("mine_clusters", self.mine_clusters, 1, MAX_CLUSTERS)
         _at_least("max_steps", self.max_steps, 1)
-        _at_least("obs_global_size", self.obs_global_size, 4)
-        if self.obs_local_size < 8 or self.obs_local_size % 2:
-            raise ValueError(_bad("obs_local_size", self.obs_local_size, "an even integer >= 8"))
+        _int_in("obs_global_size", self.obs_global_size, 4, MAX_OBS_SIZE)
+        if not 8 <= self.obs_local_size <= MAX_OBS_SIZE or self.obs_local_size % 2:
+            raise ValueError(
+                _bad("obs_local_size", self.obs_local_size, f"an even integer in [8, {MAX_OBS_SIZE}]")
+            )
         if self.discrete_turns < 0 or self.discrete_turns == 1:
             raise ValueError(
                 _bad(
@@ -195,14 +205,11 @@ class Scenario:
         for name in _CHOICE_FIELDS:
             _check_choice(name, getattr(self, name), _CHOICE_FIELDS[name])
 
-        _positive("mine_cluster_sigma", self.mine_cluster_sigma)
-        _positive("vision_radius", self.vision_radius)
-        _positive("speed", self.speed)
-        _positive("gain_sigma", self.gain_sigma)
-        _positive("vig_radius", self.vig_radius)
+        for name in ("mine_cluster_sigma", "vision_radius", "speed", "gain_sigma", "vig_radius"):
+            _length(name, getattr(self, name), MIN_LENGTH)
         _positive("vig_max_amplitude", self.vig_max_amplitude)
-        _non_negative("start_jitter", self.start_jitter)
-        _non_negative("collision_distance", self.collision_distance)
+        _length("start_jitter", self.start_jitter, 0.0)
+        _length("collision_distance", self.collision_distance, 0.0)
         _in_half_open("sensor_half_angle", self.sensor_half_angle, math.pi, "(0, pi]")
         _in_half_open("max_turn_rate", self.max_turn_rate, math.pi, "(0, pi]")
         _in_half_open("sector_coverage_threshold", self.sector_coverage_threshold, 1.0, "(0, 1]")
@@ -495,6 +502,17 @@ def _as_points(name: str, value: Any, dim: int, shape: str) -> tuple[tuple[float
 def _at_least(name: str, value: int, lo: int) -> None:
     if value < lo:
         raise ValueError(_bad(name, value, f"an integer >= {lo}"))
+
+
+def _int_in(name: str, value: int, lo: int, hi: int) -> None:
+    if not lo <= value <= hi:
+        raise ValueError(_bad(name, value, f"an integer in [{lo}, {hi}]"))
+
+
+def _length(name: str, value: float, lo: float) -> None:
+    """A length in metres: squared in the kernels, so bounded where float64 stays exact."""
+    if not lo <= value <= MAX_LENGTH:
+        raise ValueError(_bad(name, value, f"a length in [{lo:g}, {MAX_LENGTH:g}] metres"))
 
 
 def _positive(name: str, value: float) -> None:

@@ -162,7 +162,7 @@ def test_bad_values_raise_value_error_naming_field(overrides, field):
 def test_message_format():
     with pytest.raises(ValueError) as exc:
         Scenario(n_robots=0)
-    assert str(exc.value) == "Scenario.n_robots = 0 is invalid: expected an integer >= 1"
+    assert str(exc.value) == "Scenario.n_robots = 0 is invalid: expected an integer in [1, 1024]"
 
 
 def test_choice_message_lists_valid_values():
@@ -525,3 +525,21 @@ def test_to_dict_is_plain():
     assert isinstance(d["obstacles"], list) and isinstance(d["obstacles"][0], list)
     assert d["gain_mu"] is None
     assert list(d) == [f.name for f in dataclasses.fields(Scenario)]
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("width", 10**6),
+        ("n_robots", 10**5),
+        ("obs_local_size", 10**8),
+        ("mine_clusters", 10**30),
+        ("gain_sigma", 1e300),
+        ("gain_sigma", 1e-300),
+        ("vig_radius", 1e-300),
+        ("vision_radius", 1e300),
+    ],
+)
+def test_sizes_that_cannot_be_held_are_refused_up_front(field, value):
+    with pytest.raises(ValueError, match=field):
+        Scenario(**{field: value})
