@@ -116,11 +116,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policies",
         nargs="+",
-        required=True,
+        default=["discoverage", "vig", "lawnmower", "random"],
         metavar="SPEC",
         help="policies to evaluate: names for baselines.make_policy (discoverage, vig, "
         "gradient, random, lawnmower, nearest-frontier), each optionally with "
-        "parameters as NAME:KEY=VALUE,KEY=VALUE (see below)",
+        "parameters as NAME:KEY=VALUE,KEY=VALUE (see below); default: discoverage vig "
+        "lawnmower random",
     )
     p.add_argument(
         "--scenario",
@@ -199,9 +200,41 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="no progress bars or messages: print only the final table",
     )
-    # --thesis (the thesis's chapter-5 experiment suite and figure set) belongs here as its own
-    # option; it is a separate, later task. Dispatch on it in main() before run() below.
+    thesis = p.add_argument_group("the thesis's experiments")
+    thesis.add_argument(
+        "--thesis",
+        action="store_true",
+        help="rerun every experiment of the thesis's chapter 5 with the scripted controllers "
+        "(single robot; 5 robots; 6 robots with and without collision avoidance; DisCoverage vs "
+        "VIG with 4/5/10/20 robots at 150/300/450 uniform and clustered mines; sanity baselines) "
+        "over --seeds seeds, write the figures under --out and the report to --report. "
+        "--policies, --scenario, --set and --start-jitter do not apply",
+    )
+    thesis.add_argument(
+        "--experiments",
+        nargs="+",
+        metavar="KEY",
+        help="with --thesis: only these experiments (single, starts, collision, vig, sanity)",
+    )
+    thesis.add_argument(
+        "--report",
+        default="EXPERIMENTS.md",
+        help="with --thesis: where the report goes (default: EXPERIMENTS.md)",
+    )
     return p
+
+
+def run_thesis(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    """``--thesis``: the chapter-5 experiment suite and its report."""
+    from baselines.thesis import run_experiments, write_report
+
+    seeds = args.seed_list if args.seed_list is not None else list(range(args.seeds))
+    results = run_experiments(seeds, args.out, only=args.experiments,
+                              progress=None if args.quiet else print)  # fmt: skip
+    command = "python evaluate.py " + " ".join(argv)
+    path = write_report(results, args.out, args.report, command.strip(), seeds)
+    print(path.read_text())
+    return 0
 
 
 # ---------------------------------------------------------------------- running
@@ -386,12 +419,16 @@ def main(argv: Sequence[str] | None = None, make_policy: Callable[..., Any] | No
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    if args.thesis:
+        try:
+            return run_thesis(args, argv)
+        except ValueError as exc:
+            parser.exit(2, f"{parser.prog}: error: {exc}\n")
     try:
         plan = prepare(args, make_policy or _default_make_policy())
     except (ValueError, TypeError, KeyError, RuntimeError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         parser.exit(2, f"{parser.prog}: error: {msg}\n")
-    # --thesis goes here: `if args.thesis: return run_thesis(args)` (a later task).
     print(run(args, plan, argv), end="")
     return 0
 
