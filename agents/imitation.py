@@ -1,0 +1,202 @@
+"""Behaviour cloning: record any ``Policy`` (e.g. a scripted controller from ``baselines``) through the
+env API, then pretrain a PPO policy's actor on the (observation, action) pairs of every robot.
+
+Only the actor is trained (features extractor, policy MLP, action head). By default the Gaussian's
+``log_std`` is left alone: demonstrations from a deterministic controller would drive it towards
+zero, and PPO would then start with no exploration. The loss is the negative log-likelihood of the
+demonstrated actions (``loss="nll"``; with a frozen ``log_std`` that is a per-dimension weighted MSE)
+or the MSE of the distribution's mean (``loss="mse"``, Box actions only). Demonstrated actions are
+clipped to the action space's bounds, as the env clips them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+
+__all__ = ["Demonstrations", "collect_demonstrations", "pretrain_bc"]
+
+
+@dataclasses.dataclass
+class Demonstrations:
+    """(observation, action) pairs, one per robot and recorded step.
+
+    ``observations``: ``{key: (M, *shape)}``; ``actions``: ``(M, *action_shape)`` (clipped, float32 for
+    Box spaces, int64 for Discrete); ``episode``: ``(M,)`` index into ``episodes``, one dict per
+    episode with its ``seed``, ``steps``, ``coverage``, ``mines_found``.
+    """
+
+    observations: dict[str, np.ndarray]
+    actions: np.ndarray
+    episode: np.ndarray
+    episodes: list[dict]
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def save(self, path) -> None:
+        """``np.savez_compressed``; :meth:`load` reads it back."""
+        arrays = {f"obs_{k}": v for k, v in self.observations.items()}
+        np.savez_compressed(
+            path,
+            actions=self.actions,
+            episode=self.episode,
+            episodes=np.array(repr(self.episodes)),
+            **arrays,
+        )
+
+    @classmethod
+    def load(cls, path) -> Demonstrations:
+        import ast
+
+        with np.load(path) as f:
+            obs = {k[4:]: f[k] for k in f.files if k.startswith("obs_")}
+            return cls(obs, f["actions"], f["episode"], ast.literal_eval(str(f["episodes"])))
+
+
+def _as_action(space: spaces.Space, agent: str, action: Any) -> np.ndarray:
+    if isinstance(space, spaces.Box):
+        a = np.asarray(action, np.float32).reshape(space.shape)
+        return np.clip(a, space.low, space.high)
+    if isinstance(space, spaces.Discrete):
+        return np.asarray(int(np.asarray(action).item()), np.int64)
+    raise TypeError(f"{agent}: demonstrations support Box and Discrete actions, not {space}")
+
+
+def collect_demonstrations(
+    policy: Any,
+    scenario: Any = "thesis-multi5",
+    seeds: Iterable[int] = (0,),
+    overrides: dict | None = None,
+    stride: int = 1,
+) -> Demonstrations:
+    """Run ``policy`` (``reset(env, seed)``, ``act(observations, world)``) for one episode per seed
+    through ``mrcov_env.parallel_env(scenario, **overrides)`` and record every live robot's
+    observation and action; ``stride=k`` keeps every k-th step (the episode still runs in full)."""
+    import mrcov_env
+
+    if stride < 1:
+        raise ValueError(f"stride = {stride!r}: expected an integer >= 1")
+    env = mrcov_env.parallel_env(scenario, **(overrides or {}))
+    space = env.action_space(env.possible_agents[0])
+    keys = list(env.observation_space(env.possible_agents[0]).spaces)
+    obs_parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
+    act_parts: list[np.ndarray] = []
+    ep_parts: list[np.ndarray] = []
+    episodes: list[dict] = []
+    try:
+        for e, seed in enumerate(seeds):
+            obs, infos = env.reset(seed=seed)
+            policy.reset(env, seed)
+            step = 0
+            while env.agents:
+                actions = policy.act(obs, env.unwrapped.world)
+                if step % stride == 0:
+                    live = list(obs)
+                    for k in keys:
+                        obs_parts[k].append(np.stack([obs[a][k] for a in live]))
+                    act_parts.append(np.stack([_as_action(space, a, actions[a]) for a in live]))
+                    ep_parts.append(np.full(len(live), e, np.int64))
+                obs, _, _, _, infos = env.step(actions)
+                step += 1
+                last = next(iter(infos.values()), {}) if infos else {}
+            episodes.append(
+                {
+                    "seed": seed,
+                    "steps": step,
+                    "coverage": last.get("coverage"),
+                    "mines_found": last.get("mines_found"),
+                }
+            )
+    finally:
+        env.close()
+    if not act_parts:
+        raise ValueError("no demonstrations recorded: seeds is empty")
+    return Demonstrations(
+        {k: np.concatenate(v) for k, v in obs_parts.items()},
+        np.concatenate(act_parts),
+        np.concatenate(ep_parts),
+        episodes,
+    )
+
+
+def _actor_parameters(policy, train_std: bool) -> list[th.nn.Parameter]:
+    modules = [policy.pi_features_extractor, policy.mlp_extractor.policy_net, policy.action_net]
+    params, seen = [], set()
+    for m in modules:
+        for p in m.parameters():
+            if id(p) not in seen:
+                seen.add(id(p))
+                params.append(p)
+    if train_std and isinstance(getattr(policy, "log_std", None), th.nn.Parameter):
+        params.append(policy.log_std)
+    return params
+
+
+def pretrain_bc(
+    model: Any,
+    demos: Demonstrations,
+    epochs: int = 10,
+    batch_size: int = 256,
+    lr: float = 1e-3,
+    loss: str = "nll",
+    train_std: bool = False,
+    seed: int | None = 0,
+) -> list[float]:
+    """Fit ``model.policy``'s actor to ``demos``; returns the mean loss of each epoch.
+
+    ``loss``: ``"nll"`` (maximise the log-likelihood of the demonstrated actions) or ``"mse"``
+    (squared error of the distribution's mean; Box actions only). ``train_std``: also fit the
+    Gaussian's ``log_std`` (off by default, see the module docstring). Minibatches are shuffled
+    with ``numpy.random.default_rng(seed)``.
+    """
+    if loss not in ("nll", "mse"):
+        raise ValueError(f"loss = {loss!r}: expected 'nll' or 'mse'")
+    if len(demos) == 0:
+        raise ValueError("demos is empty")
+    policy = model.policy
+    space = policy.action_space
+    if loss == "mse" and not isinstance(space, spaces.Box):
+        raise ValueError(f"loss='mse' needs Box actions, the model has {space}")
+    params = _actor_parameters(policy, train_std)
+    optim = th.optim.Adam(params, lr=lr)
+    device = policy.device
+    if isinstance(space, spaces.Box):
+        targets = np.clip(demos.actions.astype(np.float32), space.low, space.high)
+        targets = targets.reshape(len(demos), -1)
+    else:
+        targets = demos.actions.astype(np.int64).reshape(len(demos))
+    rng = np.random.default_rng(seed)
+    curve: list[float] = []
+    policy.set_training_mode(True)
+    try:
+        for _ in range(epochs):
+            order = rng.permutation(len(demos))
+            total, count = 0.0, 0
+            for start in range(0, len(order), batch_size):
+                idx = order[start : start + batch_size]
+                obs = {
+                    k: th.as_tensor(v[idx], device=device) for k, v in demos.observations.items()
+                }
+                target = th.as_tensor(targets[idx], device=device)
+                dist = policy.get_distribution(obs)
+                if loss == "nll":
+                    value = -dist.log_prob(target).mean()
+                else:
+                    mean = dist.get_actions(deterministic=True).reshape(target.shape)
+                    value = th.nn.functional.mse_loss(mean, target)
+                optim.zero_grad()
+                value.backward()
+                th.nn.utils.clip_grad_norm_(params, 1.0)
+                optim.step()
+                total += float(value.detach()) * len(idx)
+                count += len(idx)
+            curve.append(total / count)
+    finally:
+        policy.set_training_mode(False)
+    return curve

@@ -1,0 +1,93 @@
+"""A trained SB3 model as an ``mrcov_env.evaluation.Policy``, so it is evaluated through the same
+``env.step`` loop, seeds and metrics as the scripted controllers.
+
+The model acts for every live robot at once (parameter sharing): ``act`` stacks the robots'
+observations into one batch and calls ``model.predict``. It reads ``observations`` only, never
+``world``. With ``deterministic=False`` the sampling uses a private torch generator state seeded in
+``reset(env, seed)``, so stochastic evaluations repeat for the same seed without touching torch's
+global random state (which a training run may be using).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+
+__all__ = ["LearnedPolicy", "load_policy"]
+
+
+class LearnedPolicy:
+    """Wraps an SB3 model (``predict(obs, deterministic=...)``) as a ``Policy``."""
+
+    def __init__(self, model: Any, deterministic: bool = True):
+        self.model = model
+        self.deterministic = deterministic
+        self._rng_state: th.Tensor | None = None
+
+    def reset(self, env: Any, seed: int | None) -> None:
+        env = getattr(env, "unwrapped", env)
+        agents = getattr(env, "possible_agents", None)
+        if agents:
+            mine = self.model.observation_space
+            theirs = env.observation_space(agents[0])
+            if mine != theirs:
+                raise ValueError(
+                    f"the model was trained on observations {mine}, the env gives {theirs} "
+                    "(check obs_local_size / obs_global_size)"
+                )
+            act = env.action_space(agents[0])
+            if act != self.model.action_space:
+                raise ValueError(
+                    f"the model acts in {self.model.action_space}, the env expects {act}"
+                )
+        if not self.deterministic:
+            gen = th.Generator()
+            if seed is None:
+                gen.seed()
+            else:
+                gen.manual_seed(int(seed))
+            self._rng_state = gen.get_state()
+
+    def act(self, observations: dict, world: Any = None) -> dict:
+        agents = list(observations)
+        if not agents:
+            return {}
+        keys = list(observations[agents[0]])
+        batch = {k: np.stack([observations[a][k] for a in agents]) for k in keys}
+        if self.deterministic or self._rng_state is None:
+            actions, _ = self.model.predict(batch, deterministic=self.deterministic)
+        else:
+            with th.random.fork_rng(devices=[]):
+                th.set_rng_state(self._rng_state)
+                actions, _ = self.model.predict(batch, deterministic=False)
+                self._rng_state = th.get_rng_state()
+        space = self.model.action_space
+        if isinstance(space, spaces.Box):
+            actions = np.asarray(actions, np.float32).reshape(len(agents), *space.shape)
+            return {a: actions[i].copy() for i, a in enumerate(agents)}
+        actions = np.asarray(actions).reshape(len(agents), -1)
+        if isinstance(space, spaces.Discrete):
+            return {a: int(actions[i, 0]) for i, a in enumerate(agents)}
+        return {a: actions[i].copy() for i, a in enumerate(agents)}
+
+
+def load_policy(
+    path: str, deterministic: bool = True, algorithm: Any = "PPO", device: str = "cpu"
+) -> LearnedPolicy:
+    """Load a saved SB3 model (``algorithm.load(path, device=device)``) as a ``Policy``.
+
+    ``algorithm``: the SB3 class or its name in ``stable_baselines3`` (default ``"PPO"``).
+    """
+    if isinstance(algorithm, str):
+        import stable_baselines3
+
+        try:
+            algorithm = getattr(stable_baselines3, algorithm)
+        except AttributeError:
+            raise ValueError(
+                f"algorithm {algorithm!r} is not in stable_baselines3 (e.g. 'PPO', 'SAC', 'A2C')"
+            ) from None
+    return LearnedPolicy(algorithm.load(path, device=device), deterministic=deterministic)
