@@ -13,7 +13,6 @@ import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
 
 from baselines import make_policy
 from mrcov_env.evaluation import EpisodeResult, evaluate, summarise
@@ -85,12 +84,21 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "the sd is 0 and the row must equal the prototype's figure; the ±5 m jittered rows show how "
         "much the start alone moves the result. The thesis's 267 for 5 robots matches the "
         "prototype's 4-robot ±10 m square (267), not its 5-robot line (248): the thesis's 5-robot "
-        "start is unknown. \"5 robots spread\" is our \"spread\" layout (centres of a 3 × 3 "
-        "partition, first five), which need not be the prototype's.",
+        'start is unknown. "5 robots spread" is our "spread" layout (centres of a 3 × 3 '
+        "partition, first five), which need not be the prototype's. The 10-robot line is the one setup "
+        "off by more than 15 %: BASELINES §8b does not say how its 10-robot line was laid out; ours "
+        "is 10 m spacing (x = 105..195) and no natural variant we tried (20 m spacing, evenly "
+        "spread over the map, x = 130..170) gets near 96 iterations (113 / 178 / 112 / 126), while "
+        "every setup whose starts are specified matches the prototype to the iteration.",
         tuple(
-            Run(f"{name} {'exact' if j == 0 else '±5 m'}", "discoverage", base,
-                overrides={**ov, "start_jitter": j}, prototype_t100=proto,
-                thesis_t100=267 if name == "5 robots line" else None)
+            Run(
+                f"{name} {'exact' if j == 0 else '±5 m'}",
+                "discoverage",
+                base,
+                overrides={**ov, "start_jitter": j},
+                prototype_t100=proto,
+                thesis_t100=267 if name == "5 robots line" else None,
+            )
             for name, base, ov, proto in (
                 ("4 robots ±10 m square", "thesis-vig4", {}, 267),
                 ("4 robots quadrant centres", "thesis-vig4", {"start_positions": "spread"}, 266),
@@ -111,9 +119,14 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "step 10 of 22.9 / 2.3 m (exact starts). The cost of avoidance is the T100 difference "
         "between the two rows of each start setting.",
         tuple(
-            Run(f"avoidance {'on' if ca else 'off'} {'exact' if j == 0 else '±5 m'}",
-                "discoverage", "thesis-collision6", params={"collision_avoidance": ca},
-                overrides={"start_jitter": j}, prototype_t100=225 if ca else 202)
+            Run(
+                f"avoidance {'on' if ca else 'off'} {'exact' if j == 0 else '±5 m'}",
+                "discoverage",
+                "thesis-collision6",
+                params={"collision_avoidance": ca},
+                overrides={"start_jitter": j},
+                prototype_t100=225 if ca else 202,
+            )
             for j in (0.0, JITTER)
             for ca in (True, False)
         ),  # fmt: skip
@@ -132,7 +145,8 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "With uniformly random mines VIG's Gaussians mark noise, not structure, and the gap to "
         "DisCoverage is within a seed's spread or slightly worse (prototype: 267 vs 263–284); "
         "clustered mines (4 Gaussian clusters, σ = 20 m) are where VIG's premise holds — compare "
-        "the mines-found columns there. The thesis's runs are single episodes, so its per-cell "
+        "the mines@100 column (mines found after 100 iterations) there: the final count is the "
+        "same for every controller that covers the map. The thesis's runs are single episodes, so its per-cell "
         "orderings (VIG better at 150/300, worse at 450) are within the sd we measure.",
         _runs_dis_vs_vig(),
     ),
@@ -143,11 +157,18 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "The prototype's figures for lawnmower (641 / 179), nearest-frontier (996 / 206) and "
         "random-bounce (4062 / 1269), with 1 / 5 robots, exact starts.",
         tuple(
-            Run(f"{p} {n} robot{'s' if n > 1 else ''}", p,
+            Run(
+                f"{p} {n} robot{'s' if n > 1 else ''}",
+                p,
                 "thesis-single" if n == 1 else "thesis-multi5",
-                overrides={"n_robots": n, "max_steps": 8000}, prototype_t100=proto)
-            for p, protos in (("lawnmower", (641, 179)), ("nearest-frontier", (996, 206)),
-                              ("random", (4062, 1269)))
+                overrides={"n_robots": n, "max_steps": 8000},
+                prototype_t100=proto,
+            )
+            for p, protos in (
+                ("lawnmower", (641, 179)),
+                ("nearest-frontier", (996, 206)),
+                ("random", (4062, 1269)),
+            )
             for n, proto in zip((1, 5), protos, strict=True)
         ),  # fmt: skip
     ),
@@ -202,9 +223,12 @@ def _delta(ours: float | None, ref: float | None) -> str:
 def experiment_table(e: Experiment, results: list[EpisodeResult]) -> str:
     """The markdown table of one experiment: our mean ± sd next to the prototype and thesis."""
     rows = {r["policy"]: r for r in summarise(results)}  # policy labels are the run labels
-    head = ("| run | seeds | T90 | T99 | T100 (reached) | prototype T100 | Δ prototype | thesis "
-            "T100 | coverage@200 (%) | mines found | distance (m) | min spacing after step 10 (m) |")
-    lines = [head, "|---|" + "---:|" * 11]
+    head = (
+        "| run | seeds | T90 | T99 | T100 (reached) | prototype T100 | Δ prototype | thesis "
+        "T100 | coverage@200 (%) | mines@100 | mines found | distance (m) | min spacing after step 10 "
+        "(m) |"
+    )
+    lines = [head, "|---|" + "---:|" * 12]
     for run in e.runs:
         r = rows[run.label]
         t100 = r["T100_mean"]
@@ -214,6 +238,7 @@ def experiment_table(e: Experiment, results: list[EpisodeResult]) -> str:
             f"({r['T100_n']}/{r['seeds']}) | {run.prototype_t100 or '–'} | "
             f"{_delta(t100, run.prototype_t100)} | {run.thesis_t100 or '–'} | "
             f"{_fmt(r['coverage_200_mean'], r['coverage_200_sd'], 1, 100.0)} | "
+            f"{_fmt(r['mines_100_mean'], r['mines_100_sd'])} | "
             f"{_fmt(r['mines_found_mean'], r['mines_found_sd'])} | "
             f"{_fmt(r['distance_mean'], r['distance_sd'], 0)} | "
             f"{_fmt(r['min_spacing_after_mean'], r['min_spacing_after_sd'])} |"
@@ -242,8 +267,11 @@ def _figures(e: Experiment, results: list[EpisodeResult], fig_dir: Path) -> list
 
 
 def write_report(
-    results: dict[str, list[EpisodeResult]], out_dir: str | Path, path: str | Path,
-    command: str, seeds: Sequence[int],
+    results: dict[str, list[EpisodeResult]],
+    out_dir: str | Path,
+    path: str | Path,
+    command: str,
+    seeds: Sequence[int],
 ) -> Path:
     """Figures for each experiment under ``out_dir`` and the report ``EXPERIMENTS.md`` at ``path``."""
     out, path = Path(out_dir), Path(path)
@@ -255,7 +283,7 @@ def write_report(
         "Φ centred at (150, 150) with σ = 50), idle robots stop (`speed_control=True`). Seeds "
         "vary the mine layout and, where the row says ±5 m, jitter the start positions "
         "(BASELINES §7). Tables give mean ± sd over the seeds; T-values are over the seeds that "
-        "reached the level, \"(k/n)\" says how many did. Δ prototype compares our mean T100 with "
+        'reached the level, "(k/n)" says how many did. Δ prototype compares our mean T100 with '
         "the calibration prototype of BASELINES §8b.\n",
     ]
     for e in EXPERIMENTS:

@@ -38,6 +38,7 @@ from mrcov_env.scenario import SCENARIOS, Scenario
 
 __all__ = [
     "COVERAGE_AT",
+    "MINES_AT",
     "COVERAGE_LEVELS",
     "MARKDOWN_COLUMNS",
     "METRICS",
@@ -58,6 +59,9 @@ COVERAGE_LEVELS: tuple[tuple[str, float], ...] = (
 SEPARATION_STEPS = 10
 #: ``coverage_at_200`` is the coverage after this many steps.
 COVERAGE_AT = 200
+#: ``mines_at_100`` is the number of mines found after this many steps: mines found at equal
+#: time, where the final count is the same for every policy that covers the whole map.
+MINES_AT = 100
 
 
 @runtime_checkable
@@ -104,6 +108,7 @@ class EpisodeResult:
     t99: int | None
     t100: int | None
     coverage_at_200: float | None
+    mines_at_100: int | None
     final_coverage: float
     mines_found: int
     n_mines: int
@@ -343,6 +348,8 @@ def _episode(
         cov_200 = float(cov[-1])
     else:
         cov_200 = None
+    # after the goal no mine is found any more, so an earlier end counts its final number
+    mines_100 = int(mines[min(MINES_AT, t)]) if t >= MINES_AT or terminated else None
     after = sp[SEPARATION_STEPS:]
     return EpisodeResult(
         policy=pname,
@@ -358,6 +365,7 @@ def _episode(
         positions=_frozen(np.stack(positions)),
         **levels,
         coverage_at_200=cov_200,
+        mines_at_100=mines_100,
         final_coverage=float(cov[-1]),
         mines_found=int(mines[-1]),
         n_mines=len(found_step),
@@ -383,7 +391,7 @@ def _episode(
 METRICS: tuple[tuple[str, str], ...] = (
     ("T50", "t50"), ("T90", "t90"), ("T99", "t99"), ("T100", "t100"),
     ("coverage_200", "coverage_at_200"), ("final_coverage", "final_coverage"),
-    ("mines_found", "mines_found"), ("mines_total", "n_mines"),
+    ("mines_100", "mines_at_100"), ("mines_found", "mines_found"), ("mines_total", "n_mines"),
     ("distance", "total_distance"), ("min_spacing", "min_spacing"),
     ("min_spacing_after", "min_spacing_after"), ("collisions", "collisions"),
     ("idle_mean", "idle_mean"), ("steps", "steps"),
@@ -393,7 +401,8 @@ METRICS: tuple[tuple[str, str], ...] = (
 MARKDOWN_COLUMNS: tuple[tuple[str, str], ...] = (
     ("policy", "policy"), ("scenario", "scenario"), ("seeds", "seeds"),
     ("T50", "T50"), ("T90", "T90"), ("T99", "T99"), ("T100", "T100"),
-    ("coverage_200", f"coverage@{COVERAGE_AT} (%)"), ("mines_found", "mines found"),
+    ("coverage_200", f"coverage@{COVERAGE_AT} (%)"), ("mines_100", f"mines@{MINES_AT}"),
+    ("mines_found", "mines found"),
     ("distance", "total distance (m)"),
     ("min_spacing_after", f"min spacing after step {SEPARATION_STEPS} (m)"),
     ("collisions", "collisions (robot-steps)"),

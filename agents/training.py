@@ -1,0 +1,260 @@
+"""One training run: optional behaviour cloning, PPO with parameter sharing, periodic evaluation
+through the same harness as the scripted controllers, and the final learned-vs-scripted table.
+
+``train.py`` is the command line over :func:`train`; everything it writes lands under
+``TrainConfig.out``: ``model.zip``, ``results.md`` / ``results.csv``, ``learning_curve.png``,
+``learning_curve.csv``, ``throughput.md`` and TensorBoard logs in ``tb/``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
+from agents.callbacks import TeamMetricsCallback
+from agents.imitation import collect_demonstrations, pretrain_bc
+from agents.policy import LearnedPolicy
+from agents.ppo import make_ppo
+from agents.vec_env import make_vec_env
+from mrcov_env.evaluation import evaluate, summarise, to_csv, to_markdown
+
+EVAL_SEED_BASE = 10_000  # evaluation seeds: apart from training (seed + k) and BC (5_000 + k)
+BC_SEED_BASE = 5_000
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    """Options of a training run; each field's ``help`` is its ``--help`` text."""
+
+    scenario: str = dataclasses.field(
+        default="thesis-multi5", metadata={"help": "preset name (mrcov_env.SCENARIOS)"}
+    )
+    total_timesteps: int = dataclasses.field(
+        default=60_000, metadata={"help": "PPO samples, counted per robot (slot), after BC"}
+    )
+    seed: int = dataclasses.field(
+        default=0, metadata={"help": "seed of PPO, the env copies (seed + k) and BC's shuffling"}
+    )
+    n_envs: int = dataclasses.field(
+        default=2, metadata={"help": "env copies; each robot of each copy is one PPO slot"}
+    )
+    n_workers: int = dataclasses.field(
+        default=0,
+        metadata={
+            "help": "worker processes for the env copies (0: in-process, fastest on 2 cores)"
+        },
+    )
+    eval_episodes: int = dataclasses.field(
+        default=10, metadata={"help": "seeds of the final learned-vs-scripted table"}
+    )
+    eval_every: int = dataclasses.field(
+        default=20_000, metadata={"help": "timesteps between learning-curve evaluations"}
+    )
+    curve_episodes: int = dataclasses.field(
+        default=3, metadata={"help": "episodes per learning-curve evaluation"}
+    )
+    bc_from: str | None = dataclasses.field(
+        default="discoverage",
+        metadata={
+            "help": "scripted controller to imitate before PPO (a baselines name), or 'none'"
+        },
+    )
+    bc_episodes: int = dataclasses.field(
+        default=8, metadata={"help": "demonstration episodes for behaviour cloning"}
+    )
+    bc_epochs: int = dataclasses.field(
+        default=8, metadata={"help": "behaviour-cloning epochs over the demonstrations"}
+    )
+    baselines: tuple[str, ...] = dataclasses.field(
+        default=("discoverage", "vig", "lawnmower", "random"),
+        metadata={"help": "scripted controllers in the final table, on the same seeds"},
+    )
+    start_jitter: float = dataclasses.field(
+        default=5.0,
+        metadata={
+            "help": "±metres of start jitter per seed (BASELINES §7), in training and evaluation"
+        },
+    )
+    out: str = dataclasses.field(default="runs/default", metadata={"help": "output folder"})
+    progress: bool = dataclasses.field(default=True, metadata={"help": "progress bars"})
+
+    def overrides(self) -> dict[str, Any]:
+        return {"start_jitter": self.start_jitter}
+
+    def validate(self) -> None:
+        for name in ("total_timesteps", "n_envs", "eval_episodes", "eval_every", "curve_episodes",
+                     "bc_episodes", "bc_epochs"):  # fmt: skip
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} = {value!r} is invalid: expected an integer >= 1")
+        if self.n_workers < 0:
+            raise ValueError(f"n_workers = {self.n_workers!r} is invalid: expected >= 0")
+        import baselines
+
+        for name in (self.bc_from, *self.baselines):
+            if name is not None and name not in baselines.POLICIES:
+                raise ValueError(f"unknown controller {name!r}: expected one of "
+                                 f"{sorted(baselines.POLICIES)}")  # fmt: skip
+
+
+class _TimedVecEnv(VecEnvWrapper):
+    """Counts the seconds spent inside the env, to split training time into env vs network."""
+
+    def __init__(self, venv):
+        super().__init__(venv)
+        self.seconds = 0.0
+
+    def reset(self):
+        t = time.perf_counter()
+        obs = self.venv.reset()
+        self.seconds += time.perf_counter() - t
+        return obs
+
+    def step_wait(self):
+        t = time.perf_counter()
+        out = self.venv.step_wait()
+        self.seconds += time.perf_counter() - t
+        return out
+
+
+class _Curve(BaseCallback):
+    """Evaluates the current policy through the harness every ``every`` steps (a learning curve)."""
+
+    def __init__(self, config: TrainConfig, bar: Any):
+        super().__init__()
+        self.config = config
+        self.bar = bar
+        self.points: list[dict[str, Any]] = []
+        self.seconds = 0.0  # spent evaluating, excluded from the training throughput
+        self._next = 0
+
+    def evaluate_now(self, timesteps: int) -> None:
+        t = time.perf_counter()
+        c = self.config
+        seeds = [EVAL_SEED_BASE + i for i in range(c.curve_episodes)]
+        res = evaluate(LearnedPolicy(self.model), c.scenario, seeds, overrides=c.overrides(),
+                       policy_name="learned")  # fmt: skip
+        row = summarise(res)[0]
+        point = {"timesteps": timesteps, "coverage_200": row["coverage_200_mean"],
+                 "final_coverage": float(np.mean([r.final_coverage for r in res])),
+                 "T90": row["T90_mean"], "mines_found": row["mines_found_mean"]}  # fmt: skip
+        self.points.append(point)
+        self.seconds += time.perf_counter() - t
+        if self.logger is not None:
+            for key, value in point.items():
+                if key != "timesteps" and value is not None:
+                    self.logger.record(f"eval/{key}", value)
+
+    def _on_step(self) -> bool:
+        if self.bar is not None:
+            self.bar.update(self.training_env.num_envs)
+        if self.num_timesteps >= self._next:
+            self.evaluate_now(self.num_timesteps)
+            self._next = self.num_timesteps + self.config.eval_every
+        return True
+
+
+def train(config: TrainConfig) -> dict[str, Any]:
+    """Run the whole job; returns the paths written and the figures measured."""
+    from tqdm.auto import tqdm
+
+    import baselines
+
+    config.validate()
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    say = print if config.progress else (lambda *a, **k: None)
+    venv = _TimedVecEnv(make_vec_env(config.scenario, config.n_envs, config.seed,
+                                     config.overrides(), n_workers=config.n_workers))  # fmt: skip
+    model = make_ppo(venv, config.seed, tensorboard_log=str(out / "tb"))
+    report: dict[str, Any] = {"config": dataclasses.asdict(config)}
+
+    if config.bc_from:
+        say(f"behaviour cloning from {config.bc_from}: {config.bc_episodes} episodes")
+        t = time.perf_counter()
+        demos = collect_demonstrations(
+            baselines.make_policy(config.bc_from),
+            config.scenario,
+            [BC_SEED_BASE + i for i in range(config.bc_episodes)],
+            config.overrides(),
+        )
+        losses = pretrain_bc(model, demos, epochs=config.bc_epochs, seed=config.seed)
+        report["bc"] = {"samples": len(demos), "loss": losses, "seconds": time.perf_counter() - t}
+        say(f"  {len(demos)} samples, loss {losses[0]:.3f} -> {losses[-1]:.3f}")
+
+    bar = tqdm(total=config.total_timesteps, unit="step", desc="PPO", disable=not config.progress)
+    curve = _Curve(config, bar)
+    t_learn = time.perf_counter()
+    model.learn(config.total_timesteps, callback=[TeamMetricsCallback(), curve],
+                tb_log_name="ppo")  # fmt: skip
+    learn_seconds = time.perf_counter() - t_learn - curve.seconds
+    bar.close()
+    curve.evaluate_now(model.num_timesteps)
+    model_path = out / "model.zip"
+    model.save(model_path)
+    venv.close()
+
+    # Throughput: slots are robots; an env step moves every robot of one copy.
+    n_robots = venv.num_envs // config.n_envs
+    report["throughput"] = {
+        "samples_per_s": model.num_timesteps / learn_seconds,
+        "env_steps_per_s": model.num_timesteps / n_robots / learn_seconds,
+        "env_share": venv.seconds / learn_seconds,
+        "learn_seconds": learn_seconds,
+        "curve_eval_seconds": curve.seconds,
+    }
+
+    say("final evaluation: learned vs scripted, same seeds")
+    seeds = [EVAL_SEED_BASE + i for i in range(config.eval_episodes)]
+    results = evaluate(LearnedPolicy(model), config.scenario, seeds,
+                       overrides=config.overrides(), policy_name="learned (PPO)",
+                       progress=config.progress)  # fmt: skip
+    levels = {}
+    for name in config.baselines:
+        res = evaluate(baselines.make_policy(name), config.scenario, seeds,
+                       overrides=config.overrides(), policy_name=name)  # fmt: skip
+        levels[name] = summarise(res)[0]["coverage_200_mean"]
+        results += res
+    rows = summarise(results)
+    table = to_markdown(rows)
+    (out / "results.md").write_text(
+        f"# {config.scenario}: learned vs scripted ({config.eval_episodes} seeds)\n\n{table}"
+    )
+    to_csv(rows, out / "results.csv")
+    _write_curve(curve.points, levels, out)
+    (out / "report.json").write_text(json.dumps(report, indent=2, default=str))
+    return {"table": table, "model": model_path, "out": out, **report}
+
+
+def _write_curve(points: list[dict], levels: dict[str, float], out: Path) -> None:
+    """learning_curve.csv and .png: coverage after 200 steps vs timesteps, with each scripted
+    controller's level drawn in."""
+    keys = list(points[0])
+    lines = [",".join(keys)] + [",".join("" if p[k] is None else f"{p[k]:.6g}" for k in keys)
+                                for p in points]  # fmt: skip
+    (out / "learning_curve.csv").write_text("\n".join(lines) + "\n")
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:  # the plot extra is optional; the CSV has the numbers
+        return
+    fig = Figure(figsize=(7, 4.5))
+    ax = fig.add_subplot()
+    xs = [p["timesteps"] for p in points]
+    ax.plot(xs, [100 * (p["coverage_200"] or 0.0) for p in points], "o-", label="learned (PPO)")
+    for i, (name, level) in enumerate(levels.items()):
+        if level is not None:
+            ax.axhline(100 * level, ls="--", color=f"C{i + 1}", label=name)
+    ax.set_xlabel("PPO timesteps (robot samples)")
+    ax.set_ylabel("coverage after 200 steps (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(loc="lower right", fontsize="small")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "learning_curve.png", dpi=110)
