@@ -22,13 +22,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     hints = typing.get_type_hints(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
-        flag = "--" + f.name.replace("_", "-")
+        flag = f.metadata.get("flag", "--" + f.name.replace("_", "-"))
         help_text = f"{f.metadata['help']} (default: {f.default})"
         if f.type in (bool, "bool"):
             p.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default,
                            help=help_text)  # fmt: skip
         elif hints[f.name] == tuple[str, ...]:
-            p.add_argument(flag, nargs="+", default=list(f.default), metavar="NAME", help=help_text)
+            p.add_argument(
+                flag,
+                nargs="+",
+                default=list(f.default),
+                dest=f.name,
+                metavar="NAME" if f.name == "baselines" else "KEY=VALUE",
+                help=help_text,
+            )
         elif f.name == "bc_from":
             p.add_argument(flag, default=f.default, metavar="NAME", help=help_text)
         else:
@@ -42,10 +49,11 @@ def main(argv=None) -> int:
     if args["bc_from"] in ("none", ""):
         args["bc_from"] = None
     args["baselines"] = tuple(args["baselines"])
+    args["scenario_set"] = tuple(args["scenario_set"])
     config = TrainConfig(**args)
     try:
         config.validate()
-    except ValueError as exc:
+    except (ValueError, TypeError) as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     from agents.training import train
 

@@ -23,6 +23,7 @@ from agents.imitation import collect_demonstrations, pretrain_bc
 from agents.policy import LearnedPolicy
 from agents.ppo import make_ppo
 from agents.vec_env import make_vec_env
+from mrcov_env.cli_args import parse_assignment
 from mrcov_env.evaluation import evaluate, summarise, to_csv, to_markdown
 
 EVAL_SEED_BASE = 10_000  # evaluation seeds: apart from training (seed + k) and BC (5_000 + k)
@@ -82,11 +83,21 @@ class TrainConfig:
             "help": "±metres of start jitter per seed (BASELINES §7), in training and evaluation"
         },
     )
+    scenario_set: tuple[str, ...] = dataclasses.field(
+        default=(),
+        metadata={
+            "flag": "--set",
+            "help": "KEY=VALUE Scenario overrides, e.g. "
+            "n_robots=10 width=200 (training and evaluation alike)",
+        },
+    )
     out: str = dataclasses.field(default="runs/default", metadata={"help": "output folder"})
     progress: bool = dataclasses.field(default=True, metadata={"help": "progress bars"})
 
     def overrides(self) -> dict[str, Any]:
-        return {"start_jitter": self.start_jitter}
+        """Scenario overrides of every env this run makes (checked by ``validate``)."""
+        return {"start_jitter": self.start_jitter,
+                **dict(parse_assignment(a) for a in self.scenario_set)}  # fmt: skip
 
     def validate(self) -> None:
         for name in ("total_timesteps", "n_envs", "eval_episodes", "eval_every", "curve_episodes",
@@ -97,7 +108,9 @@ class TrainConfig:
         if self.n_workers < 0:
             raise ValueError(f"n_workers = {self.n_workers!r} is invalid: expected >= 0")
         import baselines
+        from mrcov_env.scenario import get_scenario
 
+        get_scenario(self.scenario, **self.overrides())  # ValueError / TypeError naming the field
         for name in (self.bc_from, *self.baselines):
             if name is not None and name not in baselines.POLICIES:
                 raise ValueError(f"unknown controller {name!r}: expected one of "
