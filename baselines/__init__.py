@@ -41,8 +41,9 @@ def make_policy(name: str, **params) -> ScriptedPolicy:
     if cls is None:
         close = difflib.get_close_matches(str(name), POLICIES, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise ValueError(f"unknown policy {name!r}{hint}: expected one of "
-                         f"{', '.join(map(repr, POLICIES))}")
+        raise ValueError(
+            f"unknown policy {name!r}{hint}: expected one of {', '.join(map(repr, POLICIES))}"
+        )
     valid = cls.param_names()
     unknown = [k for k in params if k not in valid]
     if unknown:
@@ -50,10 +51,21 @@ def make_policy(name: str, **params) -> ScriptedPolicy:
         for key in unknown:
             close = difflib.get_close_matches(key, valid, n=1)
             parts.append(f"{key!r} (did you mean {close[0]!r}?)" if close else repr(key))
-        raise TypeError(f"policy {name!r} got unknown parameter(s) {', '.join(parts)}: valid "
-                        f"parameters are {', '.join(valid) if valid else '(none)'}")
+        raise TypeError(
+            f"policy {name!r} got unknown parameter(s) {', '.join(parts)}: valid "
+            f"parameters are {', '.join(valid) if valid else '(none)'}"
+        )
     return cls(**params)
 
 
-__all__ = ["POLICIES", "DisCoverage", "GradientCoverage", "Lawnmower", "NearestFrontier",
-           "RandomBounce", "ScriptedPolicy", "VIG", "make_policy"]
+__all__ = [
+    "POLICIES",
+    "DisCoverage",
+    "GradientCoverage",
+    "Lawnmower",
+    "NearestFrontier",
+    "RandomBounce",
+    "ScriptedPolicy",
+    "VIG",
+    "make_policy",
+]

@@ -40,8 +40,9 @@ def frontier_cells(world) -> tuple[np.ndarray, np.ndarray]:
     return cells, cells[:, 0] * world.scenario.height + cells[:, 1]
 
 
-def nearest_frontier_targets(world, positions: np.ndarray, cells: np.ndarray,
-                             labels: np.ndarray | None = None) -> list[np.ndarray | None]:
+def nearest_frontier_targets(
+    world, positions: np.ndarray, cells: np.ndarray, labels: np.ndarray | None = None
+) -> list[np.ndarray | None]:
     """Per robot: centre of the Euclidean-nearest frontier cell of its own Voronoi cell, or of all
     frontier cells when its own has none; None when there is no frontier at all (BASELINES S3).
 
@@ -97,8 +98,9 @@ class ActionEncoder:
             return np.int64(np.argmin(np.abs(self.turns - wrap_scalar(target - heading))))
         turn = self._turn(target, heading)
         if self.holonomic:
-            return np.array([fraction * math.cos(target), fraction * math.sin(target), turn],
-                            np.float32)
+            return np.array(
+                [fraction * math.cos(target), fraction * math.sin(target), turn], np.float32
+            )
         if self.speed_control:
             return np.array([turn, 2.0 * fraction - 1.0], np.float32)
         return np.array([turn], np.float32)
@@ -108,8 +110,9 @@ class ActionEncoder:
         nearest equivalent: head along (vx, vy) at speed min(|v|, speed)."""
         s = self.scenario
         if self.holonomic:
-            return np.array([vx / s.speed, vy / s.speed,
-                             min(1.0, max(-1.0, yaw / self.max_turn))], np.float32)
+            return np.array(
+                [vx / s.speed, vy / s.speed, min(1.0, max(-1.0, yaw / self.max_turn))], np.float32
+            )
         norm = math.hypot(vx, vy)
         target = math.atan2(vy, vx) if norm > 0.0 else heading
         return self.heading(target, heading, norm / s.speed)
@@ -159,22 +162,26 @@ class ScriptedPolicy:
         return [p for p in sig.parameters if p != "self"]
 
     def __repr__(self) -> str:
-        parts = ", ".join(f"{k}={getattr(self, k)!r}" for k in self.param_names()
-                          if hasattr(self, k))
+        parts = ", ".join(
+            f"{k}={getattr(self, k)!r}" for k in self.param_names() if hasattr(self, k)
+        )
         return f"{type(self).__name__}({parts})"
 
 
 def check_choice(name: str, value, choices) -> None:
     if value not in choices:
-        raise ValueError(f"{name} = {value!r} is invalid: expected one of "
-                         f"{', '.join(map(repr, choices))}")
+        raise ValueError(
+            f"{name} = {value!r} is invalid: expected one of {', '.join(map(repr, choices))}"
+        )
 
 
 def check_positive(name: str, value, integer: bool = False) -> None:
     kind = (int, np.integer) if integer else (int, float, np.integer, np.floating)
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, kind):
-        raise TypeError(f"{name} must be {'an integer' if integer else 'a number'}, got "
-                        f"{type(value).__name__} {value!r}")
+        raise TypeError(
+            f"{name} must be {'an integer' if integer else 'a number'}, got "
+            f"{type(value).__name__} {value!r}"
+        )
     if not (math.isfinite(value) and value > 0):
         raise ValueError(f"{name} = {value!r} is invalid: expected a finite number > 0")
 
@@ -183,5 +190,7 @@ def check_bool(name: str, value, allow_none: bool = False) -> None:
     if value is None and allow_none:
         return
     if not isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name} must be True or False{' or None' if allow_none else ''}, got "
-                        f"{type(value).__name__} {value!r}")
+        raise TypeError(
+            f"{name} must be True or False{' or None' if allow_none else ''}, got "
+            f"{type(value).__name__} {value!r}"
+        )

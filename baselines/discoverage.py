@@ -172,8 +172,9 @@ def _histogram_bounds(beta, lw, n, m, G0, G1, G2, Gerr, A, E):
 
 
 @njit(cache=True)
-def _decide_one(px, py, cur, beta, lw, n, m, allowed, thetas, c, fast, G0, G1, G2, Gerr, tol,
-                scores, valid):
+def _decide_one(
+    px, py, cur, beta, lw, n, m, allowed, thetas, c, fast, G0, G1, G2, Gerr, tol, scores, valid
+):
     """Chosen candidate of one robot whose cells are ``beta[:n], lw[:n]``; also returns how many
     candidates were evaluated exactly."""
     nk = thetas.shape[0]
@@ -210,8 +211,27 @@ def _decide_one(px, py, cur, beta, lw, n, m, allowed, thetas, c, fast, G0, G1, G
 
 
 @njit(cache=True)
-def decide_all(P, cur, qx, qy, logphi, labels, use_label, allowed, thetas, c, inv2rho2, fast,
-               G0, G1, G2, Gerr, tol, out_k, out_exact):
+def decide_all(
+    P,
+    cur,
+    qx,
+    qy,
+    logphi,
+    labels,
+    use_label,
+    allowed,
+    thetas,
+    c,
+    inv2rho2,
+    fast,
+    G0,
+    G1,
+    G2,
+    Gerr,
+    tol,
+    out_k,
+    out_exact,
+):
     """DisCoverage decision of every robot i with ``use_label[i] != SKIPPED``: over the cells
     labelled ``use_label[i]`` (all cells if -1). ``out_k[i]``: the candidate index, NO_CELLS or
     NO_CANDIDATE; ``out_exact[i]``: candidates evaluated exactly."""
@@ -231,8 +251,26 @@ def decide_all(P, cur, qx, qy, logphi, labels, use_label, allowed, thetas, c, in
         if n == 0:
             out_k[i] = NO_CELLS
             continue
-        k, ne = _decide_one(P[i, 0], P[i, 1], cur[i], beta, lw, n, m, allowed[i], thetas, c, fast,
-                            G0, G1, G2, Gerr, tol, scores, valid)
+        k, ne = _decide_one(
+            P[i, 0],
+            P[i, 1],
+            cur[i],
+            beta,
+            lw,
+            n,
+            m,
+            allowed[i],
+            thetas,
+            c,
+            fast,
+            G0,
+            G1,
+            G2,
+            Gerr,
+            tol,
+            scores,
+            valid,
+        )
         out_k[i] = k
         out_exact[i] = ne
 
@@ -275,8 +313,20 @@ def bin_kernels(n_headings: int, n_bins: int, sigma_theta: float):
     return out
 
 
-def choose_heading(position, heading, cells, logphi, allowed=None, *, n_headings=72,
-                   sigma_theta=0.5, rho=10.0, evaluation="fast", n_bins=720, tie_tol=1e-9):
+def choose_heading(
+    position,
+    heading,
+    cells,
+    logphi,
+    allowed=None,
+    *,
+    n_headings=72,
+    sigma_theta=0.5,
+    rho=10.0,
+    evaluation="fast",
+    n_bins=720,
+    tie_tol=1e-9,
+):
     """One robot's DisCoverage choice over ``cells`` (n, 2) with ``logphi`` (n,) = log Phi.
 
     Returns ``(k, n_exact)``: the candidate index (NO_CELLS / NO_CANDIDATE codes when there is
@@ -289,26 +339,46 @@ def choose_heading(position, heading, cells, logphi, allowed=None, *, n_headings
     q = np.asarray(cells, np.float64).reshape(-1, 2) + 0.5
     out_k = np.zeros(1, np.int64)
     out_e = np.zeros(1, np.int64)
-    decide_all(np.asarray(position, np.float64).reshape(1, 2), np.array([float(heading)]),
-               np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 1]),
-               np.asarray(logphi, np.float64), np.zeros(len(q), np.int32),
-               np.array([-1], np.int64), np.asarray(allowed, np.bool_).reshape(1, -1), thetas,
-               1.0 / (2.0 * sigma_theta**2), 1.0 / (2.0 * rho**2), evaluation == "fast",
-               *bin_kernels(n_headings, n_bins, float(sigma_theta)), float(tie_tol), out_k, out_e)
+    decide_all(
+        np.asarray(position, np.float64).reshape(1, 2),
+        np.array([float(heading)]),
+        np.ascontiguousarray(q[:, 0]),
+        np.ascontiguousarray(q[:, 1]),
+        np.asarray(logphi, np.float64),
+        np.zeros(len(q), np.int32),
+        np.array([-1], np.int64),
+        np.asarray(allowed, np.bool_).reshape(1, -1),
+        thetas,
+        1.0 / (2.0 * sigma_theta**2),
+        1.0 / (2.0 * rho**2),
+        evaluation == "fast",
+        *bin_kernels(n_headings, n_bins, float(sigma_theta)),
+        float(tie_tol),
+        out_k,
+        out_e,
+    )
     return int(out_k[0]), int(out_e[0])
 
 
-def score_bounds(position, cells, logphi, *, n_headings=72, sigma_theta=0.5, rho=10.0,
-                 n_bins=720):
+def score_bounds(position, cells, logphi, *, n_headings=72, sigma_theta=0.5, rho=10.0, n_bins=720):
     """``(A, E, S)``, each (K,): the fast estimate, its error bound and the exact value of
     ``H_k / e^m`` (``m = max_q log w_q``); ``|S - A| <= E`` is what makes the fast choice exact."""
     thetas = candidate_headings(n_headings)
     q = np.asarray(cells, np.float64).reshape(-1, 2) + 0.5
     beta = np.empty(len(q))
     lw = np.empty(len(q))
-    n, m = _gather(float(position[0]), float(position[1]), np.ascontiguousarray(q[:, 0]),
-                   np.ascontiguousarray(q[:, 1]), np.asarray(logphi, np.float64),
-                   np.zeros(len(q), np.int32), -1, 1.0 / (2.0 * rho**2), beta, lw)
+    n, m = _gather(
+        float(position[0]),
+        float(position[1]),
+        np.ascontiguousarray(q[:, 0]),
+        np.ascontiguousarray(q[:, 1]),
+        np.asarray(logphi, np.float64),
+        np.zeros(len(q), np.int32),
+        -1,
+        1.0 / (2.0 * rho**2),
+        beta,
+        lw,
+    )
     A = np.zeros(n_headings)
     E = np.zeros(n_headings)
     _histogram_bounds(beta, lw, n, m, *bin_kernels(n_headings, n_bins, float(sigma_theta)), A, E)
@@ -391,11 +461,22 @@ class DisCoverage(ScriptedPolicy):
     name = "discoverage"
     default_gain = "static"
 
-    def __init__(self, *, idle_mode: str = "stop", collision_avoidance: bool = False,
-                 collision_radius: float | None = None, obstacle_avoidance: bool | None = None,
-                 obstacle_margin: float = 1.0, n_headings: int = 72, sigma_theta: float = 0.5,
-                 rho: float = 10.0, gain: str | None = None, evaluation: str = "fast",
-                 n_bins: int = 720, tie_tol: float = 1e-9):
+    def __init__(
+        self,
+        *,
+        idle_mode: str = "stop",
+        collision_avoidance: bool = False,
+        collision_radius: float | None = None,
+        obstacle_avoidance: bool | None = None,
+        obstacle_margin: float = 1.0,
+        n_headings: int = 72,
+        sigma_theta: float = 0.5,
+        rho: float = 10.0,
+        gain: str | None = None,
+        evaluation: str = "fast",
+        n_bins: int = 720,
+        tie_tol: float = 1e-9,
+    ):
         gain = self.default_gain if gain is None else gain
         check_choice("idle_mode", idle_mode, IDLE_MODES)
         check_choice("gain", gain, GAINS)
@@ -410,8 +491,9 @@ class DisCoverage(ScriptedPolicy):
         check_positive("rho", rho)
         check_positive("tie_tol", tie_tol)
         if not isinstance(obstacle_margin, (int, float)) or not obstacle_margin >= 0:
-            raise ValueError(f"obstacle_margin = {obstacle_margin!r} is invalid: expected a "
-                             "number >= 0")
+            raise ValueError(
+                f"obstacle_margin = {obstacle_margin!r} is invalid: expected a number >= 0"
+            )
         if n_bins < 8:
             raise ValueError(f"n_bins = {n_bins!r} is invalid: expected an integer >= 8")
         self.idle_mode = idle_mode
@@ -436,11 +518,15 @@ class DisCoverage(ScriptedPolicy):
         s = self.scenario
         n = s.n_robots
         self.stopped = np.zeros(n, bool)
-        self.rc = float(s.collision_distance if self.collision_radius is None
-                        else self.collision_radius)
+        self.rc = float(
+            s.collision_distance if self.collision_radius is None else self.collision_radius
+        )
         self.obstacles = np.asarray(s.obstacles, np.float64).reshape(-1, 3)
-        self.use_obstacles = (len(self.obstacles) > 0 if self.obstacle_avoidance is None
-                              else bool(self.obstacle_avoidance) and len(self.obstacles) > 0)
+        self.use_obstacles = (
+            len(self.obstacles) > 0
+            if self.obstacle_avoidance is None
+            else bool(self.obstacle_avoidance) and len(self.obstacles) > 0
+        )
         self.step_vec = s.speed * np.column_stack([np.cos(self.thetas), np.sin(self.thetas)])
         base = getattr(env, "unwrapped", env)
         if self.gain == "static":
@@ -473,24 +559,50 @@ class DisCoverage(ScriptedPolicy):
         use = np.arange(n, dtype=np.int64)
         no_own = np.bincount(labels, minlength=n) == 0
         use[no_own] = -1 if self.idle_mode == "global" else SKIPPED
-        return {"P": P, "th": th, "qx": cells[:, 0] + 0.5, "qy": cells[:, 1] + 0.5,
-                "logphi": logphi, "labels": labels, "use": use,
-                "allowed": self.allowed_candidates(P, th), "n_cells": len(cells)}
+        return {
+            "P": P,
+            "th": th,
+            "qx": cells[:, 0] + 0.5,
+            "qy": cells[:, 1] + 0.5,
+            "logphi": logphi,
+            "labels": labels,
+            "use": use,
+            "allowed": self.allowed_candidates(P, th),
+            "n_cells": len(cells),
+        }
 
     def run_kernel(self, snap: dict, fast: bool) -> None:
         """The decision of every robot: fills ``out_k`` and ``last_exact``."""
-        decide_all(snap["P"], snap["th"], snap["qx"], snap["qy"], snap["logphi"], snap["labels"],
-                   snap["use"], snap["allowed"], self.thetas, 1.0 / (2.0 * self.sigma_theta**2),
-                   1.0 / (2.0 * self.rho**2), fast, *self.kernels, self.tie_tol, self.out_k,
-                   self.last_exact)
+        decide_all(
+            snap["P"],
+            snap["th"],
+            snap["qx"],
+            snap["qy"],
+            snap["logphi"],
+            snap["labels"],
+            snap["use"],
+            snap["allowed"],
+            self.thetas,
+            1.0 / (2.0 * self.sigma_theta**2),
+            1.0 / (2.0 * self.rho**2),
+            fast,
+            *self.kernels,
+            self.tie_tol,
+            self.out_k,
+            self.last_exact,
+        )
 
     def allowed_candidates(self, P: np.ndarray, th: np.ndarray) -> np.ndarray:
         """(N, K) bool: candidates kept after the map edge and the lexicographic violation
         filters (obstacles, then collisions)."""
         s = self.scenario
         fwd = P[:, None, :] + self.step_vec[None, :, :]  # (N, K, 2)
-        mask = ((fwd[..., 0] >= 0.0) & (fwd[..., 0] <= s.width)
-                & (fwd[..., 1] >= 0.0) & (fwd[..., 1] <= s.height))
+        mask = (
+            (fwd[..., 0] >= 0.0)
+            & (fwd[..., 0] <= s.width)
+            & (fwd[..., 1] >= 0.0)
+            & (fwd[..., 1] <= s.height)
+        )
         if self.use_obstacles:
             o = self.obstacles
             a = np.broadcast_to(P[:, None, None, :], fwd.shape[:2] + (1, 2))
@@ -498,8 +610,9 @@ class DisCoverage(ScriptedPolicy):
             viol = np.maximum(0.0, o[:, 2] + self.obstacle_margin - dist).sum(axis=-1)
             mask = _lexicographic(mask, viol)
         if self.collision_avoidance and len(P) > 1:
-            pred = P + np.where(self.stopped[:, None], 0.0,
-                                s.speed * np.column_stack([np.cos(th), np.sin(th)]))
+            pred = P + np.where(
+                self.stopped[:, None], 0.0, s.speed * np.column_stack([np.cos(th), np.sin(th)])
+            )
             d = np.sqrt(((fwd[:, :, None, :] - pred[None, None, :, :]) ** 2).sum(axis=-1))
             pen = np.maximum(0.0, self.rc - d)  # (N, K, N)
             idx = np.arange(len(P))

@@ -113,11 +113,13 @@ def sector_gradient(i, positions, headings, phi, R, Theta) -> np.ndarray:
     da_dx = np.where(ok, (ch - l * dx / (d * d)) / safe, 0.0)
     da_dy = np.where(ok, (sh - l * dy / (d * d)) / safe, 0.0)
     da_dth = np.where(ok, -np.sign(z), 0.0)
-    return np.array([
-        (f * (dp_dd * (-dx / d) + dp_da * da_dx)).sum(),
-        (f * (dp_dd * (-dy / d) + dp_da * da_dy)).sum(),
-        (f * dp_da * da_dth).sum(),
-    ])
+    return np.array(
+        [
+            (f * (dp_dd * (-dx / d) + dp_da * da_dx)).sum(),
+            (f * (dp_dd * (-dy / d) + dp_da * da_dy)).sum(),
+            (f * dp_da * da_dth).sum(),
+        ]
+    )
 
 
 # ---------------------------------------------------------------------------- disk (B5b)
@@ -188,15 +190,30 @@ class GradientCoverage(ScriptedPolicy):
 
     name = "gradient"
 
-    def __init__(self, *, sensor: str | None = None, radius: float | None = None,
-                 half_angle: float | None = None, beta: float | None = None,
-                 gamma: float | None = None, eps: float | None = None, eps_rel: float = 0.25,
-                 max_yaw: float = math.pi / 8, n_boundary: int = 72, gain: str = "static"):
+    def __init__(
+        self,
+        *,
+        sensor: str | None = None,
+        radius: float | None = None,
+        half_angle: float | None = None,
+        beta: float | None = None,
+        gamma: float | None = None,
+        eps: float | None = None,
+        eps_rel: float = 0.25,
+        max_yaw: float = math.pi / 8,
+        n_boundary: int = 72,
+        gain: str = "static",
+    ):
         if sensor is not None:
             check_choice("sensor", sensor, SENSORS)
         check_choice("gain", gain, GAINS)
-        for name, v in (("radius", radius), ("half_angle", half_angle), ("beta", beta),
-                        ("gamma", gamma), ("eps", eps)):
+        for name, v in (
+            ("radius", radius),
+            ("half_angle", half_angle),
+            ("beta", beta),
+            ("gamma", gamma),
+            ("eps", eps),
+        ):
             if v is not None:
                 check_positive(name, v)
         check_positive("eps_rel", eps_rel)
@@ -235,8 +252,9 @@ class GradientCoverage(ScriptedPolicy):
         """(N, 3) partial gradients (x, y, theta) of F for every robot."""
         P, H = world.positions, world.headings
         if self.sensor_ == "sector":
-            return np.array([sector_gradient(i, P, H, phi, self.R, self.Theta)
-                             for i in range(len(P))])
+            return np.array(
+                [sector_gradient(i, P, H, phi, self.R, self.Theta) for i in range(len(P))]
+            )
         fn = grid_sampler(phi)
         return np.array([disk_gradient(i, P, self.R, fn, self.n_boundary) for i in range(len(P))])
 
@@ -273,15 +291,17 @@ class GradientCoverage(ScriptedPolicy):
                 continue
             if targets is None:
                 cells, _ = frontier_cells(world)
-                targets = nearest_frontier(world, P, cells,
-                                           min_distance=0.0 if self.encoder.can_stop else v)
+                targets = nearest_frontier(
+                    world, P, cells, min_distance=0.0 if self.encoder.can_stop else v
+                )
             t = targets[i]
             if not np.isfinite(t).all():
                 out[agent] = self.encoder.stay(th)
                 self.last_mode[i] = 0
             else:
                 dx, dy = t[0] - P[i, 0], t[1] - P[i, 1]
-                out[agent] = self.encoder.heading(math.atan2(dy, dx), th,
-                                                  min(1.0, math.hypot(dx, dy) / v))
+                out[agent] = self.encoder.heading(
+                    math.atan2(dy, dx), th, min(1.0, math.hypot(dx, dy) / v)
+                )
                 self.last_mode[i] = 2
         return out

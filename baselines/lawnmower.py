@@ -60,11 +60,15 @@ class Lawnmower(ScriptedPolicy):
         self.spacing = self.overlap * 2.0 * s.vision_radius
         limit = 2.0 * math.sqrt(max(s.vision_radius**2 - s.speed**2 / 4.0, 0.0))
         if self.spacing > limit + 1e-9:
-            warnings.warn(f"lawnmower lane spacing {self.spacing:g} m > 2 sqrt(R^2 - v^2/4) = "
-                          f"{limit:g} m: the sweep will leave gaps", stacklevel=2)
+            warnings.warn(
+                f"lawnmower lane spacing {self.spacing:g} m > 2 sqrt(R^2 - v^2/4) = "
+                f"{limit:g} m: the sweep will leave gaps",
+                stacklevel=2,
+            )
         strip = s.width / n
-        self.waypoints = [strip_waypoints(i * strip, (i + 1) * strip, s.height, self.spacing)
-                          for i in range(n)]
+        self.waypoints = [
+            strip_waypoints(i * strip, (i + 1) * strip, s.height, self.spacing) for i in range(n)
+        ]
         self.next = np.zeros(n, np.int64)
         self.tol = 1e-3 if self.encoder.can_stop else s.speed / 2.0
 
@@ -82,6 +86,7 @@ class Lawnmower(ScriptedPolicy):
                 continue
             d = wps[self.next[i]] - P[i]
             dist = math.hypot(d[0], d[1])
-            out[agent] = self.encoder.heading(math.atan2(d[1], d[0]), float(th[i]),
-                                              min(1.0, dist / s.speed))
+            out[agent] = self.encoder.heading(
+                math.atan2(d[1], d[0]), float(th[i]), min(1.0, dist / s.speed)
+            )
         return out

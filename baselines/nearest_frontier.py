@@ -22,8 +22,13 @@ import numpy as np
 from baselines._common import ScriptedPolicy, frontier_cells
 
 
-def nearest_frontier(world, P: np.ndarray, cells: np.ndarray, labels: np.ndarray | None = None,
-                     min_distance: float = 0.0) -> np.ndarray:
+def nearest_frontier(
+    world,
+    P: np.ndarray,
+    cells: np.ndarray,
+    labels: np.ndarray | None = None,
+    min_distance: float = 0.0,
+) -> np.ndarray:
     """(N, 2) target point per robot (NaN where there is no frontier at all).
 
     Cells closer than ``min_distance`` are passed over while any other cell is left in the pool.
@@ -67,6 +72,7 @@ class NearestFrontier(ScriptedPolicy):
                 out[agent] = self.encoder.stay(float(th[i]))
             else:
                 dx, dy = t[0] - P[i, 0], t[1] - P[i, 1]
-                out[agent] = self.encoder.heading(math.atan2(dy, dx), float(th[i]),
-                                                  min(1.0, math.hypot(dx, dy) / v))
+                out[agent] = self.encoder.heading(
+                    math.atan2(dy, dx), float(th[i]), min(1.0, math.hypot(dx, dy) / v)
+                )
         return out

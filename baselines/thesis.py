@@ -10,12 +10,11 @@ stop — which needs ``speed_control`` (a constant-speed unicycle cannot stand s
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from baselines import make_policy
-from mrcov_env.evaluation import EpisodeResult, evaluate, summarise
+from mrcov_env.evaluation import EpisodeResult, evaluate, format_mean_sd, summarise
 
 # Idle robots stop, as in the thesis; everything else is the preset's.
 REPRODUCTION = {"speed_control": True}
@@ -205,15 +204,6 @@ def run_experiments(
     return results
 
 
-def _fmt(mean: float | None, sd: float | None, digits: int = 1, scale: float = 1.0) -> str:
-    if mean is None:
-        return "–"
-    text = f"{mean * scale:.{digits}f}"
-    if sd is not None and not math.isnan(sd):
-        text += f" ± {sd * scale:.{digits}f}"
-    return text
-
-
 def _delta(ours: float | None, ref: float | None) -> str:
     if ours is None or ref is None:
         return "–"
@@ -233,15 +223,15 @@ def experiment_table(e: Experiment, results: list[EpisodeResult]) -> str:
         r = rows[run.label]
         t100 = r["T100_mean"]
         lines.append(
-            f"| {run.label} | {r['seeds']} | {_fmt(r['T90_mean'], r['T90_sd'])} | "
-            f"{_fmt(r['T99_mean'], r['T99_sd'])} | {_fmt(t100, r['T100_sd'])} "
+            f"| {run.label} | {r['seeds']} | {format_mean_sd(r['T90_mean'], r['T90_sd'])} | "
+            f"{format_mean_sd(r['T99_mean'], r['T99_sd'])} | {format_mean_sd(t100, r['T100_sd'])} "
             f"({r['T100_n']}/{r['seeds']}) | {run.prototype_t100 or '–'} | "
             f"{_delta(t100, run.prototype_t100)} | {run.thesis_t100 or '–'} | "
-            f"{_fmt(r['coverage_200_mean'], r['coverage_200_sd'], 1, 100.0)} | "
-            f"{_fmt(r['mines_100_mean'], r['mines_100_sd'])} | "
-            f"{_fmt(r['mines_found_mean'], r['mines_found_sd'])} | "
-            f"{_fmt(r['distance_mean'], r['distance_sd'], 0)} | "
-            f"{_fmt(r['min_spacing_after_mean'], r['min_spacing_after_sd'])} |"
+            f"{format_mean_sd(r['coverage_200_mean'], r['coverage_200_sd'], 1, 100.0)} | "
+            f"{format_mean_sd(r['mines_100_mean'], r['mines_100_sd'])} | "
+            f"{format_mean_sd(r['mines_found_mean'], r['mines_found_sd'])} | "
+            f"{format_mean_sd(r['distance_mean'], r['distance_sd'], 0)} | "
+            f"{format_mean_sd(r['min_spacing_after_mean'], r['min_spacing_after_sd'])} |"
         )
     return "\n".join(lines) + "\n"
 

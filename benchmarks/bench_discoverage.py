@@ -50,8 +50,10 @@ def run(scenario: str, seed: int, steps: int, numpy_every: int) -> str:
             times.append(time.perf_counter() - t0)
         for agent in acts["fast"]:
             if not np.array_equal(acts["fast"][agent], acts["exact"][agent]):
-                raise AssertionError(f"step {step} {agent}: fast {acts['fast'][agent]} != "
-                                     f"exact {acts['exact'][agent]}")
+                raise AssertionError(
+                    f"step {step} {agent}: fast {acts['fast'][agent]} != "
+                    f"exact {acts['exact'][agent]}"
+                )
         n_exact.append(fast.last_exact.sum())
         t0 = time.perf_counter()  # the snapshot part of a decision
         snap = fast.snapshot(world)
@@ -77,8 +79,10 @@ def run(scenario: str, seed: int, steps: int, numpy_every: int) -> str:
 
     def row(label, t, note=""):
         t = np.asarray(t) * 1e3
-        return (f"| {label} | {np.median(t):.3f} | {t.mean():.3f} | {np.percentile(t, 90):.3f} "
-                f"| {1e3 * t.mean() / n:.0f} | {note} |")
+        return (
+            f"| {label} | {np.median(t):.3f} | {t.mean():.3f} | {np.percentile(t, 90):.3f} "
+            f"| {1e3 * t.mean() / n:.0f} | {note} |"
+        )
 
     ratio = np.mean(t_exact) / np.mean(t_fast)
     kratio = np.mean(k_exact) / np.mean(k_fast)
@@ -89,17 +93,28 @@ def run(scenario: str, seed: int, steps: int, numpy_every: int) -> str:
         "",
         "| evaluation | median ms | mean ms | p90 ms | mean us / robot | note |",
         "|---|---|---|---|---|---|",
-        row("fast: whole decision (act)", t_fast,
-            f"{np.sum(n_exact) / (n * step):.2f} exact candidates / robot-step"),
-        row("exact: whole decision (act), all 72 candidates", t_exact, f"{ratio:.1f}x the fast time"),
+        row(
+            "fast: whole decision (act)",
+            t_fast,
+            f"{np.sum(n_exact) / (n * step):.2f} exact candidates / robot-step",
+        ),
+        row(
+            "exact: whole decision (act), all 72 candidates", t_exact, f"{ratio:.1f}x the fast time"
+        ),
         row("  kernel only, fast", k_fast, ""),
         row("  kernel only, exact", k_exact, f"{kratio:.1f}x the fast kernel"),
     ]
     if t_numpy:
-        lines.append(row("numpy reference (logsumexp), kernel only", t_numpy,
-                         f"every {numpy_every}th step"))
-    lines.append(row("  snapshot: frontier cells, labels, log Phi, candidate masks", t_snap,
-                     "shared by fast and exact"))
+        lines.append(
+            row("numpy reference (logsumexp), kernel only", t_numpy, f"every {numpy_every}th step")
+        )
+    lines.append(
+        row(
+            "  snapshot: frontier cells, labels, log Phi, candidate masks",
+            t_snap,
+            "shared by fast and exact",
+        )
+    )
     return "\n".join(lines)
 
 
@@ -108,8 +123,12 @@ def main() -> None:
     ap.add_argument("--scenario", default="thesis-multi5")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--steps", type=int, default=1000, help="at most this many steps")
-    ap.add_argument("--numpy-every", type=int, default=10,
-                    help="time the numpy reference every k-th step (0: never)")
+    ap.add_argument(
+        "--numpy-every",
+        type=int,
+        default=10,
+        help="time the numpy reference every k-th step (0: never)",
+    )
     ap.add_argument("--out", help="also write the table to this file")
     args = ap.parse_args()
     table = run(args.scenario, args.seed, args.steps, args.numpy_every)

@@ -5,6 +5,7 @@ importing the package also registers ``mrcov/mrcov-v0`` in PettingZoo's registry
 """
 
 from mrcov_env.core import WorldView
+from mrcov_env.gym_wrapper import CentralisedCoverageEnv  # importing it registers mrcov/Coverage-v0
 from mrcov_env.mrcov_v0 import env, parallel_env, raw_env
 from mrcov_env.registration import ENV_ID, register_pettingzoo
 from mrcov_env.scenario import SCENARIOS, Scenario, get_scenario
@@ -12,6 +13,7 @@ from mrcov_env.scenario import SCENARIOS, Scenario, get_scenario
 register_pettingzoo()
 
 __all__ = [
+    "CentralisedCoverageEnv",
     "ENV_ID",
     "SCENARIOS",
     "Scenario",

@@ -432,7 +432,8 @@ def summarise(results: Iterable[EpisodeResult]) -> list[dict[str, Any]]:
     return rows
 
 
-def _pm(mean, sd, digits: int, scale: float = 1.0) -> str:
+def format_mean_sd(mean, sd, digits: int = 1, scale: float = 1.0) -> str:
+    """``mean ± sd`` (scaled, rounded); "–" for no value, no "± sd" for a single one."""
     if mean is None:
         return "–"
     text = f"{mean * scale:.{digits}f}"
@@ -446,22 +447,22 @@ def _cell(row: Mapping[str, Any], key: str) -> str:
         return str(row[key])
     mean, sd, n = row[f"{key}_mean"], row[f"{key}_sd"], row[f"{key}_n"]
     if key.startswith("T"):
-        return f"{_pm(mean, sd, 1)} ({n}/{row['seeds']})"
+        return f"{format_mean_sd(mean, sd, 1)} ({n}/{row['seeds']})"
     text = _value(key, mean, sd, row)
     return text if n == row["seeds"] or mean is None else f"{text} ({n}/{row['seeds']})"
 
 
 def _value(key: str, mean, sd, row: Mapping[str, Any]) -> str:
     if key in ("coverage_200", "final_coverage"):
-        return _pm(mean, sd, 1, 100.0)
+        return format_mean_sd(mean, sd, 1, 100.0)
     if key == "mines_found":
         total = row.get("mines_total_mean")
-        return _pm(mean, sd, 1) + (f" / {total:g}" if total is not None else "")
+        return format_mean_sd(mean, sd, 1) + (f" / {total:g}" if total is not None else "")
     if key in ("distance", "steps"):
-        return _pm(mean, sd, 0)
+        return format_mean_sd(mean, sd, 0)
     if key == "idle_mean":
-        return _pm(mean, sd, 2)
-    return _pm(mean, sd, 1)
+        return format_mean_sd(mean, sd, 2)
+    return format_mean_sd(mean, sd, 1)
 
 
 def to_markdown(

@@ -53,6 +53,10 @@ MAX_ROBOTS = 1024
 MAX_CLUSTERS = 10_000
 MAX_OBS_SIZE = 512
 MIN_LENGTH, MAX_LENGTH = 1e-3, 1e6  # metres, for radii, speeds and Gaussian widths
+MIN_ANGLE = 1e-3  # radians: the sector sensor's quality divides by its half-angle
+MAX_REWARD_WEIGHT = 1e6
+_REWARD_FIELDS = ("reward_explore", "reward_mine", "penalty_collision", "penalty_obstacle",
+                  "penalty_time")  # fmt: skip
 
 _LINE_SPACING = 10.0  # metres between neighbours on the "line" layout (BASELINES §3, §8b)
 _GRID_SPACING = 20.0  # metres between neighbours on the "grid" layout (4 robots: ±10 m square)
@@ -191,7 +195,9 @@ class Scenario:
         _int_in("obs_global_size", self.obs_global_size, 4, MAX_OBS_SIZE)
         if not 8 <= self.obs_local_size <= MAX_OBS_SIZE or self.obs_local_size % 2:
             raise ValueError(
-                _bad("obs_local_size", self.obs_local_size, f"an even integer in [8, {MAX_OBS_SIZE}]")
+                _bad(
+                    "obs_local_size", self.obs_local_size, f"an even integer in [8, {MAX_OBS_SIZE}]"
+                )
             )
         if self.discrete_turns < 0 or self.discrete_turns == 1:
             raise ValueError(
@@ -210,7 +216,13 @@ class Scenario:
         _positive("vig_max_amplitude", self.vig_max_amplitude)
         _length("start_jitter", self.start_jitter, 0.0)
         _length("collision_distance", self.collision_distance, 0.0)
-        _in_half_open("sensor_half_angle", self.sensor_half_angle, math.pi, "(0, pi]")
+        if not MIN_ANGLE <= self.sensor_half_angle <= math.pi:
+            raise ValueError(_bad("sensor_half_angle", self.sensor_half_angle,
+                                  f"an angle in [{MIN_ANGLE:g}, pi] radians"))  # fmt: skip
+        for name in _REWARD_FIELDS:  # summed per step: bounded so that a reward stays finite
+            if abs(getattr(self, name)) > MAX_REWARD_WEIGHT:
+                raise ValueError(_bad(name, getattr(self, name),
+                                      f"a weight in [-{MAX_REWARD_WEIGHT:g}, {MAX_REWARD_WEIGHT:g}]"))  # fmt: skip
         _in_half_open("max_turn_rate", self.max_turn_rate, math.pi, "(0, pi]")
         _in_half_open("sector_coverage_threshold", self.sector_coverage_threshold, 1.0, "(0, 1]")
         _in_half_open("goal_coverage", self.goal_coverage, 1.0, "(0, 1]")

@@ -30,14 +30,22 @@ from baselines.lawnmower import lane_positions, strip_waypoints
 from mrcov_env.evaluation import Policy
 
 # A smaller world keeps the coverage runs fast (each well under a second).
-SMALL = dict(width=150, height=150, n_robots=3, vision_radius=15.0, start_jitter=5.0,
-             n_mines=30, max_steps=2000)
+SMALL = dict(
+    width=150,
+    height=150,
+    n_robots=3,
+    vision_radius=15.0,
+    start_jitter=5.0,
+    n_mines=30,
+    max_steps=2000,
+)
 SEEDS = (0, 1, 2)
 THETAS = candidate_headings(72)
 
 
-def rollout(name, scenario="thesis-multi5", seed=0, params=None, until=None, record=False,
-            **overrides):
+def rollout(
+    name, scenario="thesis-multi5", seed=0, params=None, until=None, record=False, **overrides
+):
     """Run a policy through env.step; returns (env, steps, steps to 95 %, positions per step)."""
     env = mrcov_env.parallel_env(scenario, **overrides)
     obs, _ = env.reset(seed=seed)
@@ -57,8 +65,14 @@ def rollout(name, scenario="thesis-multi5", seed=0, params=None, until=None, rec
 
 # ---------------------------------------------------------------------------- registry
 def test_registry_names():
-    assert set(POLICIES) == {"discoverage", "vig", "gradient", "random", "lawnmower",
-                             "nearest-frontier"}
+    assert set(POLICIES) == {
+        "discoverage",
+        "vig",
+        "gradient",
+        "random",
+        "lawnmower",
+        "nearest-frontier",
+    }
     for name, cls in POLICIES.items():
         policy = make_policy(name)
         assert isinstance(policy, cls) and isinstance(policy, Policy)
@@ -81,17 +95,20 @@ def test_unknown_parameter_lists_valid_ones():
         make_policy("nearest-frontier", foo=1)
 
 
-@pytest.mark.parametrize(("name", "params"), [
-    ("discoverage", {"idle_mode": "sleep"}),
-    ("discoverage", {"gain": "dynamic"}),
-    ("discoverage", {"n_headings": 0}),
-    ("discoverage", {"sigma_theta": -1.0}),
-    ("discoverage", {"evaluation": "approx"}),
-    ("vig", {"rho": float("nan")}),
-    ("gradient", {"sensor": "cone"}),
-    ("random", {"mode": "brownian"}),
-    ("lawnmower", {"overlap": 0}),
-])
+@pytest.mark.parametrize(
+    ("name", "params"),
+    [
+        ("discoverage", {"idle_mode": "sleep"}),
+        ("discoverage", {"gain": "dynamic"}),
+        ("discoverage", {"n_headings": 0}),
+        ("discoverage", {"sigma_theta": -1.0}),
+        ("discoverage", {"evaluation": "approx"}),
+        ("vig", {"rho": float("nan")}),
+        ("gradient", {"sensor": "cone"}),
+        ("random", {"mode": "brownian"}),
+        ("lawnmower", {"overlap": 0}),
+    ],
+)
 def test_bad_parameter_values(name, params):
     with pytest.raises(ValueError, match=next(iter(params))):
         make_policy(name, **params)
@@ -159,17 +176,20 @@ def random_t95():
     return {seed: rollout("random", seed=seed, **SMALL)[2] or 10**9 for seed in SEEDS}
 
 
-@pytest.mark.parametrize(("name", "params", "overrides"), [
-    ("discoverage", {}, {}),
-    ("discoverage", {"idle_mode": "global"}, {}),
-    ("discoverage", {"idle_mode": "lloyd"}, {}),
-    ("discoverage", {"evaluation": "exact"}, {"speed_control": True}),
-    ("vig", {}, {"mine_layout": "clustered"}),
-    ("nearest-frontier", {}, {}),
-    ("lawnmower", {}, {}),
-    ("gradient", {}, {}),
-    ("gradient", {}, {"kinematics": "holonomic"}),
-])
+@pytest.mark.parametrize(
+    ("name", "params", "overrides"),
+    [
+        ("discoverage", {}, {}),
+        ("discoverage", {"idle_mode": "global"}, {}),
+        ("discoverage", {"idle_mode": "lloyd"}, {}),
+        ("discoverage", {"evaluation": "exact"}, {"speed_control": True}),
+        ("vig", {}, {"mine_layout": "clustered"}),
+        ("nearest-frontier", {}, {}),
+        ("lawnmower", {}, {}),
+        ("gradient", {}, {}),
+        ("gradient", {}, {"kinematics": "holonomic"}),
+    ],
+)
 def test_covers_and_beats_random(name, params, overrides, random_t95):
     for seed in SEEDS:
         env, steps, t95, _ = rollout(name, seed=seed, params=params, **SMALL, **overrides)
@@ -184,26 +204,29 @@ def test_random_uniform_is_the_slowest():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("name", "params", "overrides"), [
-    ("discoverage", {}, {}),
-    ("vig", {}, {}),
-    ("nearest-frontier", {}, {}),
-    ("lawnmower", {}, {}),
-    ("gradient", {}, {}),
-    ("gradient", {}, {"kinematics": "holonomic"}),
-])
+@pytest.mark.parametrize(
+    ("name", "params", "overrides"),
+    [
+        ("discoverage", {}, {}),
+        ("vig", {}, {}),
+        ("nearest-frontier", {}, {}),
+        ("lawnmower", {}, {}),
+        ("gradient", {}, {}),
+        ("gradient", {}, {"kinematics": "holonomic"}),
+    ],
+)
 def test_full_size_covers_and_beats_random(name, params, overrides):
     t_random = rollout("random", seed=0, max_steps=3000)[2]
     for seed in (0, 1):
-        env, steps, t95, _ = rollout(name, seed=seed, params=params, start_jitter=5.0,
-                                     **overrides)
+        env, steps, t95, _ = rollout(name, seed=seed, params=params, start_jitter=5.0, **overrides)
         assert env.world.coverage >= 0.95 and t95 < t_random
 
 
 @pytest.mark.slow
 def test_gradient_sector_sensor_explores():
-    env, steps, t95, _ = rollout("gradient", seed=0, **SMALL, sensor="sector",
-                                 kinematics="holonomic")
+    env, steps, t95, _ = rollout(
+        "gradient", seed=0, **SMALL, sensor="sector", kinematics="holonomic"
+    )
     assert env.world.coverage >= 0.95
 
 
@@ -256,8 +279,9 @@ def test_fast_heading_equals_exact_on_random_frontiers():
         p, cells, logphi, heading, allowed = _random_case(rng, case)
         k_fast, ne = choose_heading(p, heading, cells, logphi, allowed)
         k_exact, _ = choose_heading(p, heading, cells, logphi, allowed, evaluation="exact")
-        k_ref = select_from_log_scores(exact_log_scores(p, cells, logphi, THETAS), allowed,
-                                       THETAS, heading)
+        k_ref = select_from_log_scores(
+            exact_log_scores(p, cells, logphi, THETAS), allowed, THETAS, heading
+        )
         assert k_fast == k_exact == k_ref, case
         n_exact.append(ne)
     assert np.mean(n_exact) < 4  # the refinement is rare: the bounds are tight
@@ -272,12 +296,15 @@ def test_fast_bounds_hold():
         assert np.all(E <= 1e-2 * S.max())  # tight where it matters: near the best candidate
 
 
-@pytest.mark.parametrize(("name", "scenario", "params"), [
-    ("discoverage", "thesis-collision6", {"collision_avoidance": True}),
-    ("discoverage", "obstacles-5", {}),
-    ("discoverage", "thesis-multi5", {"idle_mode": "global"}),
-    ("vig", "clustered-5", {}),
-])
+@pytest.mark.parametrize(
+    ("name", "scenario", "params"),
+    [
+        ("discoverage", "thesis-collision6", {"collision_avoidance": True}),
+        ("discoverage", "obstacles-5", {}),
+        ("discoverage", "thesis-multi5", {"idle_mode": "global"}),
+        ("vig", "clustered-5", {}),
+    ],
+)
 def test_fast_and_exact_policies_act_alike_along_whole_runs(name, scenario, params):
     env = mrcov_env.parallel_env(scenario)
     obs, _ = env.reset(seed=1)
@@ -319,8 +346,7 @@ def test_decision_codes():
 
 
 def test_vig_reads_the_dynamic_gain():
-    kw = dict(seed=0, until=150, record=True, **{**SMALL, "n_mines": 200},
-              mine_layout="clustered")
+    kw = dict(seed=0, until=150, record=True, **{**SMALL, "n_mines": 200}, mine_layout="clustered")
     env, _, _, a = rollout("vig", **kw)
     assert len(env.world.gain_gaussians) > 0
     b = rollout("discoverage", **kw)[3]
@@ -356,8 +382,9 @@ def _min_spacing_after(traj, t0):
 
 
 def test_collision_avoidance_keeps_robots_apart():
-    env, steps, _, with_ca = rollout("discoverage", "thesis-collision6",
-                                     params={"collision_avoidance": True}, record=True)
+    env, steps, _, with_ca = rollout(
+        "discoverage", "thesis-collision6", params={"collision_avoidance": True}, record=True
+    )
     assert env.world.coverage == 1.0
     rc = env.world.scenario.collision_distance
     assert _min_spacing_after(with_ca, 10) >= rc  # BASELINES 8b: 22.9 m
@@ -386,8 +413,9 @@ def test_obstacle_avoidance_never_touches_an_obstacle():
     obstacles = np.array(env.world.scenario.obstacles)
     assert env.world.coverage == 1.0
     assert _obstacle_clearance(traj, obstacles).min() > 0.0  # margin 1 m: 1.01 m here
-    env, steps, _, traj = rollout("discoverage", "obstacles-5",
-                                  params={"obstacle_avoidance": False}, record=True)
+    env, steps, _, traj = rollout(
+        "discoverage", "obstacles-5", params={"obstacle_avoidance": False}, record=True
+    )
     assert _obstacle_clearance(traj, obstacles).min() < 1e-3  # runs into obstacles
 
 
@@ -411,21 +439,30 @@ def test_sector_gradient_matches_finite_differences():
                 else:
                     Hp[i] += h
                     Hm[i] -= h
-                fd.append((sector_objective(Pp, Hp, phi, R, Theta)
-                           - sector_objective(Pm, Hm, phi, R, Theta)) / (2 * h))
+                fd.append(
+                    (
+                        sector_objective(Pp, Hp, phi, R, Theta)
+                        - sector_objective(Pm, Hm, phi, R, Theta)
+                    )
+                    / (2 * h)
+                )
             assert np.allclose(g, fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
 
 
 def test_disk_gradient_matches_finite_differences():
     def phi_fn(x):
-        return (np.exp(-((x[..., 0] - 30) ** 2 + (x[..., 1] - 25) ** 2) / (2 * 15.0**2))
-                + 0.1 * np.sin(x[..., 0] / 7))
+        return np.exp(
+            -((x[..., 0] - 30) ** 2 + (x[..., 1] - 25) ** 2) / (2 * 15.0**2)
+        ) + 0.1 * np.sin(x[..., 0] / 7)
 
     P = np.array([[20.0, 30.0]])
     g = disk_gradient(0, P, 10.0, phi_fn)
     h = 1e-3
-    fd = [(disk_objective(0, P + h * e, 10.0, phi_fn) - disk_objective(0, P - h * e, 10.0, phi_fn))
-          / (2 * h) for e in np.eye(2)[:, None, :]]
+    fd = [
+        (disk_objective(0, P + h * e, 10.0, phi_fn) - disk_objective(0, P - h * e, 10.0, phi_fn))
+        / (2 * h)
+        for e in np.eye(2)[:, None, :]
+    ]
     assert np.allclose(g[:2], fd, rtol=1e-4)
     assert g[2] == 0.0
 
@@ -442,8 +479,12 @@ def test_disk_gradient_with_a_neighbour_is_the_union_area_derivative():
 def test_grid_sampler():
     phi = np.arange(12.0).reshape(3, 4)
     fn = grid_sampler(phi)
-    assert fn(np.array([[0.2, 0.9], [2.99, 3.5], [-0.1, 1.0], [1.0, 4.0]])).tolist() == \
-        [0.0, 11.0, 0.0, 0.0]
+    assert fn(np.array([[0.2, 0.9], [2.99, 3.5], [-0.1, 1.0], [1.0, 4.0]])).tolist() == [
+        0.0,
+        11.0,
+        0.0,
+        0.0,
+    ]
 
 
 # ---------------------------------------------------------------------------- S1 / S2
@@ -457,8 +498,10 @@ def test_lane_geometry():
     assert wps.tolist() == [[19, 1], [19, 299], [41, 299], [41, 1]]
 
 
-@pytest.mark.parametrize("overrides", [{}, {"speed_control": True}, {"kinematics": "holonomic"},
-                                       {"n_robots": 1}, {"n_robots": 7}])
+@pytest.mark.parametrize(
+    "overrides",
+    [{}, {"speed_control": True}, {"kinematics": "holonomic"}, {"n_robots": 1}, {"n_robots": 7}],
+)
 def test_lawnmower_leaves_no_gap(overrides):
     kw = {"n_mines": 0, "max_steps": 3000, **overrides}
     env, steps, _, _ = rollout("lawnmower", **kw)

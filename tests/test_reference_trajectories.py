@@ -27,9 +27,17 @@ def make_env(run):
     """The prototype's setup (its "about" field): v = 4.5, instant turns, no mines, start heading
     0, idle robots stand still (speed_control gives the stop action)."""
     starts = tuple(tuple(p) for p in run["starts"])
-    return mrcov_env.parallel_env("thesis-multi5", n_robots=len(starts), start_positions=starts,
-                                  start_headings=0.0, n_mines=0, speed=4.5,
-                                  max_turn_rate=np.pi, speed_control=True, max_steps=3000)
+    return mrcov_env.parallel_env(
+        "thesis-multi5",
+        n_robots=len(starts),
+        start_positions=starts,
+        start_headings=0.0,
+        n_mines=0,
+        speed=4.5,
+        max_turn_rate=np.pi,
+        speed_control=True,
+        max_steps=3000,
+    )
 
 
 def test_copy_is_current():

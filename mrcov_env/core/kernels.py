@@ -266,50 +266,40 @@ def pair_collisions(positions, collision_distance, counts):
 
 
 @njit(cache=True)
+def _nearest(positions, cx, cy):
+    """Index of the robot nearest to (cx, cy), ties to the lowest index (``argmin`` exactly)."""
+    best = 0
+    dx = cx - positions[0, 0]
+    dy = cy - positions[0, 1]
+    bd = dx * dx + dy * dy
+    for j in range(1, positions.shape[0]):
+        dx = cx - positions[j, 0]
+        dy = cy - positions[j, 1]
+        d = dx * dx + dy * dy
+        if d < bd:
+            bd = d
+            best = j
+    return best
+
+
+@njit(cache=True)
 def voronoi_labels(positions, width, height, spacing):
     """Label of every point ``((ix + .5) * spacing, (iy + .5) * spacing)``: index of the nearest
     robot, ties to the lowest index (exactly ``argmin`` of the squared distances)."""
-    n = positions.shape[0]
     out = np.empty((width, height), np.int32)
     for ix in range(width):
         cx = (ix + 0.5) * spacing
         for iy in range(height):
-            cy = (iy + 0.5) * spacing
-            best = 0
-            dx = cx - positions[0, 0]
-            dy = cy - positions[0, 1]
-            bd = dx * dx + dy * dy
-            for j in range(1, n):
-                dx = cx - positions[j, 0]
-                dy = cy - positions[j, 1]
-                d = dx * dx + dy * dy
-                if d < bd:
-                    bd = d
-                    best = j
-            out[ix, iy] = best
+            out[ix, iy] = _nearest(positions, cx, (iy + 0.5) * spacing)
     return out
 
 
 @njit(cache=True)
 def voronoi_labels_of_cells(positions, cells):
     """Voronoi label of each cell ``cells[k] = (ix, iy)`` (same rule as ``voronoi_labels``)."""
-    n = positions.shape[0]
     out = np.empty(cells.shape[0], np.int32)
     for k in range(cells.shape[0]):
-        cx = cells[k, 0] + 0.5
-        cy = cells[k, 1] + 0.5
-        best = 0
-        dx = cx - positions[0, 0]
-        dy = cy - positions[0, 1]
-        bd = dx * dx + dy * dy
-        for j in range(1, n):
-            dx = cx - positions[j, 0]
-            dy = cy - positions[j, 1]
-            d = dx * dx + dy * dy
-            if d < bd:
-                bd = d
-                best = j
-        out[k] = best
+        out[k] = _nearest(positions, cells[k, 0] + 0.5, cells[k, 1] + 0.5)
     return out
 
 
