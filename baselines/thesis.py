@@ -67,7 +67,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "trajectory move by move (tests/test_reference_trajectories.py), so the exact-start "
         "DisCoverage row is the prototype's number. VIG's extra Gaussians on found mines pull the "
         "robot off the static spiral; with uniform mines that costs a few percent, which is why "
-        "the VIG row sits slightly above 910. The thesis reports one run; we report 10 mine "
+        "the VIG row (about 952) sits 5 % above 910. The thesis reports one run; we report 10 mine "
         "layouts with the start fixed at (150, 150) as in the thesis.",
         (
             Run("vig", "vig", "thesis-single", thesis_t100=910, prototype_t100=917),
@@ -115,8 +115,11 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "each other's vision disks. No iteration counts given.",
         "Avoidance is the lexicographic rule of BASELINES §3 (least predicted violation first, then "
         "the largest gain). The prototype gave 225 / 202 iterations and a minimum spacing after "
-        "step 10 of 22.9 / 2.3 m (exact starts). The cost of avoidance is the T100 difference "
-        "between the two rows of each start setting.",
+        "step 10 of 22.9 / 2.3 m (exact starts), which we reproduce to the iteration and the "
+        "decimetre: from exact starts avoidance costs 23 iterations (+11 %) and keeps every pair "
+        "apart by at least 22.9 m, while without it two robots come within 2.3 m. With ±5 m "
+        "jittered starts the robots separate on their own in most seeds, so avoidance costs only "
+        "a few iterations on average and both settings keep about 23–24 m apart.",
         tuple(
             Run(
                 f"avoidance {'on' if ca else 'off'} {'exact' if j == 0 else '±5 m'}",
@@ -141,12 +144,17 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "161 iterations cannot be reproduced at the step length that matches 910 and 267: "
         "DisCoverage covers ~4,100 m of path whatever N, so 4 robots need ≈ 4100 / (4 · 4.5) ≈ 228 "
         "iterations at best (BASELINES §8b); the thesis's 4-robot run was configured differently. "
-        "With uniformly random mines VIG's Gaussians mark noise, not structure, and the gap to "
-        "DisCoverage is within a seed's spread or slightly worse (prototype: 267 vs 263–284); "
-        "clustered mines (4 Gaussian clusters, σ = 20 m) are where VIG's premise holds — compare "
-        "the mines@100 column (mines found after 100 iterations) there: the final count is the "
-        "same for every controller that covers the map. The thesis's runs are single episodes, so its per-cell "
-        "orderings (VIG better at 150/300, worse at 450) are within the sd we measure.",
+        "DisCoverage rows repeat across mine counts because its static Φ ignores the mines. "
+        "Uniform mines: VIG needs 3–9 % more iterations than DisCoverage with 4 and 5 robots and "
+        "finds fewer mines by iteration 100, but 2–16 % fewer iterations with 10 and 20 robots. "
+        "Clustered mines: with 4 robots VIG finds clearly more mines by iteration 100 at every mine "
+        "count (about 111 vs 93 of 150, 218 vs 190 of 300, 346 vs 280 of 450) and pays with "
+        "8–11 % more iterations to full coverage; with 5 or more robots the mines found differ by "
+        "less than a seed's spread. So the thesis's claim holds in the direction it was made (VIG "
+        "helps few robots find mines early) where mines are clustered, and not for iterations to "
+        "full coverage; its single-run orderings by mine count (VIG better at 150 and 300, worse "
+        "at 450) are within the sd we measure. The mines@100 column is the one to read: the final "
+        "count is the same for every controller that covers the map.",
         _runs_dis_vs_vig(),
     ),
     Experiment(
@@ -154,7 +162,12 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "Sanity baselines (BASELINES §6)",
         "Not in the thesis.",
         "The prototype's figures for lawnmower (641 / 179), nearest-frontier (996 / 206) and "
-        "random-bounce (4062 / 1269), with 1 / 5 robots, exact starts.",
+        "random-bounce (4062 / 1269), with 1 / 5 robots, exact starts. Lawnmower and "
+        "nearest-frontier are deterministic and match (nearest-frontier with 5 robots: 207 vs "
+        "206, a tie broken differently). Random-bounce is one draw of a heavy-tailed "
+        "distribution in the prototype (one run each); over our 10 seeds its T100 spreads by "
+        "±1,200 (1 robot) and ±210 (5 robots) iterations, so the prototype's 4062 is within one "
+        "sd and 1269 within two.",
         tuple(
             Run(
                 f"{p} {n} robot{'s' if n > 1 else ''}",
