@@ -74,6 +74,16 @@ class TrainConfig:
     bc_epochs: int = dataclasses.field(
         default=8, metadata={"help": "behaviour-cloning epochs over the demonstrations"}
     )
+    finetune_std: float = dataclasses.field(
+        default=0.25,
+        metadata={
+            "help": "after behaviour cloning: PPO's action noise (std on the [-1, 1] turn "
+            "rate), small so that PPO explores around the cloned policy, not away from it"
+        },
+    )
+    finetune_lr: float = dataclasses.field(
+        default=1e-4, metadata={"help": "after behaviour cloning: PPO's learning rate"}
+    )
     baselines: tuple[str, ...] = dataclasses.field(
         default=("discoverage", "vig", "lawnmower", "random"),
         metadata={"help": "scripted controllers in the final table, on the same seeds"},
