@@ -433,9 +433,6 @@ def test_cli_bad_input_exits_2(tmp_path, capsys):
 
 
 def test_cli_with_baselines_end_to_end(tmp_path):
-    baselines = pytest.importorskip("baselines")
-    if not {"random", "lawnmower"} <= set(getattr(baselines, "POLICIES", {})):
-        pytest.skip("baselines has no random / lawnmower yet")
     out = subprocess.run(
         [
             sys.executable,
