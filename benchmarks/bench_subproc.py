@@ -12,24 +12,12 @@ in total, and prints the start-up time, env steps/s (all workers together) and, 
 from __future__ import annotations
 
 import argparse
-import ast
 import sys
 import time
 
 import numpy as np
 
-
-def parse_overrides(items: list[str]) -> dict:
-    out = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--set expects key=value, got {item!r}")
-        try:
-            out[key] = ast.literal_eval(text)
-        except (ValueError, SyntaxError):
-            out[key] = text
-    return out
+from mrcov_env.cli_args import parse_assignment
 
 
 def make_venv(workers: int, scenario: str, overrides: dict, start_method: str, stock: bool):
@@ -112,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         "--baseline", action="store_true", help="also time the env in this process (no workers)"
     )
     args = parser.parse_args(argv)
-    overrides = parse_overrides(args.set)
+    overrides = dict(parse_assignment(item) for item in args.set)
     r = bench_subproc(args, overrides)
     kind = "SubprocVecEnv" if args.stock else "ForwardingSubprocVecEnv"
     line = (

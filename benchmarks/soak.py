@@ -15,7 +15,6 @@ does not). Exits 1 when ``--max-growth-mb`` is given and exceeded.
 from __future__ import annotations
 
 import argparse
-import ast
 import gc
 import json
 import os
@@ -23,6 +22,8 @@ import sys
 import time
 
 import numpy as np
+
+from mrcov_env.cli_args import parse_assignment
 
 
 def rss_mb() -> float:
@@ -41,20 +42,6 @@ def rss_mb() -> float:
 
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         return peak / (2**20 if sys.platform == "darwin" else 2**10)
-
-
-def parse_overrides(items: list[str]) -> dict:
-    """``["n_robots=10", "sensor=sector"]`` -> ``{"n_robots": 10, "sensor": "sector"}``."""
-    out = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--set expects key=value, got {item!r}")
-        try:
-            out[key] = ast.literal_eval(text)
-        except (ValueError, SyntaxError):
-            out[key] = text  # a bare string such as sensor=sector
-    return out
 
 
 def soak(
@@ -180,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         max(1, args.sample_every),
         args.warmup,
         args.seed,
-        parse_overrides(args.set),
+        dict(parse_assignment(item) for item in args.set),
         progress=not args.no_progress,
     )
     print(
