@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
@@ -27,8 +28,11 @@ from agents.vec_env import make_vec_env
 from mrcov_env.cli_args import parse_assignment
 from mrcov_env.evaluation import evaluate, summarise, to_csv, to_markdown
 
-EVAL_SEED_BASE = 10_000  # evaluation seeds: apart from training (seed + k) and BC (5_000 + k)
+# Seeds apart from training's (seed + k): demonstrations, the learning curve (which also picks the
+# best checkpoint) and the final table each have their own, so no choice is made on the table's.
 BC_SEED_BASE = 5_000
+EVAL_SEED_BASE = 10_000
+CURVE_SEED_BASE = 20_000
 
 
 @dataclasses.dataclass
@@ -84,6 +88,12 @@ class TrainConfig:
     finetune_lr: float = dataclasses.field(
         default=1e-4, metadata={"help": "after behaviour cloning: PPO's learning rate"}
     )
+    critic_warmup: int = dataclasses.field(
+        default=10_000,
+        metadata={
+            "help": "after behaviour cloning: timesteps in which only the critic learns (0: none)"
+        },
+    )
     baselines: tuple[str, ...] = dataclasses.field(
         default=("discoverage", "vig", "lawnmower", "random"),
         metadata={"help": "scripted controllers in the final table, on the same seeds"},
@@ -121,6 +131,8 @@ class TrainConfig:
                 f"finetune_std = {self.finetune_std!r}, finetune_lr = "
                 f"{self.finetune_lr!r}: expected values in (0, 2] and (0, 1)"
             )
+        if self.critic_warmup < 0:
+            raise ValueError(f"critic_warmup = {self.critic_warmup!r} is invalid: expected >= 0")
         if self.n_workers < 0:
             raise ValueError(f"n_workers = {self.n_workers!r} is invalid: expected >= 0")
         import baselines
@@ -154,12 +166,15 @@ class _TimedVecEnv(VecEnvWrapper):
 
 
 class _Curve(BaseCallback):
-    """Evaluates the current policy through the harness every ``every`` steps (a learning curve)."""
+    """Evaluates the current policy through the harness every ``eval_every`` steps (the learning
+    curve) and keeps the best checkpoint, as SB3's ``EvalCallback`` does."""
 
-    def __init__(self, config: TrainConfig, bar: Any):
+    def __init__(self, config: TrainConfig, bar: Any, best_path: Path):
         super().__init__()
         self.config = config
         self.bar = bar
+        self.best_path = best_path  # the checkpoint with the best coverage after 200 steps
+        self.best: dict[str, Any] | None = None
         self.points: list[dict[str, Any]] = []
         self.seconds = 0.0  # spent evaluating, excluded from the training throughput
         self._next = 0
@@ -167,7 +182,7 @@ class _Curve(BaseCallback):
     def evaluate_now(self, timesteps: int) -> None:
         t = time.perf_counter()
         c = self.config
-        seeds = [EVAL_SEED_BASE + i for i in range(c.curve_episodes)]
+        seeds = [CURVE_SEED_BASE + i for i in range(c.curve_episodes)]
         res = evaluate(LearnedPolicy(self.model), c.scenario, seeds, overrides=c.overrides(),
                        policy_name="learned")  # fmt: skip
         row = summarise(res)[0]
@@ -175,6 +190,10 @@ class _Curve(BaseCallback):
                  "final_coverage": float(np.mean([r.final_coverage for r in res])),
                  "T90": row["T90_mean"], "mines_found": row["mines_found_mean"]}  # fmt: skip
         self.points.append(point)
+        score = point["coverage_200"] or 0.0
+        if self.best is None or score > self.best["coverage_200"]:
+            self.best = {**point, "coverage_200": score}
+            self.model.save(self.best_path)
         self.seconds += time.perf_counter() - t
         if self.logger is not None:
             for key, value in point.items():
@@ -220,10 +239,12 @@ def train(config: TrainConfig) -> dict[str, Any]:
         _fine_tuning(model, config)
 
     bar = tqdm(total=config.total_timesteps, unit="step", desc="PPO", disable=not config.progress)
-    curve = _Curve(config, bar)
+    curve = _Curve(config, bar, out / "best_model.zip")
+    callbacks = [TeamMetricsCallback(), curve]
+    if config.bc_from and config.critic_warmup:
+        callbacks.append(_CriticWarmup(config.critic_warmup))
     t_learn = time.perf_counter()
-    model.learn(config.total_timesteps, callback=[TeamMetricsCallback(), curve],
-                tb_log_name="ppo")  # fmt: skip
+    model.learn(config.total_timesteps, callback=callbacks, tb_log_name="ppo")
     learn_seconds = time.perf_counter() - t_learn - curve.seconds
     bar.close()
     curve.evaluate_now(model.num_timesteps)
@@ -244,8 +265,12 @@ def train(config: TrainConfig) -> dict[str, Any]:
     say("final evaluation: learned vs scripted, same seeds")
     seeds = [EVAL_SEED_BASE + i for i in range(config.eval_episodes)]
     results = evaluate(LearnedPolicy(model), config.scenario, seeds,
-                       overrides=config.overrides(), policy_name="learned (PPO)",
+                       overrides=config.overrides(), policy_name="learned (PPO, last)",
                        progress=config.progress)  # fmt: skip
+    best = PPO.load(curve.best_path, device="cpu")
+    results += evaluate(LearnedPolicy(best), config.scenario, seeds, overrides=config.overrides(),
+                        policy_name=f"learned (best, step {curve.best['timesteps']})")  # fmt: skip
+    report["best_checkpoint"] = curve.best
     levels = {}
     for name in config.baselines:
         res = evaluate(baselines.make_policy(name), config.scenario, seeds,
@@ -263,19 +288,49 @@ def train(config: TrainConfig) -> dict[str, Any]:
     return {"table": table, "model": model_path, "out": out, **report}
 
 
+class _CriticWarmup(BaseCallback):
+    """After behaviour cloning only the critic learns for the first ``steps`` timesteps: the
+    cloned actor is frozen until the value estimates, and with them the advantages, make sense."""
+
+    def __init__(self, steps: int):
+        super().__init__()
+        self.steps = steps
+
+    def _actor_parameters(self):
+        p = self.model.policy
+        modules = [p.features_extractor, p.pi_features_extractor, p.mlp_extractor.policy_net,
+                   p.action_net]  # fmt: skip
+        params = [q for m in modules for q in m.parameters()]
+        if isinstance(getattr(p, "log_std", None), th.nn.Parameter):
+            params.append(p.log_std)
+        return params
+
+    def _on_training_start(self) -> None:
+        for q in self._actor_parameters():
+            q.requires_grad_(False)
+
+    def _on_rollout_end(self) -> None:  # the update after this rollout trains the actor again
+        if self.num_timesteps > self.steps:
+            for q in self._actor_parameters():
+                q.requires_grad_(True)
+
+    def _on_step(self) -> bool:
+        return True
+
+
 def _fine_tuning(model: Any, config: TrainConfig) -> None:
     """PPO after behaviour cloning: with its from-scratch noise (std 0.6) and step size, the first
     updates wash the cloned policy out (measured: coverage after 200 steps fell from 82 % to
     27 % in 40k steps); explore close to it, more slowly, and without an entropy bonus instead."""
     import math
 
-    from stable_baselines3.common.utils import get_schedule_fn
+    from stable_baselines3.common.utils import ConstantSchedule
 
     if isinstance(getattr(model.policy, "log_std", None), th.nn.Parameter):  # Gaussian actions
         with th.no_grad():
             model.policy.log_std.fill_(math.log(config.finetune_std))
     model.learning_rate = config.finetune_lr
-    model.lr_schedule = get_schedule_fn(config.finetune_lr)
+    model.lr_schedule = ConstantSchedule(config.finetune_lr)
     model.ent_coef = 0.0
 
 

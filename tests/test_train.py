@@ -22,7 +22,9 @@ def test_train_end_to_end(tmp_path):
         assert (out / name).stat().st_size > 0, name
     with open(out / "results.csv") as f:
         policies = [row["policy"] for row in csv.DictReader(f)]
-    assert policies == ["learned (PPO)", "random", "lawnmower"]
+    assert policies[0] == "learned (PPO, last)" and policies[1].startswith("learned (best, step ")
+    assert policies[2:] == ["random", "lawnmower"]
+    assert (out / "best_model.zip").stat().st_size > 0
     report = json.loads((out / "report.json").read_text())
     assert report["bc"]["samples"] > 0 and report["throughput"]["samples_per_s"] > 0
     assert 0.0 < report["throughput"]["env_share"] < 1.0
@@ -38,3 +40,25 @@ def test_bad_options_exit_with_a_message(capsys):
     with pytest.raises(SystemExit):
         train.main(["--bc-from", "no-such-controller"])
     assert "discoverage" in capsys.readouterr().err
+
+
+def test_critic_warmup_freezes_the_actor_then_releases_it():
+    from agents.ppo import make_ppo
+    from agents.training import _CriticWarmup
+    from agents.vec_env import make_vec_env
+    from mrcov_env.cli_args import parse_assignment
+
+    venv = make_vec_env("thesis-multi5", 1, 0, dict(parse_assignment(a) for a in TINY))
+    model = make_ppo(venv, 0, n_steps=32, batch_size=32, n_epochs=1)
+    warm = _CriticWarmup(64)  # two rollouts of 32 steps x 2 robots
+    actor = lambda: [p.detach().clone() for p in warm._actor_parameters()]  # noqa: E731
+    critic = lambda: [p.detach().clone() for p in model.policy.value_net.parameters()]  # noqa: E731
+    warm.init_callback(model)
+    a0, c0 = actor(), critic()
+    model.learn(64, callback=warm)  # the first update: actor frozen, critic learns
+    a1, c1 = actor(), critic()
+    assert all((x == y).all() for x, y in zip(a0, a1, strict=True))
+    assert any((x != y).any() for x, y in zip(c0, c1, strict=True))
+    model.learn(64, callback=warm, reset_num_timesteps=False)  # past the warm-up
+    assert any((x != y).any() for x, y in zip(a1, actor(), strict=True))
+    venv.close()
