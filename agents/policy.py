@@ -16,6 +16,8 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
+from agents import heading_vector
+
 __all__ = ["LearnedPolicy", "load_policy"]
 
 
@@ -26,6 +28,7 @@ class LearnedPolicy:
         self.model = model
         self.deterministic = deterministic
         self._rng_state: th.Tensor | None = None
+        self._turn_rate: float | None = None  # set when the model acts with direction vectors
 
     def reset(self, env: Any, seed: int | None) -> None:
         env = getattr(env, "unwrapped", env)
@@ -39,7 +42,12 @@ class LearnedPolicy:
                     "(check obs_local_size / obs_global_size)"
                 )
             act = env.action_space(agents[0])
-            if act != self.model.action_space:
+            self._turn_rate = None
+            if self.model.action_space == heading_vector.VECTOR_SPACE and heading_vector.supports(
+                act
+            ):
+                self._turn_rate = env.scenario.max_turn_rate  # trained with direction vectors
+            elif act != self.model.action_space:
                 raise ValueError(
                     f"the model acts in {self.model.action_space}, the env expects {act}"
                 )
@@ -65,6 +73,9 @@ class LearnedPolicy:
                 actions, _ = self.model.predict(batch, deterministic=False)
                 self._rng_state = th.get_rng_state()
         space = self.model.action_space
+        if self._turn_rate is not None:
+            turns = heading_vector.to_turn(np.asarray(actions), batch["state"], self._turn_rate)
+            return {a: turns[i] for i, a in enumerate(agents)}
         if isinstance(space, spaces.Box):
             actions = np.asarray(actions, np.float32).reshape(len(agents), *space.shape)
             return {a: actions[i].copy() for i, a in enumerate(agents)}

@@ -20,6 +20,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from agents import heading_vector
 from agents.callbacks import TeamMetricsCallback
 from agents.imitation import collect_demonstrations, pretrain_bc
 from agents.policy import LearnedPolicy
@@ -27,6 +28,7 @@ from agents.ppo import make_ppo
 from agents.vec_env import make_vec_env
 from mrcov_env.cli_args import parse_assignment
 from mrcov_env.evaluation import evaluate, summarise, to_csv, to_markdown
+from mrcov_env.scenario import get_scenario
 
 # Seeds apart from training's (seed + k): demonstrations, the learning curve (which also picks the
 # best checkpoint) and the final table each have their own, so no choice is made on the table's.
@@ -76,7 +78,7 @@ class TrainConfig:
         default=8, metadata={"help": "demonstration episodes for behaviour cloning"}
     )
     bc_epochs: int = dataclasses.field(
-        default=8, metadata={"help": "behaviour-cloning epochs over the demonstrations"}
+        default=16, metadata={"help": "behaviour-cloning epochs over the demonstrations"}
     )
     finetune_std: float = dataclasses.field(
         default=0.25,
@@ -87,6 +89,15 @@ class TrainConfig:
     )
     finetune_lr: float = dataclasses.field(
         default=1e-4, metadata={"help": "after behaviour cloning: PPO's learning rate"}
+    )
+    heading_vector: bool = dataclasses.field(
+        default=True,
+        metadata={
+            "help": "the learned policy acts with a target direction (cos, sin), turned "
+            "into the env's heading change with the observed heading (agents/"
+            "heading_vector.py); behaviour cloning fits it much better. --no-heading-vector: "
+            "act with the heading change itself"
+        },
     )
     critic_warmup: int = dataclasses.field(
         default=10_000,
@@ -136,7 +147,6 @@ class TrainConfig:
         if self.n_workers < 0:
             raise ValueError(f"n_workers = {self.n_workers!r} is invalid: expected >= 0")
         import baselines
-        from mrcov_env.scenario import get_scenario
 
         get_scenario(self.scenario, **self.overrides())  # ValueError / TypeError naming the field
         for name in (self.bc_from, *self.baselines):
@@ -219,8 +229,11 @@ def train(config: TrainConfig) -> dict[str, Any]:
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     say = print if config.progress else (lambda *a, **k: None)
-    venv = _TimedVecEnv(make_vec_env(config.scenario, config.n_envs, config.seed,
-                                     config.overrides(), n_workers=config.n_workers))  # fmt: skip
+    inner = make_vec_env(config.scenario, config.n_envs, config.seed, config.overrides(),
+                         n_workers=config.n_workers)  # fmt: skip
+    turn_rate = get_scenario(config.scenario, **config.overrides()).max_turn_rate
+    vector = config.heading_vector and heading_vector.supports(inner.action_space)
+    venv = _TimedVecEnv(heading_vector.HeadingVectorVecEnv(inner, turn_rate) if vector else inner)
     model = make_ppo(venv, config.seed, tensorboard_log=str(out / "tb"))
     report: dict[str, Any] = {"config": dataclasses.asdict(config)}
 
@@ -233,6 +246,9 @@ def train(config: TrainConfig) -> dict[str, Any]:
             [BC_SEED_BASE + i for i in range(config.bc_episodes)],
             config.overrides(),
         )
+        if vector:  # the demonstrations hold env actions: heading changes
+            demos = dataclasses.replace(demos, actions=heading_vector.to_vector(
+                demos.actions, demos.observations["state"], turn_rate))  # fmt: skip
         losses = pretrain_bc(model, demos, epochs=config.bc_epochs, seed=config.seed)
         report["bc"] = {"samples": len(demos), "loss": losses, "seconds": time.perf_counter() - t}
         say(f"  {len(demos)} samples, loss {losses[0]:.3f} -> {losses[-1]:.3f}")

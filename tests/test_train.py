@@ -62,3 +62,37 @@ def test_critic_warmup_freezes_the_actor_then_releases_it():
     model.learn(64, callback=warm, reset_num_timesteps=False)  # past the warm-up
     assert any((x != y).any() for x, y in zip(a1, actor(), strict=True))
     venv.close()
+
+
+def test_heading_vector_round_trip_and_wrapper_drive_the_same_world():
+    import math
+
+    import numpy as np
+
+    import mrcov_env
+    from agents import heading_vector as hv
+    from agents.vec_env import make_vec_env
+    from mrcov_env.cli_args import parse_assignment
+
+    rng = np.random.default_rng(0)
+    heading = rng.uniform(-np.pi, np.pi, 50)
+    state = np.zeros((50, 7), np.float32)
+    state[:, 2], state[:, 3] = np.cos(heading), np.sin(heading)
+    turns = rng.uniform(-1, 1, (50, 1)).astype(np.float32)
+    back = hv.to_turn(hv.to_vector(turns, state, math.pi), state, math.pi)
+    assert np.allclose(back, turns, atol=1e-5)
+
+    overrides = dict(parse_assignment(a) for a in TINY)
+    wrapped = hv.HeadingVectorVecEnv(make_vec_env("thesis-multi5", 1, 3, overrides), math.pi)
+    assert wrapped.action_space == hv.VECTOR_SPACE
+    twin = mrcov_env.parallel_env("thesis-multi5", **overrides)
+    obs = wrapped.reset()
+    twin.reset(seed=3)
+    for _ in range(5):
+        vectors = rng.normal(size=(2, 2)).astype(np.float32)
+        turns = hv.to_turn(vectors, obs["state"], math.pi)
+        obs, *_ = wrapped.step(vectors)
+        twin.step({f"robot_{i}": turns[i] for i in range(2)})
+        assert np.array_equal(obs["local"], np.stack([o["local"] for o in [
+            twin._observations()[a] for a in twin.agents]]))  # fmt: skip
+    wrapped.close()
