@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import re
 import shlex
 import sys
 from collections.abc import Callable, Sequence
@@ -247,10 +246,6 @@ def _write_episodes(results, path: Path) -> None:
             writer.writerow({k: "" if v is None else v for k, v in row.items()})
 
 
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "x"
-
-
 def _describe(label: str, base: Any, ov: dict[str, Any]) -> str:
     from mrcov_env.scenario import get_scenario
 
@@ -322,12 +317,12 @@ def run(args: argparse.Namespace, plan: dict[str, Any], argv: Sequence[str]) -> 
 
         written += [p.name for p in save_figures(results, out)]
     if args.video:
-        from mrcov_env.plots import save_video
+        from mrcov_env.plots import save_video, slug
 
         several = len(scenarios) > 1
         for r in results:
             if r.frames:
-                name = f"video_{_slug(r.policy)}" + (f"_{_slug(r.scenario)}" if several else "")
+                name = f"video_{slug(r.policy)}" + (f"_{slug(r.scenario)}" if several else "")
                 path = save_video(r.frames, out / f"{name}.{args.video_format}", fps=args.fps)
                 written.append(path.name)
 

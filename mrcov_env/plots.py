@@ -370,7 +370,8 @@ def plot_gain_3d(
     return _save(fig, path)
 
 
-def _slug(text: str) -> str:
+def slug(text: str) -> str:
+    """A label as a file-name part: runs of other characters become "_"."""
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "x"
 
 
@@ -393,7 +394,7 @@ def save_figures(results: Iterable[EpisodeResult], out_dir: PathType) -> list[Pa
         if key in seen:
             continue
         seen.add(key)
-        name = _slug(r.policy) + (f"_{_slug(r.scenario)}" if several else "")
+        name = slug(r.policy) + (f"_{slug(r.scenario)}" if several else "")
         paths.append(plot_trajectories(r, out / f"trajectories_{name}.png"))
     first = results[0]
     title = f"Φ at the end of {first.policy}, seed {first.seed} ({first.scenario})"
