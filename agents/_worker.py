@@ -20,20 +20,31 @@ class EnvFactory:
     """A picklable ``() -> ParallelEnv``: ``mrcov_env.parallel_env(scenario, render_mode, **overrides)``."""
 
     def __init__(
-        self, scenario: Any = "thesis-multi5", overrides: dict | None = None, render_mode=None
+        self,
+        scenario: Any = "thesis-multi5",
+        overrides: dict | None = None,
+        render_mode=None,
+        critic: bool = False,
     ):
         self.scenario = scenario
         self.overrides = dict(overrides or {})
         self.render_mode = render_mode
+        self.critic = critic  # add the centralised critic's key (agents.critic_obs)
 
     def __call__(self):
         import mrcov_env
 
-        return mrcov_env.parallel_env(self.scenario, render_mode=self.render_mode, **self.overrides)
+        env = mrcov_env.parallel_env(self.scenario, render_mode=self.render_mode, **self.overrides)
+        if self.critic:
+            from agents.critic_obs import CriticObservation
+
+            env = CriticObservation(env)
+        return env
 
     def __repr__(self) -> str:
         return (
-            f"EnvFactory({self.scenario!r}, {self.overrides!r}, render_mode={self.render_mode!r})"
+            f"EnvFactory({self.scenario!r}, {self.overrides!r}, render_mode={self.render_mode!r}, "
+            f"critic={self.critic!r})"
         )
 
 
@@ -42,7 +53,9 @@ class EnvCopies:
 
     Auto-resets a copy when its episode ends, with SB3's ``terminal_observation`` and
     ``TimeLimit.truncated`` conventions, and keeps the per-slot ``episode`` and per-copy
-    ``episode_team`` statistics.
+    ``episode_team`` statistics. ``max_episode_steps`` ends episodes sooner than the env's own
+    ``max_steps`` (a truncation, so PPO bootstraps the value there) without changing what the
+    robots observe (``time_left`` still counts down to the env's limit).
     """
 
     def __init__(
@@ -50,8 +63,10 @@ class EnvCopies:
         env_fns: Sequence[Callable],
         monitor: bool = True,
         out: dict[str, np.ndarray] | None = None,
+        max_episode_steps: int | None = None,
     ):
         self.envs = [fn() for fn in env_fns]
+        self.max_episode_steps = max_episode_steps  # a time limit of the adapter's own
         self.out = out  # shared buffers {key: (slots, *shape)}: observations go there, not back
         self.monitor = monitor
         first = self.envs[0]
@@ -132,6 +147,9 @@ class EnvCopies:
             self._check_all(k, obs, "step()'s observation")
             terminated = any(term.values())
             truncated = any(trunc.values())
+            limit = self.max_episode_steps
+            if limit is not None and self._lengths[k] + 1 >= limit and not terminated:
+                truncated = True  # bootstrapped like the env's own time limit
             r = np.array([rew[a] for a in self.agents], np.float64)
             rewards[k * n : (k + 1) * n] = r
             self._returns[k] += r
@@ -210,13 +228,20 @@ def shared_views(buffers: dict[str, tuple[Any, tuple, str]]) -> dict[str, np.nda
     }
 
 
-def worker(remote, parent_remote, payload: bytes, monitor: bool, buffers: dict) -> None:
+def worker(
+    remote, parent_remote, payload: bytes, monitor: bool, buffers: dict, max_episode_steps
+) -> None:
     """A worker process's loop: build the copies, then answer ``(command, args)`` messages with
     ``("ok", result)`` or ``("error", traceback)``. Observations are written into ``buffers``
     (shared with the main process) before the answer is sent."""
     parent_remote.close()
     try:
-        copies = EnvCopies(pickle.loads(payload), monitor=monitor, out=shared_views(buffers))
+        copies = EnvCopies(
+            pickle.loads(payload),
+            monitor=monitor,
+            out=shared_views(buffers),
+            max_episode_steps=max_episode_steps,
+        )
         remote.send(("ok", copies.info()))
     except Exception:
         remote.send(("error", traceback.format_exc()))

@@ -1,15 +1,17 @@
-"""SB3 features extractor for mrcov's ``Dict`` observation: a small CNN per image, an MLP for ``state``.
+"""SB3 features extractors for mrcov: the actor's (the robot's own ``Dict`` observation) and the
+centralised critic's (the env's ``state()`` plus the robot's identity, MAPPO-style).
 
 SB3's ``NatureCNN`` (its default for image keys) wants >= 36x36 images with 1, 3 or 4 channels;
-ours are 7-channel, channel-first, and as small as 8x8. Each image key (``local`` 7xSxS, ``global``
-7xGxG) gets three 3x3 convolutions; as many of them as the size allows (up to three) have stride 2,
-so the map shrinks towards 4x4, then an adaptive average pool to 4x4, flatten and a linear layer.
-Any image side >= 4 works (S=64 / G=32 defaults, S=16 / G=8 small, odd sizes too). 1-D keys
-(``state``) go through a two-layer MLP. The features are concatenated (256 + 128 + 64 by default).
+ours are 7-channel, channel-first, and as small as 8x8. Each image key gets an optional max-pool
+(``pools``: the local crop's 1 m cells become ``pool`` metres wide; a max keeps a single frontier
+or robot cell visible), then three 3x3 convolutions, as many of them with stride 2 as the size
+allows (the map shrinks towards 4x4), an adaptive average pool to 4x4, flatten and a linear layer.
+Any image side >= 4 works. 1-D keys (``state``) go through a two-layer MLP.
 
-Channels default to (16, 32, 32): measured on this 2-core machine, one torch thread, batch 256 at
-S=64 / G=32, forward+backward runs at ~1,150 samples/s (231k parameters) against ~400 samples/s for
-NatureCNN-like (32, 64, 64) (513k); the convolutions are nearly all of PPO's cost on a CPU.
+Measured on this 2-core machine (one torch thread, batch 256, forward + backward,
+``python benchmarks/bench_training.py``): the default actor (local crop pooled 4x to 16x16 at
+4 m, the 32x32 map, channels (16, 16, 32)) runs ~2.3x faster than the full-resolution extractor of
+mrcov 0.1 (7x64x64 + 7x32x32, channels (16, 32, 32)). BENCHMARKS.md §5 has the figures.
 
 Inputs arrive preprocessed by SB3 (``preprocess_obs``): uint8 image spaces are cast to float and
 divided by 255 there (``normalize_images=True``, the policy default), so this module does not divide
@@ -19,24 +21,34 @@ again -- like ``NatureCNN``. With ``normalize_images=False`` pass ``scale_images
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-__all__ = ["MrcovExtractor", "image_cnn"]
+from agents.critic_obs import CRITIC_KEY
+
+__all__ = ["CRITIC_KEY", "CriticExtractor", "MrcovExtractor", "image_cnn"]
 
 _POOLED = 4
 
 
 def image_cnn(
-    in_channels: int, size: int, out_features: int, channels: tuple[int, ...] = (16, 32, 32)
+    in_channels: int,
+    size: int,
+    out_features: int,
+    channels: tuple[int, ...] = (16, 16, 32),
+    pool: int = 1,
 ) -> nn.Sequential:
-    """Three 3x3 convs (stride 2 while the output side stays >= 4), adaptive pool to 4x4, flatten,
-    linear, ReLU."""
-    n_down = max(0, min(len(channels), int(math.floor(math.log2(max(size, 1) / _POOLED)))))
+    """Max-pool by ``pool``, three 3x3 convs (stride 2 while the output side stays >= 4),
+    adaptive pool to 4x4, flatten, linear, ReLU."""
     layers: list[nn.Module] = []
+    if pool > 1:
+        layers.append(nn.MaxPool2d(pool, ceil_mode=True))
+        size = -(-size // pool)
+    n_down = max(0, min(len(channels), int(math.floor(math.log2(max(size, 1) / _POOLED)))))
     c = in_channels
     for j, out in enumerate(channels):
         layers += [nn.Conv2d(c, out, 3, stride=2 if j < n_down else 1, padding=1), nn.ReLU()]
@@ -50,58 +62,76 @@ def image_cnn(
     return nn.Sequential(*layers)
 
 
+def _mlp(n_in: int, n_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(n_in, n_out), nn.ReLU(), nn.Linear(n_out, n_out), nn.ReLU())
+
+
 class MrcovExtractor(BaseFeaturesExtractor):
     """CNN per image key (3-D Box), MLP per vector key (1-D Box), concatenated.
 
+    :param keys: the observation keys to read (default: every key but the critic's, so the actor
+        never sees the centralised state and acts the same in evaluation, where there is none).
     :param image_features: output size per image key (a dict by key; keys not named get 128).
     :param state_features: output size of each vector key's MLP.
     :param cnn_channels: output channels of the three convolutions.
+    :param pools: max-pool factor per image key before the convolutions (default: local 4).
     :param scale_images: divide image inputs by 255 here (only with ``normalize_images=False``).
     """
 
     def __init__(
         self,
         observation_space: spaces.Dict,
+        keys: Sequence[str] | None = None,
         image_features: int | dict[str, int] | None = None,
         state_features: int = 64,
-        cnn_channels: tuple[int, ...] = (16, 32, 32),
+        cnn_channels: tuple[int, ...] = (16, 16, 32),
+        pools: dict[str, int] | None = None,
         scale_images: bool = False,
     ):
         if not isinstance(observation_space, spaces.Dict):
             raise TypeError(
                 f"MrcovExtractor needs a Dict observation space, got {observation_space}"
             )
+        if keys is None:
+            keys = [k for k in observation_space.spaces if k != CRITIC_KEY]
+        missing = [k for k in keys if k not in observation_space.spaces]
+        if missing:
+            raise ValueError(
+                f"observation keys {missing} are not in the observation space "
+                f"(keys: {list(observation_space.spaces)})"
+            )
         if image_features is None:
             image_features = {"local": 256, "global": 128}
+        pools = {"local": 4} if pools is None else dict(pools)
         branches: dict[str, nn.Module] = {}
         total = 0
-        for key, space in observation_space.spaces.items():
+        for key in keys:
+            space = observation_space.spaces[key]
             if not isinstance(space, spaces.Box) or len(space.shape) not in (1, 3):
                 raise ValueError(
                     f"observation key {key!r}: expected a 1-D or channel-first 3-D Box, got {space}"
                 )
             if len(space.shape) == 3:
                 c, h, w = space.shape
-                if min(h, w) < _POOLED:
+                pool = int(pools.get(key, 1))
+                if pool < 1 or min(h, w) < _POOLED * pool:
                     raise ValueError(
-                        f"observation key {key!r} has shape {space.shape}: images need sides >= "
-                        f"{_POOLED} (channel-first C x H x W)"
+                        f"observation key {key!r} has shape {space.shape}: with pool {pool} "
+                        f"images need sides >= {_POOLED * max(pool, 1)} (channel-first C x H x W)"
                     )
                 feat = (
                     image_features.get(key, 128)
                     if isinstance(image_features, dict)
                     else int(image_features)
                 )
-                branches[key] = image_cnn(c, min(h, w), feat, tuple(cnn_channels))
+                branches[key] = image_cnn(c, min(h, w), feat, tuple(cnn_channels), pool)
             else:
                 feat = state_features
-                branches[key] = nn.Sequential(
-                    nn.Linear(space.shape[0], feat), nn.ReLU(), nn.Linear(feat, feat), nn.ReLU()
-                )
+                branches[key] = _mlp(space.shape[0], feat)
             total += feat
         super().__init__(observation_space, features_dim=total)
         self.branches = nn.ModuleDict(branches)
-        self.image_keys = [k for k, s in observation_space.spaces.items() if len(s.shape) == 3]
+        self.image_keys = [k for k in keys if len(observation_space.spaces[k].shape) == 3]
         self.scale_images = scale_images
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
@@ -112,3 +142,40 @@ class MrcovExtractor(BaseFeaturesExtractor):
                 x = x / 255.0
             parts.append(branch(x))
         return th.cat(parts, dim=1)
+
+
+class CriticExtractor(BaseFeaturesExtractor):
+    """The centralised critic's features from the ``critic`` key: the env's ``state()`` (the
+    whole map's planes, flattened, then every robot's pose) followed by the robot's one-hot index
+    (see ``agents.critic_obs``). The planes go through a small CNN, poses and index through an MLP.
+
+    :param planes: the planes' shape (C, G, G) inside the flat vector.
+    :param features_dim: output size (the actor's, so SB3's MLP heads fit both).
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        planes: tuple[int, int, int],
+        features_dim: int,
+        cnn_channels: tuple[int, ...] = (8, 16, 16),
+    ):
+        space = observation_space.spaces.get(CRITIC_KEY)
+        if space is None or len(space.shape) != 1:
+            raise ValueError(f"CriticExtractor needs a 1-D {CRITIC_KEY!r} key, got {space}")
+        c, g, _ = planes
+        self.n_planes = c * g * g
+        rest = space.shape[0] - self.n_planes
+        if rest < 1:
+            raise ValueError(f"{CRITIC_KEY!r} has {space.shape[0]} values, fewer than the planes "
+                             f"{planes}")  # fmt: skip
+        super().__init__(observation_space, features_dim=features_dim)
+        self.planes = planes
+        image = features_dim // 2
+        self.cnn = image_cnn(c, g, image, tuple(cnn_channels))
+        self.mlp = _mlp(rest, features_dim - image)
+
+    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+        x = observations[CRITIC_KEY].float()
+        img = x[:, : self.n_planes].reshape(-1, *self.planes)
+        return th.cat([self.cnn(img), self.mlp(x[:, self.n_planes :])], dim=1)

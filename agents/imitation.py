@@ -1,5 +1,6 @@
-"""Behaviour cloning: record any ``Policy`` (e.g. a scripted controller from ``baselines``) through the
-env API, then pretrain a PPO policy's actor on the (observation, action) pairs of every robot.
+"""Imitation: record any ``Policy`` (e.g. a scripted controller from ``baselines``) through the env
+API -- alone (behaviour cloning) or mixed with a learner and relabelled by it (DAgger's data,
+``collect_labelled``) -- then fit a PPO policy's actor to the (observation, action) pairs.
 
 Only the actor is trained (features extractor, policy MLP, action head). By default the Gaussian's
 ``log_std`` is left alone: demonstrations from a deterministic controller would drive it towards
@@ -19,7 +20,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-__all__ = ["Demonstrations", "collect_demonstrations", "pretrain_bc"]
+__all__ = ["Demonstrations", "collect_demonstrations", "collect_labelled", "pretrain_bc"]
 
 
 @dataclasses.dataclass
@@ -38,6 +39,15 @@ class Demonstrations:
 
     def __len__(self) -> int:
         return len(self.actions)
+
+    def __add__(self, other: Demonstrations) -> Demonstrations:
+        """Both sets in one (DAgger's aggregation); ``other``'s episodes are numbered after ours."""
+        return Demonstrations(
+            {k: np.concatenate([v, other.observations[k]]) for k, v in self.observations.items()},
+            np.concatenate([self.actions, other.actions]),
+            np.concatenate([self.episode, other.episode + len(self.episodes)]),
+            self.episodes + other.episodes,
+        )
 
     def save(self, path) -> None:
         """``np.savez_compressed``; :meth:`load` reads it back."""
@@ -68,20 +78,37 @@ def _as_action(space: spaces.Space, agent: str, action: Any) -> np.ndarray:
     raise TypeError(f"{agent}: demonstrations support Box and Discrete actions, not {space}")
 
 
-def collect_demonstrations(
-    policy: Any,
+def collect_labelled(
+    teacher: Any,
     scenario: Any = "thesis-multi5",
     seeds: Iterable[int] = (0,),
     overrides: dict | None = None,
+    *,
+    learner: Any = None,
+    beta: float = 1.0,
+    max_steps: int | None = None,
     stride: int = 1,
+    rng_seed: int = 0,
 ) -> Demonstrations:
-    """Run ``policy`` (``reset(env, seed)``, ``act(observations, world)``) for one episode per seed
-    through ``mrcov_env.parallel_env(scenario, **overrides)`` and record every live robot's
-    observation and action; ``stride=k`` keeps every k-th step (the episode still runs in full)."""
+    """Roll out a mixture of ``teacher`` and ``learner`` and label every visited state with the
+    teacher's action on that same state (DAgger's data; with no learner, plain demonstrations).
+
+    At every step the teacher acts on the current observations and world; each live robot then
+    executes the teacher's action with probability ``beta`` and the learner's otherwise (drawn from
+    ``numpy.random.default_rng(rng_seed)``), while the recorded label is always the teacher's.
+    ``max_steps`` ends an episode early (the states after it are not needed); ``stride=k`` records
+    every k-th step. Each episode's record has its ``seed``, ``steps``, final ``coverage``,
+    ``coverage_200`` (None if it ended sooner without covering the map) and ``mines_found``.
+    """
     import mrcov_env
 
     if stride < 1:
         raise ValueError(f"stride = {stride!r}: expected an integer >= 1")
+    if not 0.0 <= beta <= 1.0:
+        raise ValueError(f"beta = {beta!r}: expected a probability in [0, 1]")
+    if learner is None and beta < 1.0:
+        raise ValueError("beta < 1 needs a learner to mix with the teacher")
+    rng = np.random.default_rng(rng_seed)
     env = mrcov_env.parallel_env(scenario, **(overrides or {}))
     space = env.action_space(env.possible_agents[0])
     keys = list(env.observation_space(env.possible_agents[0]).spaces)
@@ -89,27 +116,38 @@ def collect_demonstrations(
     act_parts: list[np.ndarray] = []
     ep_parts: list[np.ndarray] = []
     episodes: list[dict] = []
+    limit = max_steps if max_steps is not None else float("inf")
     try:
         for e, seed in enumerate(seeds):
             obs, infos = env.reset(seed=seed)
-            policy.reset(env, seed)
-            step = 0
-            while env.agents:
-                actions = policy.act(obs, env.unwrapped.world)
+            teacher.reset(env, seed)
+            if learner is not None:
+                learner.reset(env, seed)
+            step, cov_200, last = 0, None, {}
+            while env.agents and step < limit:
+                labels = teacher.act(obs, env.unwrapped.world)
+                live = list(obs)
+                actions = labels
+                if learner is not None and beta < 1.0:
+                    own = learner.act(obs, env.unwrapped.world)
+                    keep = rng.random(len(live)) < beta
+                    actions = {a: labels[a] if keep[i] else own[a] for i, a in enumerate(live)}
                 if step % stride == 0:
-                    live = list(obs)
                     for k in keys:
                         obs_parts[k].append(np.stack([obs[a][k] for a in live]))
-                    act_parts.append(np.stack([_as_action(space, a, actions[a]) for a in live]))
+                    act_parts.append(np.stack([_as_action(space, a, labels[a]) for a in live]))
                     ep_parts.append(np.full(len(live), e, np.int64))
-                obs, _, _, _, infos = env.step(actions)
+                obs, _, terms, _, infos = env.step(actions)
                 step += 1
-                last = next(iter(infos.values()), {}) if infos else {}
+                last = next(iter(infos.values()), {}) if infos else last
+                if step == 200 or (any(terms.values()) and step < 200):
+                    cov_200 = last.get("coverage")
             episodes.append(
                 {
                     "seed": seed,
                     "steps": step,
                     "coverage": last.get("coverage"),
+                    "coverage_200": cov_200,
                     "mines_found": last.get("mines_found"),
                 }
             )
@@ -123,6 +161,21 @@ def collect_demonstrations(
         np.concatenate(ep_parts),
         episodes,
     )
+
+
+def collect_demonstrations(
+    policy: Any,
+    scenario: Any = "thesis-multi5",
+    seeds: Iterable[int] = (0,),
+    overrides: dict | None = None,
+    stride: int = 1,
+    max_steps: int | None = None,
+) -> Demonstrations:
+    """Run ``policy`` (``reset(env, seed)``, ``act(observations, world)``) for one episode per seed
+    through ``mrcov_env.parallel_env(scenario, **overrides)`` and record every live robot's
+    observation and action; ``stride=k`` keeps every k-th step (the episode still runs in full
+    unless ``max_steps`` ends it)."""
+    return collect_labelled(policy, scenario, seeds, overrides, stride=stride, max_steps=max_steps)
 
 
 def _actor_parameters(policy, train_std: bool) -> list[th.nn.Parameter]:

@@ -2,7 +2,7 @@
 ``env.step`` loop, seeds and metrics as the scripted controllers.
 
 The model acts for every live robot at once (parameter sharing): ``act`` stacks the robots'
-observations into one batch and calls ``model.predict``. It reads ``observations`` only, never
+observations into one batch and runs the actor on it. It reads ``observations`` only, never
 ``world``. With ``deterministic=False`` the sampling uses a private torch generator state seeded in
 ``reset(env, seed)``, so stochastic evaluations repeat for the same seed without touching torch's
 global random state (which a training run may be using).
@@ -17,25 +17,30 @@ import torch as th
 from gymnasium import spaces
 
 from agents import heading_vector
+from agents.critic_obs import CRITIC_KEY
 
 __all__ = ["LearnedPolicy", "load_policy"]
 
 
 class LearnedPolicy:
-    """Wraps an SB3 model (``predict(obs, deterministic=...)``) as a ``Policy``."""
+    """Wraps an SB3 actor-critic model as a ``Policy``: one batched actor forward for all live
+    robots per step. Only the actor runs, on the keys it reads, so a model trained with the
+    centralised critic's ``critic`` key acts on the plain env's observation."""
 
     def __init__(self, model: Any, deterministic: bool = True):
         self.model = model
         self.deterministic = deterministic
         self._rng_state: th.Tensor | None = None
         self._turn_rate: float | None = None  # set when the model acts with direction vectors
+        self.keys = [k for k in model.observation_space.spaces if k != CRITIC_KEY]
 
     def reset(self, env: Any, seed: int | None) -> None:
         env = getattr(env, "unwrapped", env)
         agents = getattr(env, "possible_agents", None)
         if agents:
-            mine = self.model.observation_space
+            mine = spaces.Dict({k: self.model.observation_space[k] for k in self.keys})
             theirs = env.observation_space(agents[0])
+            theirs = spaces.Dict({k: v for k, v in theirs.spaces.items() if k != CRITIC_KEY})
             if mine != theirs:
                 raise ValueError(
                     f"the model was trained on observations {mine}, the env gives {theirs} "
@@ -59,25 +64,33 @@ class LearnedPolicy:
                 gen.manual_seed(int(seed))
             self._rng_state = gen.get_state()
 
+    def _forward(self, batch: dict[str, np.ndarray]) -> np.ndarray:
+        policy = self.model.policy
+        obs = {k: th.as_tensor(batch[k], device=policy.device) for k in self.keys}
+        with th.no_grad():
+            actions = policy.get_distribution(obs).get_actions(deterministic=self.deterministic)
+        return actions.cpu().numpy()
+
     def act(self, observations: dict, world: Any = None) -> dict:
         agents = list(observations)
         if not agents:
             return {}
-        keys = list(observations[agents[0]])
-        batch = {k: np.stack([observations[a][k] for a in agents]) for k in keys}
+        batch = {k: np.stack([observations[a][k] for a in agents]) for k in self.keys}
         if self.deterministic or self._rng_state is None:
-            actions, _ = self.model.predict(batch, deterministic=self.deterministic)
+            actions = self._forward(batch)
         else:
             with th.random.fork_rng(devices=[]):
                 th.set_rng_state(self._rng_state)
-                actions, _ = self.model.predict(batch, deterministic=False)
+                actions = self._forward(batch)
                 self._rng_state = th.get_rng_state()
         space = self.model.action_space
+        if isinstance(space, spaces.Box):  # as SB3's predict: clipped to the bounds
+            actions = np.clip(actions.reshape(len(agents), *space.shape), space.low, space.high)
         if self._turn_rate is not None:
-            turns = heading_vector.to_turn(np.asarray(actions), batch["state"], self._turn_rate)
+            turns = heading_vector.to_turn(actions, batch["state"], self._turn_rate)
             return {a: turns[i] for i, a in enumerate(agents)}
         if isinstance(space, spaces.Box):
-            actions = np.asarray(actions, np.float32).reshape(len(agents), *space.shape)
+            actions = actions.astype(np.float32)
             return {a: actions[i].copy() for i, a in enumerate(agents)}
         actions = np.asarray(actions).reshape(len(agents), -1)
         if isinstance(space, spaces.Discrete):

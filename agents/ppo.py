@@ -1,23 +1,23 @@
-"""PPO defaults for mrcov and a one-call constructor.
+"""PPO for mrcov: separate actor and centralised critic, and an imitation term that keeps PPO near
+the policy it starts from.
 
-Reasoning behind :func:`default_ppo_kwargs` (``thesis-multi5``: 5 robots, 300x300 map, episodes of up
-to 1000 steps, dense team reward ~ ``reward_explore`` x new cells):
+* :class:`MappoPolicy` -- SB3's ``MultiInputActorCriticPolicy`` with two features extractors: the
+  actor's (:class:`~agents.features.MrcovExtractor`, the robot's own observation) and, when the
+  observation carries the ``critic`` key (``make_vec_env(..., critic=True)``), a centralised
+  critic's (:class:`~agents.features.CriticExtractor`: ``state()`` + the robot's index). Value-loss
+  gradients never reach the actor's features, so the cloned features survive PPO.
+* :class:`RegularisedPPO` -- PPO whose loss adds ``bc_coef * MSE(actor mean, teacher action)`` on a
+  minibatch of the imitation data at every gradient step; ``bc_coef`` falls linearly to 0 over
+  ``bc_anneal`` timesteps. Early updates, made with a critic that is still learning, cannot drag
+  the policy far from the teacher's; later PPO is free to improve on it.
+* :func:`default_ppo_kwargs` / :func:`make_ppo` -- the defaults and a one-call constructor.
 
-* ``n_steps=256`` per slot: with 4 env copies x 5 robots = 20 slots a rollout is 5120 samples
-  (~180 MB of uint8 observations at S=64, G=32), about a quarter of an episode per copy; the value
-  bootstrap at the rollout end (and at time limits, ``TimeLimit.truncated``) covers the rest.
-* ``batch_size=512``, ``n_epochs=5``: ten minibatches per epoch; the CNN makes epochs the expensive
-  part on a CPU, so fewer epochs than SB3's 10.
-* ``gamma=0.99`` (a ~100-step horizon: 450 m at 4.5 m/step, more than the map's side),
-  ``gae_lambda=0.95``, ``clip_range=0.2``, ``lr=3e-4``, ``max_grad_norm=0.5``.
-* ``ent_coef=0.005``, ``log_std_init=-0.5`` (sigma ~0.6 on a [-1, 1] turn rate: with sigma = 1 most
-  samples are clipped to a full turn and the robots spin).
-* ``MrcovExtractor`` (CNN per image, MLP for ``state``), then separate ``pi`` / ``vf`` heads of 128x128.
-  On a CPU (one torch thread) a full iteration of these defaults costs ~4.5 ms per sample (rollout
-  forward + 5 epochs of forward/backward): ~220 samples/s, so a million samples is ~1.3 hours.
-
-Rewards are not normalised here; for other reward weights consider ``VecNormalize(venv,
-norm_obs=False, norm_reward=True)`` (images must not be normalised by it).
+Reasoning behind the defaults (``thesis-multi5``: 5 robots, episodes of a few hundred steps, dense
+team reward ~ ``reward_explore`` x new cells): ``n_steps=256`` per slot; ``batch_size=512``;
+``n_epochs=4`` (the networks make epochs the expensive part on a CPU); ``gamma=0.99``,
+``gae_lambda=0.95``, ``clip_range=0.2``, ``lr=3e-4``, ``max_grad_norm=0.5``, ``ent_coef=0.005``,
+``log_std_init=-0.5`` (sigma ~0.6 on the action; with sigma = 1 most samples are clipped). Rewards
+are normalised by ``VecNormalize(norm_obs=False, norm_reward=True)`` in ``agents.training``.
 """
 
 from __future__ import annotations
@@ -25,22 +25,168 @@ from __future__ import annotations
 import copy
 from typing import Any
 
+import numpy as np
+import torch as th
 from gymnasium import spaces
 from stable_baselines3 import PPO
+from stable_baselines3.common.policies import MultiInputActorCriticPolicy
+from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
+from torch.nn import functional as F
 
-from agents.features import MrcovExtractor
+from agents.critic_obs import CRITIC_KEY
+from agents.features import CriticExtractor, MrcovExtractor
 
-__all__ = ["default_ppo_kwargs", "make_ppo"]
+__all__ = ["MappoPolicy", "RegularisedPPO", "default_ppo_kwargs", "make_ppo"]
+
+
+class MappoPolicy(MultiInputActorCriticPolicy):
+    """Actor and critic with their own features extractors; a centralised critic when the
+    observation has the ``critic`` key (``critic_planes`` gives the map planes' shape in it)."""
+
+    def __init__(self, *args, critic_planes: tuple[int, int, int] | None = None, **kwargs):
+        kwargs["share_features_extractor"] = False
+        self._critic_planes = critic_planes  # read by _build, which SB3 calls from __init__
+        super().__init__(*args, **kwargs)
+
+    def _build(self, lr_schedule) -> None:
+        if CRITIC_KEY in self.observation_space.spaces:
+            if self._critic_planes is None:
+                raise ValueError(f"the observation has a {CRITIC_KEY!r} key: give critic_planes")
+            self.vf_features_extractor = CriticExtractor(
+                self.observation_space, tuple(self._critic_planes), self.features_dim
+            )
+        super()._build(lr_schedule)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.pop("share_features_extractor", None)
+        return {**data, "critic_planes": self._critic_planes}
+
+
+def _actor_parameters(policy) -> list[th.nn.Parameter]:
+    """The actor's parameters (features extractor, policy MLP, action head): what imitation fits."""
+    modules = [policy.pi_features_extractor, policy.mlp_extractor.policy_net, policy.action_net]
+    return [p for m in modules for p in m.parameters()]
+
+
+def actor_mean(policy, obs: dict[str, th.Tensor]) -> th.Tensor:
+    """The actor's deterministic action (the Gaussian's mean), before clipping."""
+    features = policy.extract_features(obs, policy.pi_features_extractor)
+    return policy.action_net(policy.mlp_extractor.forward_actor(features))
+
+
+class RegularisedPPO(PPO):
+    """PPO with an annealed imitation term; without imitation data it is SB3's PPO.
+
+    ``set_imitation(observations, targets, coef, anneal)`` sets the data (``{key: (M, ...)}``
+    without the critic key, and the teacher's actions ``(M, action_dim)``), the initial
+    coefficient and the timesteps over which it falls to 0.
+    """
+
+    bc_observations: dict[str, np.ndarray] | None = None
+    bc_targets: np.ndarray | None = None
+    bc_coef: float = 0.0
+    bc_anneal: int = 1
+    bc_batch_size: int = 128
+
+    def set_imitation(self, observations, targets, coef: float, anneal: int) -> None:
+        self.bc_observations = observations
+        self.bc_targets = np.asarray(targets, np.float32)
+        self.bc_coef = float(coef)
+        self.bc_anneal = max(1, int(anneal))
+        self._bc_rng = np.random.default_rng(self.seed)
+
+    def current_bc_coef(self) -> float:
+        if self.bc_targets is None:
+            return 0.0
+        return self.bc_coef * max(0.0, 1.0 - self.num_timesteps / self.bc_anneal)
+
+    def _imitation_loss(self) -> th.Tensor:
+        idx = self._bc_rng.integers(0, len(self.bc_targets), self.bc_batch_size)
+        obs = {k: th.as_tensor(v[idx], device=self.device) for k, v in self.bc_observations.items()}
+        target = th.as_tensor(self.bc_targets[idx], device=self.device)
+        return F.mse_loss(actor_mean(self.policy, obs), target)
+
+    def train(self) -> None:
+        """SB3's ``PPO.train`` (clipped surrogate, value loss, entropy bonus, target-KL early stop)
+        with the imitation term added to each minibatch's loss. SB3 has no hook for an extra loss
+        term, so the loop is written out here; it follows stable-baselines3 2.x's ``PPO.train``."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        clip_range = self.clip_range(self._current_progress_remaining)
+        clip_vf = None
+        if self.clip_range_vf is not None:
+            clip_vf = self.clip_range_vf(self._current_progress_remaining)
+        bc_coef = self.current_bc_coef()
+        logs: dict[str, list[float]] = {k: [] for k in ("pg", "vf", "ent", "clip", "bc", "kl")}
+        continue_training = True
+        for _ in range(self.n_epochs):
+            kls = []
+            for data in self.rollout_buffer.get(self.batch_size):
+                actions = data.actions
+                if isinstance(self.action_space, spaces.Discrete):
+                    actions = actions.long().flatten()
+                values, log_prob, entropy = self.policy.evaluate_actions(data.observations, actions)
+                values = values.flatten()
+                adv = data.advantages
+                if self.normalize_advantage and len(adv) > 1:
+                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                ratio = th.exp(log_prob - data.old_log_prob)
+                pg = -th.min(adv * ratio, adv * th.clamp(ratio, 1 - clip_range, 1 + clip_range))
+                pg_loss = pg.mean()
+                if clip_vf is not None:
+                    values = data.old_values + th.clamp(values - data.old_values, -clip_vf, clip_vf)
+                vf_loss = F.mse_loss(data.returns, values)
+                ent_loss = -th.mean(-log_prob) if entropy is None else -th.mean(entropy)
+                loss = pg_loss + self.ent_coef * ent_loss + self.vf_coef * vf_loss
+                if bc_coef > 0.0:
+                    bc_loss = self._imitation_loss()
+                    loss = loss + bc_coef * bc_loss
+                    logs["bc"].append(bc_loss.item())
+                with th.no_grad():
+                    log_ratio = log_prob - data.old_log_prob
+                    kl = th.mean((th.exp(log_ratio) - 1) - log_ratio).cpu().numpy()
+                kls.append(kl)
+                logs["pg"].append(pg_loss.item())
+                logs["vf"].append(vf_loss.item())
+                logs["ent"].append(ent_loss.item())
+                logs["clip"].append(th.mean((th.abs(ratio - 1) > clip_range).float()).item())
+                if self.target_kl is not None and kl > 1.5 * self.target_kl:
+                    continue_training = False
+                    break
+                self.policy.optimizer.zero_grad()
+                loss.backward()
+                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                self.policy.optimizer.step()
+            logs["kl"].extend(kls)
+            self._n_updates += 1
+            if not continue_training:
+                break
+        ev = explained_variance(
+            self.rollout_buffer.values.flatten(), self.rollout_buffer.returns.flatten()
+        )
+        for name, key in (("policy_gradient_loss", "pg"), ("value_loss", "vf"),
+                          ("entropy_loss", "ent"), ("clip_fraction", "clip"),
+                          ("approx_kl", "kl"), ("imitation_loss", "bc")):  # fmt: skip
+            if logs[key]:
+                self.logger.record(f"train/{name}", float(np.mean(logs[key])))
+        self.logger.record("train/imitation_coef", bc_coef)
+        self.logger.record("train/explained_variance", ev)
+        self.logger.record("train/clip_range", clip_range)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if hasattr(self.policy, "log_std"):
+            self.logger.record("train/std", th.exp(self.policy.log_std).mean().item())
 
 
 def default_ppo_kwargs() -> dict[str, Any]:
-    """Keyword arguments for ``PPO("MultiInputPolicy", env, **kwargs)``; a fresh dict each call."""
+    """Keyword arguments for ``RegularisedPPO(MappoPolicy, env, **kwargs)``; a fresh dict each
+    call. ``policy_kwargs["critic_planes"]`` is filled in by :func:`make_ppo`."""
     return {
         "learning_rate": 3e-4,
         "n_steps": 256,
         "batch_size": 512,
-        "n_epochs": 5,
+        "n_epochs": 4,
         "gamma": 0.99,
         "gae_lambda": 0.95,
         "clip_range": 0.2,
@@ -74,20 +220,25 @@ def _check_images(space: spaces.Space) -> None:
                 )
 
 
-def make_ppo(vec_env: VecEnv, seed: int | None = None, **overrides) -> PPO:
-    """``PPO("MultiInputPolicy", vec_env, seed=seed, **(default_ppo_kwargs() | overrides))``.
+def make_ppo(vec_env: VecEnv, seed: int | None = None, **overrides) -> RegularisedPPO:
+    """``RegularisedPPO(MappoPolicy, vec_env, seed=seed, **(default_ppo_kwargs() | overrides))``.
 
     ``policy_kwargs`` in ``overrides`` update the default ones key by key (so
     ``policy_kwargs={"net_arch": [64]}`` keeps the extractor); everything else replaces. Unless
     ``batch_size`` is given, the default one shrinks to the largest divisor of the rollout size
     (``n_steps * num_envs``) not above it, so no minibatch is truncated (if that divisor is not
-    below a quarter of it).
+    below a quarter of it). With a ``critic`` key in the observation, the critic's map planes are
+    the first ``5 x G x G`` values of it (``G`` = the ``global`` image's side).
     """
-    _check_images(vec_env.observation_space)
+    space = vec_env.observation_space
+    _check_images(space)
     kwargs = default_ppo_kwargs()
     pk = overrides.pop("policy_kwargs", None)
     if pk:
         kwargs["policy_kwargs"].update(copy.deepcopy(pk))
+    if isinstance(space, spaces.Dict) and CRITIC_KEY in space.spaces:
+        g = space["global"].shape[-1]
+        kwargs["policy_kwargs"].setdefault("critic_planes", (5, g, g))
     kwargs.update(overrides)
     if "batch_size" not in overrides:
         rollout = kwargs["n_steps"] * vec_env.num_envs
@@ -96,4 +247,4 @@ def make_ppo(vec_env: VecEnv, seed: int | None = None, **overrides) -> PPO:
             batch -= 1
         if batch >= min(kwargs["batch_size"], rollout) // 4:  # else keep it (SB3 warns)
             kwargs["batch_size"] = batch
-    return PPO("MultiInputPolicy", vec_env, seed=seed, **kwargs)
+    return RegularisedPPO(MappoPolicy, vec_env, seed=seed, **kwargs)

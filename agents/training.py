@@ -1,158 +1,179 @@
-"""One training run: optional behaviour cloning, PPO with parameter sharing, periodic evaluation
-through the same harness as the scripted controllers, and the final learned-vs-scripted table.
+"""One training run: DAgger from a scripted teacher, then PPO with a centralised critic and an
+annealed imitation term, a learning curve through the same harness as the scripted controllers,
+and the final learned-vs-scripted table with paired differences.
 
 ``train.py`` is the command line over :func:`train`; everything it writes lands under
-``TrainConfig.out``: ``model.zip``, ``results.md`` / ``results.csv``, ``learning_curve.png``,
-``learning_curve.csv``, ``throughput.md`` and TensorBoard logs in ``tb/``.
+``TrainConfig.out`` (listed in the returned ``files``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch as th
-from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecEnvWrapper
+from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
 from agents import heading_vector
 from agents.callbacks import TeamMetricsCallback
-from agents.imitation import collect_demonstrations, pretrain_bc
+from agents.dagger import dagger, default_teacher
 from agents.policy import LearnedPolicy
-from agents.ppo import make_ppo
+from agents.ppo import _actor_parameters, make_ppo
 from agents.vec_env import make_vec_env
 from mrcov_env.cli_args import parse_assignment
-from mrcov_env.evaluation import evaluate, summarise, to_csv, to_markdown
-from mrcov_env.scenario import get_scenario
+from mrcov_env.evaluation import (
+    evaluate,
+    paired_differences,
+    paired_markdown,
+    summarise,
+    to_csv,
+    to_markdown,
+)
+from mrcov_env.scenario import Scenario, get_scenario
 
-# Seeds apart from training's (seed + k): demonstrations, the learning curve (which also picks the
-# best checkpoint) and the final table each have their own, so no choice is made on the table's.
-BC_SEED_BASE = 5_000
+# Seeds apart from training's (seed + k): DAgger's rollouts, the learning curve and the final
+# table each have their own, so nothing is chosen or fitted on the table's seeds.
+DAGGER_SEED_BASE = 5_000
 EVAL_SEED_BASE = 10_000
 CURVE_SEED_BASE = 20_000
+LEARNED = "learned"
+
+
+def _field(default, help_text: str, **meta):
+    return dataclasses.field(default=default, metadata={"help": help_text, **meta})
 
 
 @dataclasses.dataclass
 class TrainConfig:
     """Options of a training run; each field's ``help`` is its ``--help`` text."""
 
-    scenario: str = dataclasses.field(
-        default="thesis-multi5", metadata={"help": "preset name (mrcov_env.SCENARIOS)"}
+    scenario: str = _field("thesis-multi5", "preset name (mrcov_env.SCENARIOS) or a .toml file")
+    teacher: str | None = _field(
+        None,
+        "scripted controller DAgger imitates (a baselines name), or 'none' for PPO from scratch; "
+        "default: the scenario's measured best (agents.dagger.DEFAULT_TEACHERS; DisCoverage "
+        "with idle_mode=global for most)",
+        flags=("--teacher", "--bc-from"),
     )
-    total_timesteps: int = dataclasses.field(
-        default=60_000, metadata={"help": "PPO samples, counted per robot (slot), after BC"}
+    teacher_param: tuple[str, ...] = _field(
+        (), "KEY=VALUE parameters of the teacher (repeatable), e.g. idle_mode=global"
     )
-    seed: int = dataclasses.field(
-        default=0, metadata={"help": "seed of PPO, the env copies (seed + k) and BC's shuffling"}
+    dagger_rounds: int = _field(3, "DAgger rounds after the demonstrations (beta 1 -> 0)")
+    dagger_episodes: int = _field(6, "episodes per DAgger round (and of the demonstrations)")
+    dagger_epochs: int = _field(4, "epochs of refitting on all labels after each round")
+    dagger_max_steps: int = _field(300, "steps per DAgger episode (later states are not needed)")
+    total_timesteps: int = _field(150_000, "PPO samples, counted per robot (slot), after DAgger")
+    imitation_coef: float = _field(
+        1.0, "weight of the imitation term in PPO's loss at its start (0: none)"
     )
-    n_envs: int = dataclasses.field(
-        default=2, metadata={"help": "env copies; each robot of each copy is one PPO slot"}
+    imitation_anneal: float = _field(
+        0.75, "fraction of the PPO timesteps over which the imitation weight falls to 0"
     )
-    n_workers: int = dataclasses.field(
-        default=0,
-        metadata={
-            "help": "worker processes for the env copies (0: in-process, fastest on 2 cores)"
-        },
+    finetune_std: float = _field(
+        0.2, "PPO's action noise after imitation (std on each action component)"
     )
-    eval_episodes: int = dataclasses.field(
-        default=10, metadata={"help": "seeds of the final learned-vs-scripted table"}
+    finetune_lr: float = _field(1e-4, "PPO's learning rate after imitation")
+    critic_warmup: int = _field(
+        10_000, "after imitation: timesteps in which only the critic learns (0: none)"
     )
-    eval_every: int = dataclasses.field(
-        default=20_000, metadata={"help": "timesteps between learning-curve evaluations"}
+    train_max_steps: int = _field(
+        400, "training episodes end (truncated, value bootstrapped) after this many steps"
     )
-    curve_episodes: int = dataclasses.field(
-        default=3, metadata={"help": "episodes per learning-curve evaluation"}
+    seed: int = _field(0, "seed of PPO, the env copies (seed + k) and the fits' shuffling")
+    n_envs: int = _field(2, "env copies; each robot of each copy is one PPO slot")
+    n_workers: int = _field(0, "worker processes for the env copies (0: in-process)")
+    torch_threads: int = _field(
+        1, "torch threads (1: the env and the network alternate, more threads only spin-wait)"
     )
-    bc_from: str | None = dataclasses.field(
-        default="discoverage",
-        metadata={
-            "help": "scripted controller to imitate before PPO (a baselines name), or 'none'"
-        },
+    heading_vector: bool = _field(
+        True,
+        "the learned policy acts with a target direction (cos, sin), turned into the env's "
+        "heading change with the observed heading (agents/heading_vector.py). "
+        "--no-heading-vector: act with the heading change itself",
     )
-    bc_episodes: int = dataclasses.field(
-        default=8, metadata={"help": "demonstration episodes for behaviour cloning"}
+    eval_episodes: int = _field(20, "seeds of the final learned-vs-scripted table")
+    eval_every: int = _field(50_000, "PPO timesteps between learning-curve points")
+    curve_episodes: int = _field(10, "episodes (own seeds) per learning-curve point")
+    baselines: tuple[str, ...] = _field(
+        ("discoverage", "vig", "lawnmower", "random"),
+        "scripted controllers in the final table, on the same seeds",
     )
-    bc_epochs: int = dataclasses.field(
-        default=16, metadata={"help": "behaviour-cloning epochs over the demonstrations"}
+    start_jitter: float = _field(5.0, "±metres of start jitter per seed, training and evaluation")
+    scenario_set: tuple[str, ...] = _field(
+        (),
+        "KEY=VALUE Scenario overrides (repeatable, they accumulate), e.g. --set n_robots=10 "
+        "--set width=200; training and evaluation alike",
+        flags=("--set",),
     )
-    finetune_std: float = dataclasses.field(
-        default=0.25,
-        metadata={
-            "help": "after behaviour cloning: PPO's action noise (std on the [-1, 1] turn "
-            "rate), small so that PPO explores around the cloned policy, not away from it"
-        },
-    )
-    finetune_lr: float = dataclasses.field(
-        default=1e-4, metadata={"help": "after behaviour cloning: PPO's learning rate"}
-    )
-    heading_vector: bool = dataclasses.field(
-        default=True,
-        metadata={
-            "help": "the learned policy acts with a target direction (cos, sin), turned "
-            "into the env's heading change with the observed heading (agents/"
-            "heading_vector.py); behaviour cloning fits it much better. --no-heading-vector: "
-            "act with the heading change itself"
-        },
-    )
-    critic_warmup: int = dataclasses.field(
-        default=10_000,
-        metadata={
-            "help": "after behaviour cloning: timesteps in which only the critic learns (0: none)"
-        },
-    )
-    baselines: tuple[str, ...] = dataclasses.field(
-        default=("discoverage", "vig", "lawnmower", "random"),
-        metadata={"help": "scripted controllers in the final table, on the same seeds"},
-    )
-    start_jitter: float = dataclasses.field(
-        default=5.0,
-        metadata={
-            "help": "±metres of start jitter per seed (BASELINES §7), in training and evaluation"
-        },
-    )
-    scenario_set: tuple[str, ...] = dataclasses.field(
-        default=(),
-        metadata={
-            "flag": "--set",
-            "help": "KEY=VALUE Scenario overrides, e.g. "
-            "n_robots=10 width=200 (training and evaluation alike)",
-        },
-    )
-    out: str = dataclasses.field(default="runs/default", metadata={"help": "output folder"})
-    progress: bool = dataclasses.field(default=True, metadata={"help": "progress bars"})
+    out: str = _field("runs/default", "output folder")
+    progress: bool = _field(True, "progress bars")
 
     def overrides(self) -> dict[str, Any]:
         """Scenario overrides of every env this run makes (checked by ``validate``)."""
         return {"start_jitter": self.start_jitter,
                 **dict(parse_assignment(a) for a in self.scenario_set)}  # fmt: skip
 
+    def resolve_scenario(self) -> str | Scenario:
+        """The preset name, or the Scenario read from a .toml file."""
+        path = Path(self.scenario)
+        if self.scenario.endswith(".toml") or path.is_file():
+            if not path.is_file():
+                raise ValueError(f"scenario file {self.scenario!r} not found")
+            return Scenario.from_toml(path)
+        return self.scenario
+
+    def teacher_spec(self) -> tuple[str, dict[str, Any]] | None:
+        """(name, parameters) of the teacher, or None for no imitation."""
+        if self.teacher in ("none", ""):
+            return None
+        params = dict(parse_assignment(a) for a in self.teacher_param)
+        if self.teacher is None:
+            name, default = default_teacher(self.scenario)
+            return name, {**default, **params}
+        return self.teacher, params
+
     def validate(self) -> None:
-        for name in ("total_timesteps", "n_envs", "eval_episodes", "eval_every", "curve_episodes",
-                     "bc_episodes", "bc_epochs"):  # fmt: skip
+        ints = ("total_timesteps", "n_envs", "eval_episodes", "eval_every", "curve_episodes",
+                "dagger_episodes", "dagger_epochs", "dagger_max_steps", "train_max_steps",
+                "torch_threads")  # fmt: skip
+        for name in ints:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} = {value!r} is invalid: expected an integer >= 1")
-        if not 0.0 < self.finetune_std <= 2.0 or not 0.0 < self.finetune_lr < 1.0:
-            raise ValueError(
-                f"finetune_std = {self.finetune_std!r}, finetune_lr = "
-                f"{self.finetune_lr!r}: expected values in (0, 2] and (0, 1)"
-            )
-        if self.critic_warmup < 0:
-            raise ValueError(f"critic_warmup = {self.critic_warmup!r} is invalid: expected >= 0")
-        if self.n_workers < 0:
-            raise ValueError(f"n_workers = {self.n_workers!r} is invalid: expected >= 0")
+        for name in ("dagger_rounds", "critic_warmup", "n_workers"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} = {value!r} is invalid: expected an integer >= 0")
+        checks = (("finetune_std", 0.0, 2.0), ("finetune_lr", 0.0, 1.0),
+                  ("imitation_anneal", 0.0, 1.0))  # fmt: skip
+        for name, lo, hi in checks:
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not lo < value <= hi:
+                raise ValueError(f"{name} = {value!r} is invalid: expected a number in ({lo}, {hi}]")
+        if not isinstance(self.imitation_coef, (int, float)) or not 0 <= self.imitation_coef < 1e6:
+            raise ValueError(f"imitation_coef = {self.imitation_coef!r} is invalid: expected >= 0")
         import baselines
 
-        get_scenario(self.scenario, **self.overrides())  # ValueError / TypeError naming the field
-        for name in (self.bc_from, *self.baselines):
-            if name is not None and name not in baselines.POLICIES:
-                raise ValueError(f"unknown controller {name!r}: expected one of "
+        scenario = self.resolve_scenario()
+        get_scenario(scenario, **self.overrides())  # ValueError / TypeError naming the field
+        spec = self.teacher_spec()
+        names = [("--teacher", spec[0])] if spec else []
+        names += [("--baselines", name) for name in self.baselines]
+        for flag, name in names:
+            if name not in baselines.POLICIES:
+                close = difflib.get_close_matches(name, baselines.POLICIES, n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                raise ValueError(f"{flag}: unknown controller {name!r}{hint}: expected one of "
                                  f"{sorted(baselines.POLICIES)}")  # fmt: skip
+        if spec:
+            baselines.make_policy(spec[0], **spec[1])  # a bad parameter fails now
 
 
 class _TimedVecEnv(VecEnvWrapper):
@@ -175,150 +196,70 @@ class _TimedVecEnv(VecEnvWrapper):
         return out
 
 
-class _Curve(BaseCallback):
-    """Evaluates the current policy through the harness every ``eval_every`` steps (the learning
-    curve) and keeps the best checkpoint, as SB3's ``EvalCallback`` does."""
+def _curve_point(model, config: TrainConfig, scenario, timesteps: int) -> dict[str, Any]:
+    """The learned policy on the curve's own seeds: mean and standard error of each metric."""
+    seeds = [CURVE_SEED_BASE + i for i in range(config.curve_episodes)]
+    res = evaluate(LearnedPolicy(model), scenario, seeds, overrides=config.overrides(),
+                   policy_name=LEARNED)  # fmt: skip
+    point: dict[str, Any] = {"timesteps": timesteps}
+    for key, attr in (("coverage_200", "coverage_at_200"), ("T90", "t90"),
+                      ("mines_100", "mines_at_100")):  # fmt: skip
+        vals = [getattr(r, attr) for r in res]
+        if attr == "t90":  # never reached: the episode's length, as in the paired table
+            vals = [r.steps if v is None else v for v, r in zip(vals, res, strict=True)]
+        vals = np.array([v for v in vals if v is not None], float)
+        point[key] = float(vals.mean()) if len(vals) else None
+        point[f"{key}_se"] = float(vals.std(ddof=1) / math.sqrt(len(vals))) if len(vals) > 1 else None
+    return point
 
-    def __init__(self, config: TrainConfig, bar: Any, best_path: Path):
+
+class _Curve(BaseCallback):
+    """The learning curve: the current policy through the harness every ``eval_every`` steps;
+    also advances the PPO progress bar (capped at its total)."""
+
+    def __init__(self, config: TrainConfig, scenario, bar: Any):
         super().__init__()
         self.config = config
+        self.scenario = scenario
         self.bar = bar
-        self.best_path = best_path  # the checkpoint with the best coverage after 200 steps
-        self.best: dict[str, Any] | None = None
         self.points: list[dict[str, Any]] = []
         self.seconds = 0.0  # spent evaluating, excluded from the training throughput
-        self._next = 0
+        self._next = config.eval_every
 
     def evaluate_now(self, timesteps: int) -> None:
         t = time.perf_counter()
-        c = self.config
-        seeds = [CURVE_SEED_BASE + i for i in range(c.curve_episodes)]
-        res = evaluate(LearnedPolicy(self.model), c.scenario, seeds, overrides=c.overrides(),
-                       policy_name="learned")  # fmt: skip
-        row = summarise(res)[0]
-        point = {"timesteps": timesteps, "coverage_200": row["coverage_200_mean"],
-                 "final_coverage": float(np.mean([r.final_coverage for r in res])),
-                 "T90": row["T90_mean"], "mines_found": row["mines_found_mean"]}  # fmt: skip
+        point = _curve_point(self.model, self.config, self.scenario, timesteps)
         self.points.append(point)
-        score = point["coverage_200"] or 0.0
-        if self.best is None or score > self.best["coverage_200"]:
-            self.best = {**point, "coverage_200": score}
-            self.model.save(self.best_path)
         self.seconds += time.perf_counter() - t
         if self.logger is not None:
             for key, value in point.items():
                 if key != "timesteps" and value is not None:
                     self.logger.record(f"eval/{key}", value)
+        if self.bar is not None:
+            cov = point["coverage_200"]
+            self.bar.set_postfix_str(f"curve: coverage@200 {100 * (cov or 0):.1f} %")
 
     def _on_step(self) -> bool:
         if self.bar is not None:
-            self.bar.update(self.training_env.num_envs)
+            self.bar.update(min(self.training_env.num_envs, self.bar.total - self.bar.n))
         if self.num_timesteps >= self._next:
             self.evaluate_now(self.num_timesteps)
-            self._next = self.num_timesteps + self.config.eval_every
+            self._next += self.config.eval_every
         return True
 
 
-def train(config: TrainConfig) -> dict[str, Any]:
-    """Run the whole job; returns the paths written and the figures measured."""
-    from tqdm.auto import tqdm
-
-    import baselines
-
-    config.validate()
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
-    say = print if config.progress else (lambda *a, **k: None)
-    inner = make_vec_env(config.scenario, config.n_envs, config.seed, config.overrides(),
-                         n_workers=config.n_workers)  # fmt: skip
-    turn_rate = get_scenario(config.scenario, **config.overrides()).max_turn_rate
-    vector = config.heading_vector and heading_vector.supports(inner.action_space)
-    venv = _TimedVecEnv(heading_vector.HeadingVectorVecEnv(inner, turn_rate) if vector else inner)
-    model = make_ppo(venv, config.seed, tensorboard_log=str(out / "tb"))
-    report: dict[str, Any] = {"config": dataclasses.asdict(config)}
-
-    if config.bc_from:
-        say(f"behaviour cloning from {config.bc_from}: {config.bc_episodes} episodes")
-        t = time.perf_counter()
-        demos = collect_demonstrations(
-            baselines.make_policy(config.bc_from),
-            config.scenario,
-            [BC_SEED_BASE + i for i in range(config.bc_episodes)],
-            config.overrides(),
-        )
-        if vector:  # the demonstrations hold env actions: heading changes
-            demos = dataclasses.replace(demos, actions=heading_vector.to_vector(
-                demos.actions, demos.observations["state"], turn_rate))  # fmt: skip
-        losses = pretrain_bc(model, demos, epochs=config.bc_epochs, seed=config.seed)
-        report["bc"] = {"samples": len(demos), "loss": losses, "seconds": time.perf_counter() - t}
-        say(f"  {len(demos)} samples, loss {losses[0]:.3f} -> {losses[-1]:.3f}")
-        _fine_tuning(model, config)
-
-    bar = tqdm(total=config.total_timesteps, unit="step", desc="PPO", disable=not config.progress)
-    curve = _Curve(config, bar, out / "best_model.zip")
-    callbacks = [TeamMetricsCallback(), curve]
-    if config.bc_from and config.critic_warmup:
-        callbacks.append(_CriticWarmup(config.critic_warmup))
-    t_learn = time.perf_counter()
-    model.learn(config.total_timesteps, callback=callbacks, tb_log_name="ppo")
-    learn_seconds = time.perf_counter() - t_learn - curve.seconds
-    bar.close()
-    curve.evaluate_now(model.num_timesteps)
-    model_path = out / "model.zip"
-    model.save(model_path)
-    venv.close()
-
-    # Throughput: slots are robots; an env step moves every robot of one copy.
-    n_robots = venv.num_envs // config.n_envs
-    report["throughput"] = {
-        "samples_per_s": model.num_timesteps / learn_seconds,
-        "env_steps_per_s": model.num_timesteps / n_robots / learn_seconds,
-        "env_share": venv.seconds / learn_seconds,
-        "learn_seconds": learn_seconds,
-        "curve_eval_seconds": curve.seconds,
-    }
-
-    say("final evaluation: learned vs scripted, same seeds")
-    seeds = [EVAL_SEED_BASE + i for i in range(config.eval_episodes)]
-    results = evaluate(LearnedPolicy(model), config.scenario, seeds,
-                       overrides=config.overrides(), policy_name="learned (PPO, last)",
-                       progress=config.progress)  # fmt: skip
-    best = PPO.load(curve.best_path, device="cpu")
-    results += evaluate(LearnedPolicy(best), config.scenario, seeds, overrides=config.overrides(),
-                        policy_name=f"learned (best, step {curve.best['timesteps']})")  # fmt: skip
-    report["best_checkpoint"] = curve.best
-    levels = {}
-    for name in config.baselines:
-        res = evaluate(baselines.make_policy(name), config.scenario, seeds,
-                       overrides=config.overrides(), policy_name=name)  # fmt: skip
-        levels[name] = summarise(res)[0]["coverage_200_mean"]
-        results += res
-    rows = summarise(results)
-    table = to_markdown(rows)
-    (out / "results.md").write_text(
-        f"# {config.scenario}: learned vs scripted ({config.eval_episodes} seeds)\n\n{table}"
-    )
-    to_csv(rows, out / "results.csv")
-    _write_curve(curve.points, levels, out)
-    (out / "report.json").write_text(json.dumps(report, indent=2, default=str))
-    return {"table": table, "model": model_path, "out": out, **report}
-
-
 class _CriticWarmup(BaseCallback):
-    """After behaviour cloning only the critic learns for the first ``steps`` timesteps: the
-    cloned actor is frozen until the value estimates, and with them the advantages, make sense."""
+    """After imitation only the critic learns for the first ``steps`` timesteps: the imitated
+    actor is frozen until the value estimates, and with them the advantages, make sense."""
 
     def __init__(self, steps: int):
         super().__init__()
         self.steps = steps
 
     def _actor_parameters(self):
-        p = self.model.policy
-        modules = [p.features_extractor, p.pi_features_extractor, p.mlp_extractor.policy_net,
-                   p.action_net]  # fmt: skip
-        params = [q for m in modules for q in m.parameters()]
-        if isinstance(getattr(p, "log_std", None), th.nn.Parameter):
-            params.append(p.log_std)
+        params = _actor_parameters(self.model.policy)
+        if isinstance(getattr(self.model.policy, "log_std", None), th.nn.Parameter):
+            params.append(self.model.policy.log_std)
         return params
 
     def _on_training_start(self) -> None:
@@ -335,11 +276,10 @@ class _CriticWarmup(BaseCallback):
 
 
 def _fine_tuning(model: Any, config: TrainConfig) -> None:
-    """PPO after behaviour cloning: with its from-scratch noise (std 0.6) and step size, the first
-    updates wash the cloned policy out (measured: coverage after 200 steps fell from 82 % to
-    27 % in 40k steps); explore close to it, more slowly, and without an entropy bonus instead."""
-    import math
-
+    """PPO after imitation explores close to the imitated policy, more slowly and without an
+    entropy bonus: with PPO's from-scratch noise (std 0.6) and step size the first updates wash
+    the imitated policy out (measured in mrcov 0.1: coverage after 200 steps 82 % -> 27 % in 40k
+    steps)."""
     from stable_baselines3.common.utils import ConstantSchedule
 
     if isinstance(getattr(model.policy, "log_std", None), th.nn.Parameter):  # Gaussian actions
@@ -350,28 +290,140 @@ def _fine_tuning(model: Any, config: TrainConfig) -> None:
     model.ent_coef = 0.0
 
 
-def _write_curve(points: list[dict], levels: dict[str, float], out: Path) -> None:
-    """learning_curve.csv and .png: coverage after 200 steps vs timesteps, with each scripted
-    controller's level drawn in."""
+def train(config: TrainConfig) -> dict[str, Any]:
+    """Run the whole job; returns the paths written and the figures measured."""
+    from tqdm.auto import tqdm
+
+    import baselines
+
+    config.validate()
+    th.set_num_threads(config.torch_threads)
+    scenario = config.resolve_scenario()
+    resolved = get_scenario(scenario, **config.overrides())
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    say = print if config.progress else (lambda *a, **k: None)
+    inner = make_vec_env(scenario, config.n_envs, config.seed, config.overrides(),
+                         n_workers=config.n_workers, critic=True,
+                         max_episode_steps=config.train_max_steps)  # fmt: skip
+    turn_rate = resolved.max_turn_rate
+    vector = config.heading_vector and heading_vector.supports(inner.action_space)
+    venv = heading_vector.HeadingVectorVecEnv(inner, turn_rate) if vector else inner
+    venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
+    model = make_ppo(venv, config.seed, tensorboard_log=str(out / "tb"))
+    report: dict[str, Any] = {"config": dataclasses.asdict(config)}
+    files = ["model.zip", "results.md", "results.csv", "paired.csv", "learning_curve.csv",
+             "learning_curve.png", "report.json", "tb/"]  # fmt: skip
+
+    spec = config.teacher_spec()
+    if spec:
+        name, params = spec
+        label = name + "".join(f" {k}={v}" for k, v in params.items())
+        bar = tqdm(total=config.dagger_rounds + 1, desc=f"DAgger from {label}", unit="round",
+                   disable=not config.progress)  # fmt: skip
+
+        def progress(r) -> None:
+            cov = "–" if r.coverage_200 is None else f"{100 * r.coverage_200:.1f} %"
+            bar.set_postfix_str(f"beta {r.beta:.2f}, {r.total_labels} labels, rollout "
+                                f"coverage@200 {cov}, loss {r.loss:.3f}")  # fmt: skip
+            bar.update(1)
+
+        data, rounds = dagger(model, baselines.make_policy(name, **params), scenario,
+                              config.overrides(), rounds=config.dagger_rounds,
+                              episodes=config.dagger_episodes, epochs=config.dagger_epochs,
+                              seed_base=DAGGER_SEED_BASE, max_steps=config.dagger_max_steps,
+                              turn_rate=turn_rate if vector else None, seed=config.seed,
+                              progress=progress)  # fmt: skip
+        bar.close()
+        report["dagger"] = {"teacher": label, "rounds": [dataclasses.asdict(r) for r in rounds]}
+        if config.imitation_coef > 0:
+            anneal = int(config.imitation_anneal * config.total_timesteps)
+            model.set_imitation(data.observations, data.actions.reshape(len(data), -1),
+                                config.imitation_coef, anneal)  # fmt: skip
+        _fine_tuning(model, config)
+
+    say("learning curve: the imitated policy before PPO")
+    start = _curve_point(model, config, scenario, 0)
+    bar = tqdm(total=config.total_timesteps, unit="step", desc="PPO", disable=not config.progress)
+    curve = _Curve(config, scenario, bar)
+    curve.points.append(start)
+    callbacks = [TeamMetricsCallback(), curve]
+    if spec and config.critic_warmup:
+        callbacks.append(_CriticWarmup(config.critic_warmup))
+    t_learn = time.perf_counter()
+    model.learn(config.total_timesteps, callback=callbacks, tb_log_name="ppo")
+    learn_seconds = time.perf_counter() - t_learn - curve.seconds
+    bar.close()
+    if curve.points[-1]["timesteps"] != model.num_timesteps:
+        curve.evaluate_now(model.num_timesteps)
+    model.save(out / "model.zip")
+    venv.close()
+
+    # Throughput: slots are robots; an env step moves every robot of one copy.
+    n_robots = venv.num_envs // config.n_envs
+    report["throughput"] = {
+        "samples_per_s": model.num_timesteps / learn_seconds,
+        "env_steps_per_s": model.num_timesteps / n_robots / learn_seconds,
+        "env_share": venv.seconds / learn_seconds,
+        "learn_seconds": learn_seconds,
+        "curve_eval_seconds": curve.seconds,
+    }
+    report["curve"] = curve.points
+
+    seeds = [EVAL_SEED_BASE + i for i in range(config.eval_episodes)]
+    policies = [(LEARNED, LearnedPolicy(model))]
+    policies += [(name, baselines.make_policy(name)) for name in config.baselines]
+    results = []
+    for name, policy in tqdm(policies, desc=f"final table ({len(seeds)} seeds)", unit="policy",
+                             disable=not config.progress):  # fmt: skip
+        results += evaluate(policy, scenario, seeds, overrides=config.overrides(),
+                            policy_name=name)  # fmt: skip
+    rows = summarise(results)
+    paired = paired_differences(results, LEARNED)
+    table = to_markdown(rows)
+    paired_table = paired_markdown(paired)
+    (out / "results.md").write_text(
+        f"# {config.scenario}: learned vs scripted ({config.eval_episodes} seeds)\n\n{table}\n"
+        f"## Paired differences (mean ± standard error over the same seeds)\n\n{paired_table}"
+    )
+    to_csv(rows, out / "results.csv")
+    to_csv(paired, out / "paired.csv")
+    levels = {r["policy"]: r["coverage_200_mean"] for r in rows if r["policy"] != LEARNED}
+    if not _write_curve(curve.points, levels, out):
+        files.remove("learning_curve.png")
+    report["paired"] = paired
+    (out / "report.json").write_text(json.dumps(report, indent=2, default=str))
+    return {"table": table, "paired_table": paired_table, "model": out / "model.zip", "out": out,
+            "files": [str(out / f) for f in files], **report}  # fmt: skip
+
+
+def _write_curve(points: list[dict], levels: dict[str, float], out: Path) -> bool:
+    """learning_curve.csv and .png: coverage after 200 steps (mean ± standard error over the
+    curve's episodes) vs timesteps, with each scripted controller's level drawn in. Returns
+    whether the figure was drawn (matplotlib is the optional plot extra)."""
     keys = list(points[0])
     lines = [",".join(keys)] + [",".join("" if p[k] is None else f"{p[k]:.6g}" for k in keys)
                                 for p in points]  # fmt: skip
     (out / "learning_curve.csv").write_text("\n".join(lines) + "\n")
     try:
         from matplotlib.figure import Figure
-    except ImportError:  # the plot extra is optional; the CSV has the numbers
-        return
+    except ImportError:
+        return False
     fig = Figure(figsize=(7, 4.5))
     ax = fig.add_subplot()
-    xs = [p["timesteps"] for p in points]
-    ax.plot(xs, [100 * (p["coverage_200"] or 0.0) for p in points], "o-", label="learned (PPO)")
+    xs = np.array([p["timesteps"] for p in points], float)
+    ys = np.array([100 * (p["coverage_200"] or 0.0) for p in points])
+    se = np.array([100 * (p["coverage_200_se"] or 0.0) for p in points])
+    ax.plot(xs, ys, "o-", label="learned (mean ± s.e.)")
+    ax.fill_between(xs, ys - se, ys + se, alpha=0.25)
     for i, (name, level) in enumerate(levels.items()):
         if level is not None:
             ax.axhline(100 * level, ls="--", color=f"C{i + 1}", label=name)
-    ax.set_xlabel("PPO timesteps (robot samples)")
+    ax.set_xlabel("PPO timesteps (robot samples; 0 = after DAgger)")
     ax.set_ylabel("coverage after 200 steps (%)")
     ax.set_ylim(0, 105)
     ax.legend(loc="lower right", fontsize="small")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out / "learning_curve.png", dpi=110)
+    return True

@@ -62,6 +62,8 @@ class MultiAgentVecEnv(VecEnv):
     :param start_method: multiprocessing start method for the workers (default ``"forkserver"``
         where available, else ``"spawn"``).
     :param monitor: add SB3 ``Monitor``-style ``episode`` infos at episode ends.
+    :param max_episode_steps: truncate episodes after this many steps (``TimeLimit.truncated``),
+        sooner than the env's own ``max_steps``; None: the env's limit only.
     """
 
     def __init__(
@@ -71,8 +73,15 @@ class MultiAgentVecEnv(VecEnv):
         n_workers: int = 0,
         start_method: str | None = None,
         monitor: bool = True,
+        max_episode_steps: int | None = None,
     ):
         env_fns = list(env_fns)
+        if max_episode_steps is not None and (
+            not isinstance(max_episode_steps, int) or max_episode_steps < 1
+        ):
+            raise ValueError(
+                f"max_episode_steps = {max_episode_steps!r}: expected an integer >= 1 or None"
+            )
         if not env_fns:
             raise ValueError("env_fns is empty: give at least one env factory")
         if not isinstance(n_workers, int) or n_workers < 0:
@@ -85,7 +94,7 @@ class MultiAgentVecEnv(VecEnv):
         self._procs: list = []
         self._shared: list[dict[str, np.ndarray]] = []  # per worker: its observation buffers
         if n_workers == 0:
-            self._local = EnvCopies(env_fns, monitor=monitor)
+            self._local = EnvCopies(env_fns, monitor=monitor, max_episode_steps=max_episode_steps)
             info = self._local.info()
             self._groups = [list(range(self.n_copies))]
         else:
@@ -109,7 +118,7 @@ class MultiAgentVecEnv(VecEnv):
                 remote, work_remote = ctx.Pipe()
                 proc = ctx.Process(
                     target=worker,
-                    args=(work_remote, remote, payload, monitor, buffers),
+                    args=(work_remote, remote, payload, monitor, buffers, max_episode_steps),
                     daemon=True,
                 )
                 proc.start()
@@ -352,18 +361,26 @@ def make_vec_env(
     n_workers: int = 0,
     monitor: bool = True,
     render_mode: str | None = None,
+    critic: bool = False,
+    max_episode_steps: int | None = None,
 ) -> MultiAgentVecEnv:
     """``n_envs`` copies of ``mrcov_env.parallel_env(scenario, **overrides)`` as one SB3 VecEnv.
 
     ``seed``: copy ``k`` starts from ``seed + k`` (``PPO(seed=...)`` re-seeds the same way).
     ``n_workers=0`` (default) keeps the copies in this process; ``n_workers >= 1`` uses that many
-    worker processes with ``start_method`` (default ``forkserver``).
+    worker processes with ``start_method`` (default ``forkserver``). ``critic=True`` adds the
+    centralised critic's ``critic`` key to every observation (``agents.critic_obs``);
+    ``max_episode_steps`` truncates training episodes sooner than the env does.
     """
     if not isinstance(n_envs, int) or n_envs < 1:
         raise ValueError(f"n_envs = {n_envs!r}: expected an integer >= 1")
-    factory = EnvFactory(scenario, overrides, render_mode)
+    factory = EnvFactory(scenario, overrides, render_mode, critic)
     venv = MultiAgentVecEnv(
-        [factory] * n_envs, n_workers=n_workers, start_method=start_method, monitor=monitor
+        [factory] * n_envs,
+        n_workers=n_workers,
+        start_method=start_method,
+        monitor=monitor,
+        max_episode_steps=max_episode_steps,
     )
     if seed is not None:
         venv.seed(seed)

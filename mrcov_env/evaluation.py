@@ -42,10 +42,13 @@ __all__ = [
     "COVERAGE_LEVELS",
     "MARKDOWN_COLUMNS",
     "METRICS",
+    "PAIRED_METRICS",
     "SEPARATION_STEPS",
     "EpisodeResult",
     "Policy",
     "evaluate",
+    "paired_differences",
+    "paired_markdown",
     "summarise",
     "to_csv",
     "to_markdown",
@@ -430,6 +433,76 @@ def summarise(results: Iterable[EpisodeResult]) -> list[dict[str, Any]]:
             row[f"{key}_mean"], row[f"{key}_sd"], row[f"{key}_n"] = mean, sd, len(vals)
         rows.append(row)
     return rows
+
+
+#: Metrics of :func:`paired_differences`: (key, header, EpisodeResult attribute, scale).
+PAIRED_METRICS: tuple[tuple[str, str, str, float], ...] = (
+    ("coverage_200", f"Δ coverage@{COVERAGE_AT} (points)", "coverage_at_200", 100.0),
+    ("T90", "Δ T90 (steps)", "t90", 1.0),
+    ("mines_100", f"Δ mines@{MINES_AT}", "mines_at_100", 1.0),
+)
+
+
+def _paired_value(r: EpisodeResult, attr: str) -> float | None:
+    """A metric for pairing; a coverage level never reached counts as the episode's length (a
+    lower bound of the true value, so the policy that missed it is not favoured)."""
+    v = getattr(r, attr)
+    if v is None and attr.startswith("t"):
+        return float(r.steps)
+    return None if v is None else float(v)
+
+
+def paired_differences(
+    results: Iterable[EpisodeResult], policy: str, against: Sequence[str] | None = None
+) -> list[dict[str, Any]]:
+    """``policy`` minus each other policy, episode by episode on the same (scenario, seed).
+
+    One row per (other policy, scenario): for each metric of :data:`PAIRED_METRICS`,
+    ``<key>_diff`` (mean of the paired differences, scaled), ``<key>_se`` (their standard error,
+    sd / sqrt(n)) and ``<key>_n`` (pairs where both are defined). A negative T90 difference and a
+    positive coverage or mines difference favour ``policy``.
+    """
+    results = list(results)
+    mine = {(r.scenario, r.seed): r for r in results if r.policy == policy}
+    if not mine:
+        raise ValueError(f"no episodes of policy {policy!r} in the results")
+    others = list(dict.fromkeys(r.policy for r in results if r.policy != policy))
+    if against is not None:
+        others = [o for o in others if o in against]
+    rows = []
+    for other in others:
+        by_scenario: dict[str, list[tuple[EpisodeResult, EpisodeResult]]] = {}
+        for r in results:
+            if r.policy == other and (r.scenario, r.seed) in mine:
+                by_scenario.setdefault(r.scenario, []).append((mine[(r.scenario, r.seed)], r))
+        for scenario, pairs in by_scenario.items():
+            row: dict[str, Any] = {"policy": policy, "against": other, "scenario": scenario,
+                                   "pairs": len(pairs)}  # fmt: skip
+            for key, _, attr, scale in PAIRED_METRICS:
+                d = [
+                    (a - b) * scale
+                    for a, b in ((_paired_value(x, attr), _paired_value(y, attr)) for x, y in pairs)
+                    if a is not None and b is not None
+                ]
+                n = len(d)
+                row[f"{key}_diff"] = float(np.mean(d)) if n else None
+                row[f"{key}_se"] = float(np.std(d, ddof=1) / math.sqrt(n)) if n > 1 else None
+                row[f"{key}_n"] = n
+            rows.append(row)
+    return rows
+
+
+def paired_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The rows of :func:`paired_differences` as a markdown table (mean ± standard error)."""
+    head = ["difference", "scenario", "pairs"] + [h for _, h, _, _ in PAIRED_METRICS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * 3 + "---:|" * len(PAIRED_METRICS)]
+    for row in rows:
+        cells = [f"{row['policy']} − {row['against']}", row["scenario"], str(row["pairs"])]
+        for key, _, _, _ in PAIRED_METRICS:
+            diff, se = row[f"{key}_diff"], row[f"{key}_se"]
+            cells.append("–" if diff is None else f"{diff:+.1f} ± {se or 0.0:.1f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def format_mean_sd(mean, sd, digits: int = 1, scale: float = 1.0) -> str:

@@ -1,0 +1,124 @@
+"""DAgger (Ross et al. 2011): imitation that learns on the states the learner itself visits.
+
+Behaviour cloning fits the teacher on the teacher's own states; the learner's small errors take it
+to states the teacher never visited, where the clone errs more (measured on thesis-multi5: 5 deg
+median direction error on the teacher's states, 25 deg on the learner's). Each DAgger round rolls
+out a mixture -- every robot executes the teacher's action with probability ``beta`` and the
+learner's otherwise, ``beta`` annealed linearly from 1 (round 0: plain demonstrations) to 0 (the
+last round: the learner alone) -- labels every visited state with the teacher's action on that
+same state, adds the labels to the data set and refits the learner on all of it.
+
+The teacher is any scripted controller by name and parameters. Its labels must be functions of
+what a robot observes: DisCoverage's default ``idle_mode="stop"`` reverses an idle robot in place
+at constant speed, which nothing in the observation predicts, so the default teachers idle with
+``"global"`` (DisCoverage over every frontier cell) instead. :data:`DEFAULT_TEACHERS` holds each
+preset's teacher, chosen by the measurement in BENCHMARKS.md §5.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+
+from agents import heading_vector
+from agents.imitation import Demonstrations, collect_labelled, pretrain_bc
+from agents.policy import LearnedPolicy
+
+__all__ = ["DEFAULT_TEACHER", "DEFAULT_TEACHERS", "DaggerRound", "betas", "default_teacher", "dagger"]
+
+DEFAULT_TEACHER: tuple[str, dict[str, Any]] = ("discoverage", {"idle_mode": "global"})
+# Presets whose measured best teacher differs from DEFAULT_TEACHER (BENCHMARKS.md §5).
+DEFAULT_TEACHERS: dict[str, tuple[str, dict[str, Any]]] = {
+    "clustered-5": ("vig", {"idle_mode": "global"}),
+}
+
+
+def default_teacher(scenario: str) -> tuple[str, dict[str, Any]]:
+    """The teacher ``train.py`` uses for a preset (``DEFAULT_TEACHER`` for others)."""
+    name, params = DEFAULT_TEACHERS.get(scenario, DEFAULT_TEACHER)
+    return name, dict(params)
+
+
+def betas(rounds: int) -> list[float]:
+    """The teacher's share in each round: 1, ..., 0 in equal steps (``rounds + 1`` values)."""
+    return [1.0 - r / rounds for r in range(rounds + 1)] if rounds > 0 else [1.0]
+
+
+@dataclasses.dataclass
+class DaggerRound:
+    """What one round did: its ``beta``, labels added and in all, the rollouts' mean coverage
+    after 200 steps (the learner's own when ``beta`` is 0), the fit's last loss and its time."""
+
+    round: int
+    beta: float
+    labels: int
+    total_labels: int
+    coverage_200: float | None
+    loss: float
+    seconds: float
+
+
+def dagger(
+    model: Any,
+    teacher: Any,
+    scenario: Any,
+    overrides: dict | None,
+    *,
+    rounds: int,
+    episodes: int,
+    epochs: int,
+    seed_base: int,
+    max_steps: int | None = None,
+    turn_rate: float | None = None,
+    seed: int = 0,
+    progress: Any = None,
+) -> tuple[Demonstrations, list[DaggerRound]]:
+    """Round 0 (demonstrations) plus ``rounds`` DAgger rounds of ``episodes`` episodes each.
+
+    Round ``r`` runs seeds ``seed_base + r * episodes + i``; ``max_steps`` cuts its episodes;
+    ``turn_rate`` (not None) converts the teacher's heading changes to the direction vectors the
+    model acts with (``agents.heading_vector``). After each round the actor is refit for
+    ``epochs`` epochs on everything gathered so far. ``progress(round)`` is called after each
+    round. Returns the aggregated data and one :class:`DaggerRound` per round.
+    """
+    data: Demonstrations | None = None
+    report: list[DaggerRound] = []
+    learner = LearnedPolicy(model, deterministic=True)
+    for r, beta in enumerate(betas(rounds)):
+        t = time.perf_counter()
+        seeds = [seed_base + r * episodes + i for i in range(episodes)]
+        new = collect_labelled(
+            teacher,
+            scenario,
+            seeds,
+            overrides,
+            learner=learner if beta < 1.0 else None,
+            beta=beta,
+            max_steps=max_steps,
+            rng_seed=seed_base + r,
+        )
+        if turn_rate is not None:  # the labels are env actions: heading changes
+            new = dataclasses.replace(
+                new,
+                actions=heading_vector.to_vector(new.actions, new.observations["state"], turn_rate),
+            )
+        data = new if data is None else data + new
+        losses = pretrain_bc(model, data, epochs=epochs, seed=seed + r)
+        covs = [e["coverage_200"] for e in new.episodes if e["coverage_200"] is not None]
+        report.append(
+            DaggerRound(
+                round=r,
+                beta=beta,
+                labels=len(new),
+                total_labels=len(data),
+                coverage_200=float(np.mean(covs)) if covs else None,
+                loss=losses[-1],
+                seconds=time.perf_counter() - t,
+            )
+        )
+        if progress is not None:
+            progress(report[-1])
+    return data, report
