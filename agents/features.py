@@ -74,7 +74,8 @@ class MrcovExtractor(BaseFeaturesExtractor):
     :param image_features: output size per image key (a dict by key; keys not named get 128).
     :param state_features: output size of each vector key's MLP.
     :param cnn_channels: output channels of the three convolutions.
-    :param pools: max-pool factor per image key before the convolutions (default: local 4).
+    :param pools: max-pool factor per image key before the convolutions (default: local 4;
+        never below a 4x4 result, so small images are pooled less).
     :param scale_images: divide image inputs by 255 here (only with ``normalize_images=False``).
     """
 
@@ -113,12 +114,15 @@ class MrcovExtractor(BaseFeaturesExtractor):
                 )
             if len(space.shape) == 3:
                 c, h, w = space.shape
-                pool = int(pools.get(key, 1))
-                if pool < 1 or min(h, w) < _POOLED * pool:
+                if min(h, w) < _POOLED:
                     raise ValueError(
-                        f"observation key {key!r} has shape {space.shape}: with pool {pool} "
-                        f"images need sides >= {_POOLED * max(pool, 1)} (channel-first C x H x W)"
+                        f"observation key {key!r} has shape {space.shape}: images need sides >= "
+                        f"{_POOLED} (channel-first C x H x W)"
                     )
+                pool = pools.get(key, 1)
+                if not isinstance(pool, int) or pool < 1:
+                    raise ValueError(f"pools[{key!r}] = {pool!r}: expected an integer >= 1")
+                pool = min(pool, min(h, w) // _POOLED)  # a small image is pooled less
                 feat = (
                     image_features.get(key, 128)
                     if isinstance(image_features, dict)

@@ -29,7 +29,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import PPO
-from stable_baselines3.common.policies import MultiInputActorCriticPolicy
+from stable_baselines3.common.policies import BaseModel, MultiInputActorCriticPolicy
 from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
@@ -72,7 +72,8 @@ def _actor_parameters(policy) -> list[th.nn.Parameter]:
 
 def actor_mean(policy, obs: dict[str, th.Tensor]) -> th.Tensor:
     """The actor's deterministic action (the Gaussian's mean), before clipping."""
-    features = policy.extract_features(obs, policy.pi_features_extractor)
+    # BaseModel's extract_features: ActorCriticPolicy's own one would also run the critic's
+    features = BaseModel.extract_features(policy, obs, policy.pi_features_extractor)
     return policy.action_net(policy.mlp_extractor.forward_actor(features))
 
 
@@ -96,6 +97,10 @@ class RegularisedPPO(PPO):
         self.bc_coef = float(coef)
         self.bc_anneal = max(1, int(anneal))
         self._bc_rng = np.random.default_rng(self.seed)
+
+    def _excluded_save_params(self) -> list[str]:
+        # the imitation data is training input (hundreds of MB), not part of the model
+        return [*super()._excluded_save_params(), "bc_observations", "bc_targets", "_bc_rng"]
 
     def current_bc_coef(self) -> float:
         if self.bc_targets is None:

@@ -11,25 +11,37 @@ TINY = ["width=40", "height=40", "n_robots=2", "n_mines=5", "obs_local_size=16",
         "obs_global_size=8", "max_steps=30"]  # fmt: skip
 
 
-def test_train_end_to_end(tmp_path):
+def test_train_end_to_end(tmp_path, capsys):
     out = tmp_path / "run"
-    argv = ["--set", *TINY, "--total-timesteps", "256", "--n-envs", "1", "--bc-episodes", "1",
-            "--bc-epochs", "1", "--eval-episodes", "2", "--curve-episodes", "1", "--eval-every",
-            "256", "--baselines", "random", "lawnmower", "--out", str(out), "--no-progress"]  # fmt: skip
+    argv = ["--set", *TINY[:3], "--set", *TINY[3:], "--total-timesteps", "256", "--n-envs", "1",
+            "--dagger-rounds", "1", "--dagger-episodes", "1", "--dagger-epochs", "1",
+            "--eval-episodes", "2", "--curve-episodes", "2", "--eval-every", "128",
+            "--baselines", "random", "lawnmower", "--out", str(out), "--no-progress"]  # fmt: skip
     assert train.main(argv) == 0
-    for name in ("model.zip", "results.md", "results.csv", "learning_curve.csv",
-                 "learning_curve.png", "report.json"):  # fmt: skip
+    closing = capsys.readouterr().out.strip().splitlines()[-1]
+    names = ("model.zip", "results.md", "results.csv", "paired.csv", "learning_curve.csv",
+             "learning_curve.png", "report.json")  # fmt: skip
+    for name in names:
         assert (out / name).stat().st_size > 0, name
+        assert str(out / name) in closing  # the closing line lists every file written
     with open(out / "results.csv") as f:
-        policies = [row["policy"] for row in csv.DictReader(f)]
-    assert policies[0] == "learned (PPO, last)" and policies[1].startswith("learned (best, step ")
-    assert policies[2:] == ["random", "lawnmower"]
-    assert (out / "best_model.zip").stat().st_size > 0
+        rows = list(csv.DictReader(f))
+    assert [row["policy"] for row in rows] == ["learned", "random", "lawnmower"]
+    assert all("n_robots=2" in row["scenario"] and "width=40" in row["scenario"] for row in rows)
+    with open(out / "paired.csv") as f:
+        paired = list(csv.DictReader(f))
+    assert [(p["policy"], p["against"]) for p in paired] == [("learned", "random"),
+                                                              ("learned", "lawnmower")]  # fmt: skip
+    assert "Paired differences" in (out / "results.md").read_text()
     report = json.loads((out / "report.json").read_text())
-    assert report["bc"]["samples"] > 0 and report["throughput"]["samples_per_s"] > 0
+    rounds = report["dagger"]["rounds"]
+    assert [r["beta"] for r in rounds] == [1.0, 0.0] and rounds[1]["total_labels"] > 0
+    assert report["dagger"]["teacher"] == "discoverage idle_mode=global"
+    assert report["throughput"]["samples_per_s"] > 0
     assert 0.0 < report["throughput"]["env_share"] < 1.0
     curve = (out / "learning_curve.csv").read_text().splitlines()
-    assert curve[0].startswith("timesteps") and len(curve) >= 3  # start, during, end
+    assert curve[0].startswith("timesteps,coverage_200,coverage_200_se")
+    assert len(curve) >= 4  # after DAgger, two during PPO, the end
 
 
 def test_bad_options_exit_with_a_message(capsys):
@@ -38,8 +50,30 @@ def test_bad_options_exit_with_a_message(capsys):
     assert exc.value.code == 2
     assert "n_robots" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        train.main(["--bc-from", "no-such-controller"])
-    assert "discoverage" in capsys.readouterr().err
+        train.main(["--teacher", "discoverag"])
+    assert "did you mean 'discoverage'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train.main(["--bc-from", "lawnmowr"])  # the old name of --teacher
+    assert "did you mean 'lawnmower'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train.main(["--teacher-param", "idle_mode=sleep"])
+    assert "idle_mode" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train.main(["--scenario", "missing.toml"])
+    assert "missing.toml" in capsys.readouterr().err
+
+
+def test_repeated_set_accumulates_and_toml_scenarios_load(tmp_path):
+    import mrcov_env
+
+    args = vars(train.build_parser().parse_args(["--set", "n_robots=3", "--set", "width=100"]))
+    assert args["scenario_set"] == ["n_robots=3", "width=100"]
+    path = tmp_path / "mine.toml"
+    mrcov_env.Scenario(n_robots=3, width=80, height=80).to_toml(path)
+    config = train.TrainConfig(scenario=str(path), scenario_set=("n_mines=7",))
+    config.validate()
+    scenario = config.resolve_scenario()
+    assert scenario.n_robots == 3 and scenario.width == 80
 
 
 def test_critic_warmup_freezes_the_actor_then_releases_it():

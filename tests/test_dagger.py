@@ -1,0 +1,191 @@
+"""DAgger, the centralised critic, the imitation-regularised PPO and the adapter's time limit."""
+
+import numpy as np
+import pytest
+import torch as th
+from pettingzoo.test import parallel_api_test
+
+import mrcov_env
+from agents.critic_obs import CRITIC_KEY, CriticObservation
+from agents.dagger import betas, dagger, default_teacher
+from agents.features import CriticExtractor, MrcovExtractor
+from agents.imitation import collect_labelled
+from agents.policy import LearnedPolicy
+from agents.ppo import _actor_parameters, actor_mean, make_ppo
+from agents.vec_env import make_vec_env
+
+SMALL = dict(width=60, height=60, n_robots=2, obs_local_size=16, obs_global_size=8, max_steps=50)
+TINY = dict(SMALL, n_mines=10, max_steps=8)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    n = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(n)
+
+
+class Turn:
+    """A fixed turn for every robot; records the seeds it was reset with."""
+
+    def __init__(self, turn):
+        self.turn = turn
+        self.seeds = []
+
+    def reset(self, env, seed):
+        self.seeds.append(seed)
+
+    def act(self, observations, world):
+        return {a: np.array([self.turn], np.float32) for a in observations}
+
+
+def headings(demos):
+    s = demos.observations["state"]
+    return np.arctan2(s[:, 3], s[:, 2])
+
+
+def test_betas_fall_from_one_to_zero():
+    assert betas(3) == pytest.approx([1.0, 2 / 3, 1 / 3, 0.0])
+    assert betas(1) == [1.0, 0.0] and betas(0) == [1.0]
+
+
+def test_labels_are_the_teachers_while_the_learner_drives():
+    teacher, learner = Turn(0.0), Turn(0.5)
+    kw = dict(TINY, max_turn_rate=0.5)
+    driven = collect_labelled(teacher, "thesis-multi5", (3,), kw, learner=learner, beta=0.0)
+    assert np.all(driven.actions == 0.0)  # every label is the teacher's: go straight
+    h = headings(driven).reshape(-1, 2)  # (steps, robots)
+    assert np.allclose(np.diff(np.unwrap(h, axis=0), axis=0), 0.25)  # executed: the learner's
+    alone = collect_labelled(teacher, "thesis-multi5", (3,), kw)
+    assert np.allclose(np.diff(headings(alone).reshape(-1, 2), axis=0), 0.0)
+    assert teacher.seeds == [3, 3] and learner.seeds == [3]
+    mixed = collect_labelled(teacher, "thesis-multi5", (3,), kw, learner=learner, beta=0.5,
+                             rng_seed=1)  # fmt: skip
+    turns = np.diff(np.unwrap(headings(mixed).reshape(-1, 2), axis=0), axis=0)
+    assert np.isclose(turns, 0.0).any() and np.isclose(turns, 0.25).any()
+    again = collect_labelled(teacher, "thesis-multi5", (3,), kw, learner=learner, beta=0.5,
+                             rng_seed=1)  # fmt: skip
+    assert np.array_equal(headings(again), headings(mixed))
+    short = collect_labelled(teacher, "thesis-multi5", (3,), kw, max_steps=3)
+    assert len(short) == 3 * 2 and short.episodes[0]["steps"] == 3
+    with pytest.raises(ValueError, match="beta"):
+        collect_labelled(teacher, "thesis-multi5", (3,), kw, beta=0.5)  # no learner
+    with pytest.raises(ValueError, match="beta"):
+        collect_labelled(teacher, "thesis-multi5", (3,), kw, learner=learner, beta=1.5)
+
+
+def test_dagger_aggregates_every_round_and_fits_the_teacher():
+    venv = make_vec_env("thesis-multi5", 1, 0, TINY, critic=True)
+    model = make_ppo(venv, seed=0, n_steps=16, batch_size=16)
+    data, rounds = dagger(model, Turn(0.3), "thesis-multi5", TINY, rounds=2, episodes=2,
+                          epochs=30, seed_base=100)  # fmt: skip
+    assert [r.beta for r in rounds] == [1.0, 0.5, 0.0]
+    assert [r.labels for r in rounds] == [2 * 8 * 2] * 3
+    assert [r.total_labels for r in rounds] == [32, 64, 96] == [32, 64, len(data)]
+    assert sorted({e["seed"] for e in data.episodes}) == list(range(100, 106))
+    assert CRITIC_KEY not in data.observations  # the env's own observation, no critic input
+    assert rounds[-1].loss < rounds[0].loss
+    obs = {k: th.as_tensor(v) for k, v in data.observations.items()}
+    with th.no_grad():
+        mean = actor_mean(model.policy, model.policy.obs_to_tensor(data.observations)[0])
+    assert obs and abs(float(mean.mean()) - 0.3) < 0.1
+    venv.close()
+
+
+def test_default_teachers_idle_on_observable_targets():
+    name, params = default_teacher("thesis-multi5")
+    assert name == "discoverage" and params == {"idle_mode": "global"}
+    assert default_teacher("clustered-5")[0] == "vig"
+    params["idle_mode"] = "stop"  # a copy: the table is not changed through it
+    assert default_teacher("thesis-multi5")[1] == {"idle_mode": "global"}
+
+
+# ---------------------------------------------------------------------- critic
+
+
+def test_critic_observation_is_state_plus_identity_and_passes_the_api_test():
+    env = CriticObservation(mrcov_env.parallel_env("thesis-multi5", **TINY))
+    parallel_api_test(env, num_cycles=10)
+    obs, _ = env.reset(seed=0)
+    state = env.state()
+    for i, a in enumerate(env.possible_agents):
+        c = obs[a][CRITIC_KEY]
+        assert env.observation_space(a).contains(obs[a])
+        assert np.array_equal(c[: len(state)], state)
+        assert c[len(state) :].tolist() == [float(j == i) for j in range(2)]
+    assert env.observation_space("robot_0") is env.observation_space("robot_0")
+
+
+def test_actor_and_critic_have_separate_features_and_the_value_loss_spares_the_actor():
+    venv = make_vec_env("thesis-multi5", 1, 0, TINY, critic=True)
+    model = make_ppo(venv, seed=0, n_steps=16, batch_size=16)
+    p = model.policy
+    assert isinstance(p.pi_features_extractor, MrcovExtractor)
+    assert isinstance(p.vf_features_extractor, CriticExtractor)
+    assert CRITIC_KEY not in p.pi_features_extractor.branches
+    obs = p.obs_to_tensor(venv.reset())[0]
+    p.predict_values(obs).sum().backward()
+    assert all(q.grad is None for q in _actor_parameters(p))
+    assert any(q.grad is not None for q in p.vf_features_extractor.parameters())
+    # the actor does not read the critic key: the plain env's observation is enough to act
+    env = mrcov_env.parallel_env("thesis-multi5", **TINY)
+    o, _ = env.reset(seed=0)
+    policy = LearnedPolicy(model)
+    policy.reset(env, 0)
+    assert set(policy.act(o, env.world)) == set(env.agents)
+    venv.close()
+
+
+def test_imitation_term_anneals_and_pulls_the_actor_towards_the_targets():
+    from agents.imitation import collect_demonstrations
+
+    demos = collect_demonstrations(Turn(0.6), "thesis-multi5", (0, 1), TINY)
+    runs = {}
+    for coef in (0.0, 50.0):
+        venv = make_vec_env("thesis-multi5", 1, 0, TINY, critic=True)
+        model = make_ppo(venv, seed=0, n_steps=32, batch_size=32, n_epochs=4, learning_rate=1e-3)
+        model.set_imitation(demos.observations, demos.actions, coef, anneal=10_000)
+        assert model.current_bc_coef() == coef
+        model.learn(128)
+        obs = model.policy.obs_to_tensor(demos.observations)[0]
+        with th.no_grad():
+            runs[coef] = float(((actor_mean(model.policy, obs) - 0.6) ** 2).mean())
+        venv.close()
+    assert runs[50.0] < 0.1 * runs[0.0]
+    model.num_timesteps = 5_000
+    assert model.current_bc_coef() == pytest.approx(25.0)
+    model.num_timesteps = 20_000
+    assert model.current_bc_coef() == 0.0
+
+
+def test_saved_model_leaves_the_imitation_data_out(tmp_path):
+    from agents.imitation import collect_demonstrations
+
+    demos = collect_demonstrations(Turn(0.6), "thesis-multi5", (0,), TINY)
+    venv = make_vec_env("thesis-multi5", 1, 0, TINY, critic=True)
+    model = make_ppo(venv, seed=0, n_steps=16, batch_size=16)
+    bare = tmp_path / "bare.zip"
+    model.save(bare)
+    big = {k: np.repeat(v, 50, axis=0) for k, v in demos.observations.items()}
+    model.set_imitation(big, np.repeat(demos.actions, 50, axis=0), 1.0, 100)
+    model.save(tmp_path / "with.zip")
+    assert (tmp_path / "with.zip").stat().st_size < 1.1 * bare.stat().st_size
+    venv.close()
+
+
+# ---------------------------------------------------------------------- time limit
+
+
+def test_adapter_time_limit_truncates_and_bootstraps():
+    venv = make_vec_env("thesis-multi5", 1, 0, dict(SMALL, max_steps=50), max_episode_steps=7)
+    venv.reset()
+    for t in range(1, 8):
+        _, _, dones, infos = venv.step(np.zeros((2, 1), np.float32))
+        assert dones.all() == (t == 7)
+    assert all(i["TimeLimit.truncated"] and "terminal_observation" in i for i in infos)
+    # the robots still see the env's own clock: time_left counts down to max_steps=50
+    assert infos[0]["terminal_observation"]["state"][5] == pytest.approx(1 - 7 / 50)
+    venv.close()
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        make_vec_env("thesis-multi5", 1, 0, SMALL, max_episode_steps=0)
