@@ -45,6 +45,8 @@ examples:
   python evaluate.py --policies random lawnmower --scenario thesis-multi5 --seeds 3 \\
       --set width=100 --set height=100 --set n_robots=2 --out /tmp/mrcov-eval
   python evaluate.py --policies vig discoverage --scenario my_map.toml --seed-list 3 7 --video
+  python evaluate.py --policies runs/default/model.zip discoverage lawnmower --seeds 20 \\
+      --seed-list $(seq 10000 10019) --paired runs/default/model.zip --set n_robots=8
 """
 
 
@@ -67,8 +69,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SPEC",
         help="policies to evaluate: names for baselines.make_policy (discoverage, vig, "
         "gradient, random, lawnmower, nearest-frontier), each optionally with "
-        "parameters as NAME:KEY=VALUE,KEY=VALUE (see below); default: discoverage vig "
-        "lawnmower random",
+        "parameters as NAME:KEY=VALUE,KEY=VALUE (see below), or paths of checkpoints "
+        "saved by train.py (a .zip: agents.load_policy, deterministic actions); default: "
+        "discoverage vig lawnmower random",
+    )
+    p.add_argument(
+        "--paired",
+        metavar="SPEC",
+        help="also report SPEC minus every other policy, seed by seed (mean ± standard error "
+        "of the paired differences of coverage@200, T90 and mines@100) in results.md and "
+        "paired.csv; SPEC must be one of --policies",
     )
     p.add_argument(
         "--scenario",
@@ -259,6 +269,30 @@ def _describe(label: str, base: Any, ov: dict[str, Any]) -> str:
     )
 
 
+def _is_checkpoint(spec: str) -> bool:
+    return spec.endswith(".zip")
+
+
+def _policy_spec(spec: str) -> tuple[str, dict[str, Any]]:
+    """(name, params) of a controller spec; a checkpoint path must exist."""
+    if _is_checkpoint(spec):
+        if not Path(spec).is_file():
+            raise ValueError(f"checkpoint {spec!r} not found")
+        return spec, {}
+    return parse_policy_spec(spec)
+
+
+def _make(make_policy: Callable[..., Any], name: str, params: dict[str, Any]) -> Any:
+    if not _is_checkpoint(name):
+        return make_policy(name, **params)
+    import torch
+
+    from agents import load_policy
+
+    torch.set_num_threads(1)  # one env, a handful of robots: more threads only spin-wait
+    return load_policy(name)
+
+
 def prepare(args: argparse.Namespace, make_policy: Callable[..., Any]) -> dict[str, Any]:
     """Check every input and build the policies, before anything runs: a mistake in the command
     line fails here, in seconds, with a one-line message."""
@@ -269,7 +303,9 @@ def prepare(args: argparse.Namespace, make_policy: Callable[..., Any]) -> dict[s
     specs = list(dict.fromkeys(args.policies))
     if len(specs) != len(args.policies):
         raise ValueError(f"policies repeat: {args.policies}")
-    parsed = [(spec, *parse_policy_spec(spec)) for spec in specs]
+    if args.paired is not None and args.paired not in specs:
+        raise ValueError(f"--paired {args.paired!r} is not one of --policies {specs}")
+    parsed = [(spec, *_policy_spec(spec)) for spec in specs]
     seeds = args.seed_list if args.seed_list is not None else list(range(args.seeds))
     if not seeds:
         raise ValueError("no seeds to run (--seeds must be >= 1)")
@@ -279,7 +315,7 @@ def prepare(args: argparse.Namespace, make_policy: Callable[..., Any]) -> dict[s
         raise ValueError("--fps must be > 0")
     # a fresh policy object per scenario, so that no state carries over between scenarios
     runs = [
-        (label, base, ov, spec, make_policy(name, **params))
+        (label, base, ov, spec, _make(make_policy, name, params))
         for label, base, ov in scenarios
         for spec, name, params in parsed
     ]
@@ -287,7 +323,8 @@ def prepare(args: argparse.Namespace, make_policy: Callable[..., Any]) -> dict[s
 
 
 def run(args: argparse.Namespace, plan: dict[str, Any], argv: Sequence[str]) -> str:
-    """Evaluate, write every output file, and return the markdown table."""
+    """Evaluate, write every output file, and return the markdown table (and the paired
+    differences with ``--paired``)."""
     from mrcov_env.evaluation import evaluate, summarise, to_csv, to_markdown
 
     scenarios, specs, seeds = plan["scenarios"], plan["specs"], plan["seeds"]
@@ -312,6 +349,15 @@ def run(args: argparse.Namespace, plan: dict[str, Any], argv: Sequence[str]) -> 
     to_csv(rows, out / "results.csv")
     _write_episodes(results, out / "episodes.csv")
     written = ["results.md", "results.csv", "episodes.csv"]
+    paired = ""
+    if args.paired is not None:
+        from mrcov_env.evaluation import paired_differences, paired_markdown
+
+        diffs = paired_differences(results, args.paired)
+        to_csv(diffs, out / "paired.csv")
+        written.append("paired.csv")
+        paired = ("## Paired differences (mean ± standard error over the same seeds)\n\n"
+                  + paired_markdown(diffs) + "\n")  # fmt: skip
     if not args.no_plots:
         from mrcov_env.plots import save_figures
 
@@ -345,13 +391,14 @@ def run(args: argparse.Namespace, plan: dict[str, Any], argv: Sequence[str]) -> 
         "Collisions: robot-steps closer than `collision_distance`. Per-episode values: "
         "`episodes.csv`; mean, sd and n of every metric: `results.csv`.",
         "",
+        paired,
         "Files: " + ", ".join(f"`{w}`" for w in written),
         "",
     ]
     (out / "results.md").write_text("\n".join(lines), encoding="utf-8")
     if not args.quiet:
         print(f"wrote {len(written)} files to {out}/", file=sys.stderr)
-    return table
+    return table + ("\n" + paired if paired else "")
 
 
 def main(argv: Sequence[str] | None = None, make_policy: Callable[..., Any] | None = None) -> int:

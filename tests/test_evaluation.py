@@ -467,3 +467,69 @@ def test_cli_with_baselines_end_to_end(tmp_path):
     assert not math.isnan(
         float(next(csv.DictReader((tmp_path / "results.csv").open()))["distance_mean"])
     )
+
+
+def test_paired_differences_pair_the_same_seeds(mixed_results):
+    from mrcov_env.evaluation import paired_differences, paired_markdown
+
+    class Drift:  # holonomic, straight along +x: never reaches 90 %
+        name = "drift"
+
+        def reset(self, env, seed):
+            pass
+
+        def act(self, obs, world):
+            return {a: np.array([1.0, 0.0, 0.0], np.float32) for a in obs}
+
+    other = evaluate(Drift(), "thesis-multi5", [0, 1, 2], overrides=dict(SMALL, max_steps=120),
+                     scenario_name="small")  # fmt: skip
+    rows = paired_differences(list(mixed_results) + other, "seek")
+    assert [(r["against"], r["scenario"]) for r in rows] == [("drift", "small")]  # turn60: no pair
+    row = rows[0]
+    seek = {r.seed: r for r in mixed_results if r.policy == "seek"}
+    turn = {r.seed: r for r in other}
+    # the drifting robots never reach 90 %: their T90 counts as the episode's length
+    d = [seek[s].t90 - (turn[s].t90 if turn[s].t90 is not None else turn[s].steps) for s in (0, 1, 2)]
+    assert row["pairs"] == 3 and row["T90_n"] == 3
+    assert row["T90_diff"] == pytest.approx(np.mean(d))
+    assert row["T90_se"] == pytest.approx(np.std(d, ddof=1) / math.sqrt(3))
+    c = [100 * (seek[s].coverage_at_200 - turn[s].coverage_at_200) for s in (0, 1, 2)
+         if seek[s].coverage_at_200 is not None and turn[s].coverage_at_200 is not None]  # fmt: skip
+    assert row["coverage_200_n"] == len(c)
+    assert row["T90_diff"] < 0  # seek is faster
+    md = paired_markdown(rows)
+    assert all(t.t90 is None for t in other)
+    assert "seek − drift" in md and f"{row['T90_diff']:+.1f}" in md
+    with pytest.raises(ValueError, match="no episodes"):
+        paired_differences(other, "seek")
+
+
+def test_cli_evaluates_a_checkpoint_like_a_controller(tmp_path, capsys):
+    import torch as th
+
+    from agents.ppo import make_ppo
+    from agents.vec_env import make_vec_env
+
+    tiny = dict(width=40, height=40, n_robots=2, n_mines=5, obs_local_size=16, obs_global_size=8,
+                max_steps=20)  # fmt: skip
+    threads = th.get_num_threads()
+    venv = make_vec_env("thesis-multi5", 1, 0, tiny, critic=True)
+    make_ppo(venv, 0, n_steps=16, batch_size=16).save(tmp_path / "model.zip")
+    venv.close()
+    cli = _load_cli()
+    ckpt = str(tmp_path / "model.zip")
+    sets = [x for k, v in tiny.items() for x in ("--set", f"{k}={v}")]
+    argv = ["--policies", ckpt, "random", "--paired", ckpt, *sets, "--seeds", "2",
+            "--out", str(tmp_path / "out"), "--quiet", "--no-plots"]  # fmt: skip
+    try:
+        assert cli.main(argv) == 0
+    finally:
+        th.set_num_threads(threads)
+    printed = capsys.readouterr().out
+    assert f"| {ckpt} |" in printed and f"{ckpt} − random" in printed
+    assert (tmp_path / "out" / "paired.csv").stat().st_size > 0
+    for bad, message in ((["--policies", "nowhere.zip"], "not found"),
+                         (["--policies", "random", "--paired", "lawnmower"], "not one of")):  # fmt: skip
+        with pytest.raises(SystemExit):
+            cli.main(bad + ["--out", str(tmp_path / "x"), "--quiet"])
+        assert message in capsys.readouterr().err
