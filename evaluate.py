@@ -285,12 +285,9 @@ def _policy_spec(spec: str) -> tuple[str, dict[str, Any]]:
 def _make(make_policy: Callable[..., Any], name: str, params: dict[str, Any]) -> Any:
     if not _is_checkpoint(name):
         return make_policy(name, **params)
-    import torch
-
     from agents import load_policy
 
-    torch.set_num_threads(1)  # one env, a handful of robots: more threads only spin-wait
-    return load_policy(name)
+    return load_policy(name)  # with one torch thread: one env's robots gain nothing from more
 
 
 def prepare(args: argparse.Namespace, make_policy: Callable[..., Any]) -> dict[str, Any]:

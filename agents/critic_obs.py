@@ -27,13 +27,11 @@ class CriticObservation(BaseParallelWrapper):
         self._eye = np.eye(len(env.possible_agents), dtype=np.float32)
         self._index = {a: i for i, a in enumerate(env.possible_agents)}
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019 -- one space object per agent, as PettingZoo asks
+    @functools.cache  # noqa: B019 -- one space object per agent, as PettingZoo asks
     def observation_space(self, agent):
         inner = self.env.observation_space(agent)
         n = self.env.state_space.shape[0] + len(self._index)
-        return spaces.Dict(
-            {**inner.spaces, CRITIC_KEY: spaces.Box(-1.0, 1.0, (n,), np.float32)}
-        )
+        return spaces.Dict({**inner.spaces, CRITIC_KEY: spaces.Box(-1.0, 1.0, (n,), np.float32)})
 
     def _with_critic(self, observations: dict) -> dict:
         state = self.env.state()

@@ -25,9 +25,17 @@ import numpy as np
 
 from agents import heading_vector
 from agents.imitation import Demonstrations, collect_labelled, pretrain_bc
+from agents.obs_pool import pool_observations
 from agents.policy import LearnedPolicy
 
-__all__ = ["DEFAULT_TEACHER", "DEFAULT_TEACHERS", "DaggerRound", "betas", "default_teacher", "dagger"]
+__all__ = [
+    "DEFAULT_TEACHER",
+    "DEFAULT_TEACHERS",
+    "DaggerRound",
+    "betas",
+    "default_teacher",
+    "dagger",
+]
 
 DEFAULT_TEACHER: tuple[str, dict[str, Any]] = ("discoverage", {"idle_mode": "global"})
 # Presets whose measured best teacher differs from DEFAULT_TEACHER (BENCHMARKS.md §5).
@@ -80,7 +88,8 @@ def dagger(
 
     Round ``r`` runs seeds ``seed_base + r * episodes + i``; ``max_steps`` cuts its episodes;
     ``turn_rate`` (not None) converts the teacher's heading changes to the direction vectors the
-    model acts with (``agents.heading_vector``). After each round the actor is refit for
+    model acts with (``agents.heading_vector``); observations are recorded pooled as the model's
+    (``model.policy.observation_pools``). After each round the actor is refit for
     ``epochs`` epochs on everything gathered so far. ``progress(round)`` is called after each
     round. Returns the aggregated data and one :class:`DaggerRound` per round.
     """
@@ -99,6 +108,7 @@ def dagger(
             beta=beta,
             max_steps=max_steps,
             rng_seed=seed_base + r,
+            transform=lambda batch: pool_observations(batch, learner.pools),
         )
         if turn_rate is not None:  # the labels are env actions: heading changes
             new = dataclasses.replace(

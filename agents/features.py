@@ -13,9 +13,12 @@ Measured on this 2-core machine (one torch thread, batch 256, forward + backward
 4 m, the 32x32 map, channels (16, 16, 32)) runs ~2.3x faster than the full-resolution extractor of
 mrcov 0.1 (7x64x64 + 7x32x32, channels (16, 32, 32)). BENCHMARKS.md §5 has the figures.
 
-Inputs arrive preprocessed by SB3 (``preprocess_obs``): uint8 image spaces are cast to float and
-divided by 255 there (``normalize_images=True``, the policy default), so this module does not divide
-again -- like ``NatureCNN``. With ``normalize_images=False`` pass ``scale_images=True``.
+Inputs arrive preprocessed by SB3 (``preprocess_obs``). With the policy's ``normalize_images=True``
+(SB3's default) uint8 images are cast to float and divided by 255 there and this module does not
+divide again, like ``NatureCNN``. ``agents.ppo``'s ``MappoPolicy`` skips that preprocessing and
+passes the uint8 images as they are, with ``scale_images=True``: the max-pool runs on the bytes and
+the conversion to float comes after it, on 1/16 of the local crop's values (SB3's preprocessing of
+the full-size images was a third of PPO's time).
 """
 
 from __future__ import annotations
@@ -35,19 +38,48 @@ __all__ = ["CRITIC_KEY", "CriticExtractor", "MrcovExtractor", "image_cnn"]
 _POOLED = 4
 
 
+class _BlockMax(nn.Module):
+    """Max over ``pool`` x ``pool`` blocks, in the input's own dtype: on the uint8 images this
+    reads a quarter of the bytes a float max-pool would (sides that ``pool`` does not divide:
+    float ``max_pool2d`` with ``ceil_mode``)."""
+
+    def __init__(self, pool: int):
+        super().__init__()
+        self.pool = pool
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        n, c, h, w = x.shape
+        p = self.pool
+        if h % p or w % p:
+            return nn.functional.max_pool2d(x.float(), p, ceil_mode=True)
+        return x.reshape(n, c, h // p, p, w // p, p).amax(dim=(3, 5))
+
+
+class _ToFloat(nn.Module):
+    def __init__(self, scale: float | None):
+        super().__init__()
+        self.scale = scale
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        x = x.float()
+        return x if self.scale is None else x * self.scale
+
+
 def image_cnn(
     in_channels: int,
     size: int,
     out_features: int,
     channels: tuple[int, ...] = (16, 16, 32),
     pool: int = 1,
+    scale: float | None = None,
 ) -> nn.Sequential:
-    """Max-pool by ``pool``, three 3x3 convs (stride 2 while the output side stays >= 4),
-    adaptive pool to 4x4, flatten, linear, ReLU."""
+    """Max over ``pool`` x ``pool`` blocks, to float (times ``scale``), three 3x3 convs (stride 2
+    while the output side stays >= 4), adaptive pool to 4x4, flatten, linear, ReLU."""
     layers: list[nn.Module] = []
     if pool > 1:
-        layers.append(nn.MaxPool2d(pool, ceil_mode=True))
+        layers.append(_BlockMax(pool))
         size = -(-size // pool)
+    layers.append(_ToFloat(scale))
     n_down = max(0, min(len(channels), int(math.floor(math.log2(max(size, 1) / _POOLED)))))
     c = in_channels
     for j, out in enumerate(channels):
@@ -74,9 +106,10 @@ class MrcovExtractor(BaseFeaturesExtractor):
     :param image_features: output size per image key (a dict by key; keys not named get 128).
     :param state_features: output size of each vector key's MLP.
     :param cnn_channels: output channels of the three convolutions.
-    :param pools: max-pool factor per image key before the convolutions (default: local 4;
-        never below a 4x4 result, so small images are pooled less).
-    :param scale_images: divide image inputs by 255 here (only with ``normalize_images=False``).
+    :param pools: max-pool factor per image key inside the network (default: none; training
+        pools the observations once instead, ``agents.obs_pool``); never below a 4x4 result.
+    :param scale_images: divide image inputs by 255 here, after pooling (only with the policy's
+        ``normalize_images=False``).
     """
 
     def __init__(
@@ -103,7 +136,7 @@ class MrcovExtractor(BaseFeaturesExtractor):
             )
         if image_features is None:
             image_features = {"local": 256, "global": 128}
-        pools = {"local": 4} if pools is None else dict(pools)
+        pools = dict(pools or {})
         branches: dict[str, nn.Module] = {}
         total = 0
         for key in keys:
@@ -128,30 +161,26 @@ class MrcovExtractor(BaseFeaturesExtractor):
                     if isinstance(image_features, dict)
                     else int(image_features)
                 )
-                branches[key] = image_cnn(c, min(h, w), feat, tuple(cnn_channels), pool)
+                scale = 1.0 / 255.0 if scale_images else None
+                branches[key] = image_cnn(c, min(h, w), feat, tuple(cnn_channels), pool, scale)
             else:
                 feat = state_features
                 branches[key] = _mlp(space.shape[0], feat)
             total += feat
         super().__init__(observation_space, features_dim=total)
         self.branches = nn.ModuleDict(branches)
-        self.image_keys = [k for k in keys if len(observation_space.spaces[k].shape) == 3]
-        self.scale_images = scale_images
+        # uint8 images as they are, scaled here (MappoPolicy.extract_features skips SB3's step)
+        self.takes_raw_observations = scale_images
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
-        parts = []
-        for key, branch in self.branches.items():
-            x = observations[key].float()
-            if self.scale_images and key in self.image_keys:
-                x = x / 255.0
-            parts.append(branch(x))
-        return th.cat(parts, dim=1)
+        return th.cat([branch(observations[k]) for k, branch in self.branches.items()], dim=1)
 
 
 class CriticExtractor(BaseFeaturesExtractor):
     """The centralised critic's features from the ``critic`` key: the env's ``state()`` (the
     whole map's planes, flattened, then every robot's pose) followed by the robot's one-hot index
-    (see ``agents.critic_obs``). The planes go through a small CNN, poses and index through an MLP.
+    (see ``agents.critic_obs``). The planes go through a small CNN (after a 2x max-pool), poses
+    and index through an MLP.
 
     :param planes: the planes' shape (C, G, G) inside the flat vector.
     :param features_dim: output size (the actor's, so SB3's MLP heads fit both).
@@ -176,10 +205,12 @@ class CriticExtractor(BaseFeaturesExtractor):
         super().__init__(observation_space, features_dim=features_dim)
         self.planes = planes
         image = features_dim // 2
-        self.cnn = image_cnn(c, g, image, tuple(cnn_channels))
+        self.cnn = image_cnn(c, g, image, tuple(cnn_channels), pool=min(2, g // 4))
         self.mlp = _mlp(rest, features_dim - image)
 
+    takes_raw_observations = True
+
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
-        x = observations[CRITIC_KEY].float()
+        x = observations[CRITIC_KEY].float()  # already float32: no copy
         img = x[:, : self.n_planes].reshape(-1, *self.planes)
         return th.cat([self.cnn(img), self.mlp(x[:, self.n_planes :])], dim=1)

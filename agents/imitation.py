@@ -13,7 +13,7 @@ clipped to the action space's bounds, as the env clips them.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
@@ -89,6 +89,7 @@ def collect_labelled(
     max_steps: int | None = None,
     stride: int = 1,
     rng_seed: int = 0,
+    transform: Callable[[dict], dict] | None = None,
 ) -> Demonstrations:
     """Roll out a mixture of ``teacher`` and ``learner`` and label every visited state with the
     teacher's action on that same state (DAgger's data; with no learner, plain demonstrations).
@@ -97,7 +98,8 @@ def collect_labelled(
     executes the teacher's action with probability ``beta`` and the learner's otherwise (drawn from
     ``numpy.random.default_rng(rng_seed)``), while the recorded label is always the teacher's.
     ``max_steps`` ends an episode early (the states after it are not needed); ``stride=k`` records
-    every k-th step. Each episode's record has its ``seed``, ``steps``, final ``coverage``,
+    every k-th step; ``transform`` maps each recorded step's ``{key: (robots, ...)}`` batch (e.g.
+    ``agents.obs_pool.pool_observations``). Each episode's record has its ``seed``, ``steps``, final ``coverage``,
     ``coverage_200`` (None if it ended sooner without covering the map) and ``mines_found``.
     """
     import mrcov_env
@@ -133,8 +135,11 @@ def collect_labelled(
                     keep = rng.random(len(live)) < beta
                     actions = {a: labels[a] if keep[i] else own[a] for i, a in enumerate(live)}
                 if step % stride == 0:
+                    batch = {k: np.stack([obs[a][k] for a in live]) for k in keys}
+                    if transform is not None:
+                        batch = transform(batch)
                     for k in keys:
-                        obs_parts[k].append(np.stack([obs[a][k] for a in live]))
+                        obs_parts[k].append(batch[k])
                     act_parts.append(np.stack([_as_action(space, a, labels[a]) for a in live]))
                     ep_parts.append(np.full(len(live), e, np.int64))
                 obs, _, terms, _, infos = env.step(actions)
@@ -220,6 +225,11 @@ def pretrain_bc(
     optim = th.optim.Adam(params, lr=lr)
     device = policy.device
     if isinstance(space, spaces.Box):
+        if demos.actions.shape[1:] != space.shape:
+            raise ValueError(
+                f"the demonstrations' actions have shape {demos.actions.shape[1:]}, the model acts "
+                f"in {space} (direction-vector models need agents.heading_vector.to_vector labels)"
+            )
         targets = np.clip(demos.actions.astype(np.float32), space.low, space.high)
         targets = targets.reshape(len(demos), -1)
     else:

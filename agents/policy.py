@@ -18,6 +18,7 @@ from gymnasium import spaces
 
 from agents import heading_vector
 from agents.critic_obs import CRITIC_KEY
+from agents.obs_pool import pool_observations, pooled_space
 
 __all__ = ["LearnedPolicy", "load_policy"]
 
@@ -25,7 +26,8 @@ __all__ = ["LearnedPolicy", "load_policy"]
 class LearnedPolicy:
     """Wraps an SB3 actor-critic model as a ``Policy``: one batched actor forward for all live
     robots per step. Only the actor runs, on the keys it reads, so a model trained with the
-    centralised critic's ``critic`` key acts on the plain env's observation."""
+    centralised critic's ``critic`` key acts on the plain env's observation, pooled as the model
+    was trained (``model.policy.observation_pools``, ``agents.obs_pool``)."""
 
     def __init__(self, model: Any, deterministic: bool = True):
         self.model = model
@@ -33,6 +35,7 @@ class LearnedPolicy:
         self._rng_state: th.Tensor | None = None
         self._turn_rate: float | None = None  # set when the model acts with direction vectors
         self.keys = [k for k in model.observation_space.spaces if k != CRITIC_KEY]
+        self.pools = dict(getattr(model.policy, "observation_pools", None) or {})
 
     def reset(self, env: Any, seed: int | None) -> None:
         env = getattr(env, "unwrapped", env)
@@ -41,6 +44,10 @@ class LearnedPolicy:
             mine = spaces.Dict({k: self.model.observation_space[k] for k in self.keys})
             theirs = env.observation_space(agents[0])
             theirs = spaces.Dict({k: v for k, v in theirs.spaces.items() if k != CRITIC_KEY})
+            try:
+                theirs = pooled_space(theirs, self.pools)
+            except ValueError:
+                pass  # an image side the pool does not divide: the comparison below says so
             if mine != theirs:
                 raise ValueError(
                     f"the model was trained on observations {mine}, the env gives {theirs} "
@@ -76,6 +83,7 @@ class LearnedPolicy:
         if not agents:
             return {}
         batch = {k: np.stack([observations[a][k] for a in agents]) for k in self.keys}
+        batch = pool_observations(batch, self.pools)
         if self.deterministic or self._rng_state is None:
             actions = self._forward(batch)
         else:
@@ -99,11 +107,18 @@ class LearnedPolicy:
 
 
 def load_policy(
-    path: str, deterministic: bool = True, algorithm: Any = "PPO", device: str = "cpu"
+    path: str,
+    deterministic: bool = True,
+    algorithm: Any = "PPO",
+    device: str = "cpu",
+    torch_threads: int | None = 1,
 ) -> LearnedPolicy:
     """Load a saved SB3 model (``algorithm.load(path, device=device)``) as a ``Policy``.
 
     ``algorithm``: the SB3 class or its name in ``stable_baselines3`` (default ``"PPO"``).
+    ``torch_threads``: sets torch's process-wide thread count (None: leave it). One thread is
+    right for one env's handful of robots: on a 2-core machine torch's default threads spin-wait
+    against the env and evaluation ran ~18x slower (measured: 162 s vs 8.8 s an episode).
     """
     if isinstance(algorithm, str):
         import stable_baselines3
@@ -114,4 +129,6 @@ def load_policy(
             raise ValueError(
                 f"algorithm {algorithm!r} is not in stable_baselines3 (e.g. 'PPO', 'SAC', 'A2C')"
             ) from None
+    if torch_threads is not None:
+        th.set_num_threads(int(torch_threads))
     return LearnedPolicy(algorithm.load(path, device=device), deterministic=deterministic)

@@ -29,7 +29,8 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import PPO
-from stable_baselines3.common.policies import BaseModel, MultiInputActorCriticPolicy
+from stable_baselines3.common.policies import MultiInputActorCriticPolicy
+from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
@@ -42,11 +43,20 @@ __all__ = ["MappoPolicy", "RegularisedPPO", "default_ppo_kwargs", "make_ppo"]
 
 class MappoPolicy(MultiInputActorCriticPolicy):
     """Actor and critic with their own features extractors; a centralised critic when the
-    observation has the ``critic`` key (``critic_planes`` gives the map planes' shape in it)."""
+    observation has the ``critic`` key (``critic_planes`` gives the map planes' shape in it).
+    ``observation_pools``: how the observations it was trained on were pooled from the env's
+    (``agents.obs_pool``); ``LearnedPolicy`` pools the same way."""
 
-    def __init__(self, *args, critic_planes: tuple[int, int, int] | None = None, **kwargs):
+    def __init__(
+        self,
+        *args,
+        critic_planes: tuple[int, int, int] | None = None,
+        observation_pools: dict[str, int] | None = None,
+        **kwargs,
+    ):
         kwargs["share_features_extractor"] = False
         self._critic_planes = critic_planes  # read by _build, which SB3 calls from __init__
+        self.observation_pools = dict(observation_pools or {})  # agents.obs_pool, saved with it
         super().__init__(*args, **kwargs)
 
     def _build(self, lr_schedule) -> None:
@@ -58,10 +68,26 @@ class MappoPolicy(MultiInputActorCriticPolicy):
             )
         super()._build(lr_schedule)
 
+    def extract_features(self, obs, features_extractor=None):
+        """``(actor features, critic features)``, or the given extractor's features. The
+        observation goes in as it is (uint8 images) when both extractors take it so (mrcov's do:
+        they pool and convert it themselves), where SB3's own version converts the whole
+        observation to float once for each network; other extractors get SB3's preprocessing,
+        once."""
+        if not all(getattr(e, "takes_raw_observations", False)
+                   for e in (self.pi_features_extractor, self.vf_features_extractor)):  # fmt: skip
+            obs = preprocess_obs(
+                obs, self.observation_space, normalize_images=self.normalize_images
+            )
+        if features_extractor is not None:
+            return features_extractor(obs)
+        return self.pi_features_extractor(obs), self.vf_features_extractor(obs)
+
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.pop("share_features_extractor", None)
-        return {**data, "critic_planes": self._critic_planes}
+        return {**data, "critic_planes": self._critic_planes,
+                "observation_pools": self.observation_pools}  # fmt: skip
 
 
 def _actor_parameters(policy) -> list[th.nn.Parameter]:
@@ -70,10 +96,9 @@ def _actor_parameters(policy) -> list[th.nn.Parameter]:
     return [p for m in modules for p in m.parameters()]
 
 
-def actor_mean(policy, obs: dict[str, th.Tensor]) -> th.Tensor:
+def actor_mean(policy: MappoPolicy, obs: dict[str, th.Tensor]) -> th.Tensor:
     """The actor's deterministic action (the Gaussian's mean), before clipping."""
-    # BaseModel's extract_features: ActorCriticPolicy's own one would also run the critic's
-    features = BaseModel.extract_features(policy, obs, policy.pi_features_extractor)
+    features = policy.extract_features(obs, policy.pi_features_extractor)
     return policy.action_net(policy.mlp_extractor.forward_actor(features))
 
 
@@ -201,7 +226,8 @@ def default_ppo_kwargs() -> dict[str, Any]:
         "device": "cpu",
         "policy_kwargs": {
             "features_extractor_class": MrcovExtractor,
-            "features_extractor_kwargs": {},
+            "features_extractor_kwargs": {"scale_images": True},
+            "normalize_images": False,  # the extractor scales after pooling
             "net_arch": {"pi": [128, 128], "vf": [128, 128]},
             "log_std_init": -0.5,
         },
@@ -229,21 +255,33 @@ def make_ppo(vec_env: VecEnv, seed: int | None = None, **overrides) -> Regularis
     """``RegularisedPPO(MappoPolicy, vec_env, seed=seed, **(default_ppo_kwargs() | overrides))``.
 
     ``policy_kwargs`` in ``overrides`` update the default ones key by key (so
-    ``policy_kwargs={"net_arch": [64]}`` keeps the extractor); everything else replaces. Unless
+    ``policy_kwargs={"net_arch": [64]}`` keeps the extractor, and ``features_extractor_kwargs``
+    update the default extractor's); another ``features_extractor_class`` gets SB3's image
+    scaling (``normalize_images=True``) unless told otherwise. Everything else replaces. Unless
     ``batch_size`` is given, the default one shrinks to the largest divisor of the rollout size
     (``n_steps * num_envs``) not above it, so no minibatch is truncated (if that divisor is not
     below a quarter of it). With a ``critic`` key in the observation, the critic's map planes are
-    the first ``5 x G x G`` values of it (``G`` = the ``global`` image's side).
+    the first ``5 x G x G`` values of it (``G`` = the env's ``global`` image side). The pools of
+    an ``agents.obs_pool.PooledObservationVecEnv`` in ``vec_env`` are recorded in the policy.
     """
     space = vec_env.observation_space
     _check_images(space)
     kwargs = default_ppo_kwargs()
-    pk = overrides.pop("policy_kwargs", None)
-    if pk:
-        kwargs["policy_kwargs"].update(copy.deepcopy(pk))
+    pk = copy.deepcopy(overrides.pop("policy_kwargs", None) or {})
+    fx = pk.pop("features_extractor_kwargs", {})
+    kwargs["policy_kwargs"].update(pk)
+    if "features_extractor_class" in pk:  # another extractor: its own arguments, SB3's scaling
+        kwargs["policy_kwargs"]["features_extractor_kwargs"] = fx
+        if "normalize_images" not in pk:
+            kwargs["policy_kwargs"]["normalize_images"] = True
+    else:
+        kwargs["policy_kwargs"]["features_extractor_kwargs"].update(fx)
     if isinstance(space, spaces.Dict) and CRITIC_KEY in space.spaces:
-        g = space["global"].shape[-1]
+        g = getattr(vec_env, "observation_pools", {}).get("global", 1) * space["global"].shape[-1]
         kwargs["policy_kwargs"].setdefault("critic_planes", (5, g, g))
+    kwargs["policy_kwargs"].setdefault(
+        "observation_pools", getattr(vec_env, "observation_pools", None)
+    )
     kwargs.update(overrides)
     if "batch_size" not in overrides:
         rollout = kwargs["n_steps"] * vec_env.num_envs

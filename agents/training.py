@@ -24,6 +24,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 from agents import heading_vector
 from agents.callbacks import TeamMetricsCallback
 from agents.dagger import dagger, default_teacher
+from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools
 from agents.policy import LearnedPolicy
 from agents.ppo import _actor_parameters, make_ppo
 from agents.vec_env import make_vec_env
@@ -156,7 +157,9 @@ class TrainConfig:
         for name, lo, hi in checks:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not lo < value <= hi:
-                raise ValueError(f"{name} = {value!r} is invalid: expected a number in ({lo}, {hi}]")
+                raise ValueError(
+                    f"{name} = {value!r} is invalid: expected a number in ({lo}, {hi}]"
+                )
         if not isinstance(self.imitation_coef, (int, float)) or not 0 <= self.imitation_coef < 1e6:
             raise ValueError(f"imitation_coef = {self.imitation_coef!r} is invalid: expected >= 0")
         import baselines
@@ -209,7 +212,9 @@ def _curve_point(model, config: TrainConfig, scenario, timesteps: int) -> dict[s
             vals = [r.steps if v is None else v for v, r in zip(vals, res, strict=True)]
         vals = np.array([v for v in vals if v is not None], float)
         point[key] = float(vals.mean()) if len(vals) else None
-        point[f"{key}_se"] = float(vals.std(ddof=1) / math.sqrt(len(vals))) if len(vals) > 1 else None
+        point[f"{key}_se"] = (
+            float(vals.std(ddof=1) / math.sqrt(len(vals))) if len(vals) > 1 else None
+        )
     return point
 
 
@@ -308,7 +313,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
                          max_episode_steps=config.train_max_steps)  # fmt: skip
     turn_rate = resolved.max_turn_rate
     vector = config.heading_vector and heading_vector.supports(inner.action_space)
-    venv = heading_vector.HeadingVectorVecEnv(inner, turn_rate) if vector else inner
+    venv = PooledObservationVecEnv(inner, fit_pools(inner.observation_space, DEFAULT_POOLS))
+    venv = heading_vector.HeadingVectorVecEnv(venv, turn_rate) if vector else venv
     venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
     model = make_ppo(venv, config.seed, tensorboard_log=str(out / "tb"))
     report: dict[str, Any] = {"config": dataclasses.asdict(config)}

@@ -4,11 +4,11 @@
     python benchmarks/bench_training.py --timesteps 20000
 
 1. Network options: forward + backward samples/s of the actor's features extractor at batch 256
-   (one torch thread) for several local-crop poolings and channel widths.
+   (one torch thread) for several observation poolings (``agents.obs_pool``) and channel widths.
 2. PPO samples/s on thesis-multi5 (2 env copies x 5 robots, in-process), side by side:
    mrcov 0.1's setup (one shared full-resolution extractor, SB3's ``PPO``, 5 epochs, torch's
-   default threads) and today's (``agents.make_ppo``: separate actor and centralised critic, the
-   imitation term on, 4 epochs, one thread).
+   default threads) and today's (``train.py``'s: observations pooled once, separate actor and
+   centralised critic, the imitation term on, 4 epochs, one thread).
 3. A learned policy's evaluation speed (env steps/s with 5 robots through the harness), with one
    torch thread and with torch's default.
 """
@@ -26,40 +26,51 @@ DEFAULT_THREADS = th.get_num_threads()
 
 def network_options(seconds: float) -> list[tuple[str, float, int]]:
     from agents.features import MrcovExtractor
+    from agents.obs_pool import pool_observations, pooled_space
     from mrcov_env import parallel_env
 
     space = parallel_env("thesis-multi5").observation_space("robot_0")
+    old = {"pools": {}, "cnn_channels": (16, 32, 32)}
     options = [
-        ("mrcov 0.1: full resolution, (16, 32, 32)", {"pools": {}, "cnn_channels": (16, 32, 32)}),
-        ("local pooled 2x, (16, 16, 32)", {"pools": {"local": 2}}),
-        ("local pooled 4x, (16, 16, 32) [default]", {}),
-        ("local 4x + global 2x, (16, 16, 32)", {"pools": {"local": 4, "global": 2}}),
-        ("local pooled 4x, (8, 16, 16)", {"cnn_channels": (8, 16, 16)}),
-    ]
+        ("mrcov 0.1: 64x64 crop + 32x32 map, (16, 32, 32)", {}, old),
+        ("crop pooled 2x (32x32), map 32x32", {"local": 2}, {"scale_images": True}),
+        ("crop pooled 4x (16x16), map 32x32", {"local": 4}, {"scale_images": True}),
+        ("crop 4x, map 2x (16x16) [default]", {"local": 4, "global": 2}, {"scale_images": True}),
+        ("crop 4x, map 2x, channels (8, 16, 16)", {"local": 4, "global": 2},
+         {"scale_images": True, "cnn_channels": (8, 16, 16)}),
+    ]  # fmt: skip
     rng = np.random.default_rng(0)
-    batch = {k: th.as_tensor(rng.random((256, *s.shape), np.float32)) for k, s in space.items()}
+    raw = {k: rng.integers(0, 256, (256, *s.shape)).astype(s.dtype) for k, s in space.items()}
     rows = []
     th.set_num_threads(1)
-    for name, kwargs in options:
-        net = MrcovExtractor(space, **kwargs)
+    for name, pools, kwargs in options:
+        net = MrcovExtractor(pooled_space(space, pools), **kwargs)
+        batch = {k: th.as_tensor(v) for k, v in pool_observations(raw, pools).items()}
+        if not kwargs.get("scale_images"):  # SB3's preprocessing, part of the cost
+            batch = {k: v.float() / 255.0 if v.dtype == th.uint8 else v for k, v in batch.items()}
         opt = th.optim.Adam(net.parameters())
-        n, t0 = 0, None
-        while t0 is None or time.perf_counter() - t0 < seconds:
-            if n == 512:  # warmed up
-                n, t0 = 0, time.perf_counter()
+        n, t0 = -256, time.perf_counter()  # the first update warms up
+        while n < 0 or time.perf_counter() - t0 < seconds:
+            if n == 0:
+                t0 = time.perf_counter()
             opt.zero_grad()
             net(batch).sum().backward()
             opt.step()
             n += 256
-        rows.append((name, n / (time.perf_counter() - t0), sum(p.numel() for p in net.parameters())))
+        rows.append(
+            (name, n / (time.perf_counter() - t0), sum(p.numel() for p in net.parameters()))
+        )
     return rows
 
 
 def ppo_throughput(timesteps: int, old: bool) -> float:
     from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
 
     from agents.features import MrcovExtractor
+    from agents.heading_vector import HeadingVectorVecEnv, to_vector
     from agents.imitation import collect_demonstrations
+    from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, pool_observations
     from agents.ppo import make_ppo
     from agents.vec_env import make_vec_env
     from baselines import make_policy
@@ -73,11 +84,15 @@ def ppo_throughput(timesteps: int, old: bool) -> float:
         model = PPO("MultiInputPolicy", venv, n_steps=256, batch_size=512, n_epochs=5,
                     policy_kwargs=kwargs, seed=0, device="cpu")  # fmt: skip
     else:
-        venv = make_vec_env("thesis-multi5", 2, 0, critic=True, max_episode_steps=400)
+        inner = make_vec_env("thesis-multi5", 2, 0, critic=True, max_episode_steps=400)
+        venv = PooledObservationVecEnv(inner, DEFAULT_POOLS)
+        venv = VecNormalize(HeadingVectorVecEnv(venv, np.pi), norm_obs=False)
         model = make_ppo(venv, 0)
         demos = collect_demonstrations(make_policy("discoverage"), "thesis-multi5", (0,),
                                        max_steps=100)  # fmt: skip
-        model.set_imitation(demos.observations, demos.actions, 1.0, 10 * timesteps)
+        obs = pool_observations(demos.observations, DEFAULT_POOLS)
+        vectors = to_vector(demos.actions, demos.observations["state"], np.pi)
+        model.set_imitation(obs, vectors, 1.0, 10 * timesteps)
     model.learn(2560)  # warm-up: one rollout and update
     t = time.perf_counter()
     model.learn(timesteps, reset_num_timesteps=False)
@@ -87,14 +102,16 @@ def ppo_throughput(timesteps: int, old: bool) -> float:
 
 
 def evaluation_speed(threads: int, episodes: int) -> float:
+    from agents.heading_vector import HeadingVectorVecEnv
+    from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv
     from agents.policy import LearnedPolicy
     from agents.ppo import make_ppo
     from agents.vec_env import make_vec_env
     from mrcov_env.evaluation import evaluate
 
     th.set_num_threads(threads)
-    venv = make_vec_env("thesis-multi5", 1, 0, critic=True)
-    model = make_ppo(venv, 0)
+    venv = PooledObservationVecEnv(make_vec_env("thesis-multi5", 1, 0, critic=True), DEFAULT_POOLS)
+    model = make_ppo(HeadingVectorVecEnv(venv, np.pi), 0)
     venv.close()
     t = time.perf_counter()
     res = evaluate(LearnedPolicy(model), "thesis-multi5", range(episodes),

@@ -189,3 +189,15 @@ def test_adapter_time_limit_truncates_and_bootstraps():
     venv.close()
     with pytest.raises(ValueError, match="max_episode_steps"):
         make_vec_env("thesis-multi5", 1, 0, SMALL, max_episode_steps=0)
+
+
+def test_labels_of_the_wrong_shape_are_refused():
+    from agents.heading_vector import HeadingVectorVecEnv
+    from agents.imitation import collect_demonstrations, pretrain_bc
+
+    demos = collect_demonstrations(Turn(0.3), "thesis-multi5", (0,), TINY)  # (M, 1) turns
+    venv = HeadingVectorVecEnv(make_vec_env("thesis-multi5", 1, 0, TINY), np.pi)
+    model = make_ppo(venv, seed=0, n_steps=16, batch_size=16)  # acts with (cos, sin)
+    with pytest.raises(ValueError, match="shape"):
+        pretrain_bc(model, demos, epochs=1)
+    venv.close()

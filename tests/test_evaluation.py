@@ -489,7 +489,9 @@ def test_paired_differences_pair_the_same_seeds(mixed_results):
     seek = {r.seed: r for r in mixed_results if r.policy == "seek"}
     turn = {r.seed: r for r in other}
     # the drifting robots never reach 90 %: their T90 counts as the episode's length
-    d = [seek[s].t90 - (turn[s].t90 if turn[s].t90 is not None else turn[s].steps) for s in (0, 1, 2)]
+    d = [
+        seek[s].t90 - (turn[s].t90 if turn[s].t90 is not None else turn[s].steps) for s in (0, 1, 2)
+    ]
     assert row["pairs"] == 3 and row["T90_n"] == 3
     assert row["T90_diff"] == pytest.approx(np.mean(d))
     assert row["T90_se"] == pytest.approx(np.std(d, ddof=1) / math.sqrt(3))

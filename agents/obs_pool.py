@@ -1,0 +1,104 @@
+"""The learned policy's view of an observation: image keys block-max-pooled once, where the
+observation enters the agent (the training VecEnv, the imitation data, ``LearnedPolicy``).
+
+The env's local crop is 7 x 64 x 64 at 1 m; pooled 4x it is 7 x 16 x 16 at 4 m, with each cell
+the max over its block, so a single frontier, mine or robot cell stays visible. Pooling once per
+sample, in numpy on the uint8 bytes, instead of inside the network on every PPO epoch and every
+imitation minibatch, is what makes the default PPO several times faster than mrcov 0.1's
+(BENCHMARKS.md §5); the rollout buffer and the DAgger data shrink by the same factor. The pools
+travel with the model (``MappoPolicy(observation_pools=...)``), so a checkpoint pools the env's
+observation the way it was trained.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
+__all__ = [
+    "DEFAULT_POOLS",
+    "PooledObservationVecEnv",
+    "fit_pools",
+    "pool_observations",
+    "pooled_space",
+]
+
+DEFAULT_POOLS: dict[str, int] = {"local": 4, "global": 2}
+
+
+def _check(space: spaces.Dict, pools: Mapping[str, int]) -> None:
+    for key, p in pools.items():
+        sub = space.spaces.get(key)
+        if sub is None or len(sub.shape) != 3:
+            raise ValueError(f"pools name {key!r}, which is not an image key of {space}")
+        if not isinstance(p, int) or p < 1 or sub.shape[1] % p or sub.shape[2] % p:
+            raise ValueError(
+                f"pools[{key!r}] = {p!r}: expected an integer >= 1 that divides the image's "
+                f"sides {sub.shape[1:]}"
+            )
+
+
+def fit_pools(space: spaces.Dict, wanted: Mapping[str, int] = DEFAULT_POOLS) -> dict[str, int]:
+    """For each wanted key, the largest pool up to the wanted one that divides the image's sides
+    and leaves them at least 8 (SB3 takes a 7-channel image smaller than that for channel-last),
+    so any obs_local_size / obs_global_size can be pooled."""
+    out = {}
+    for key, want in wanted.items():
+        sub = space.spaces.get(key)
+        if sub is not None and len(sub.shape) == 3:
+            h, w = sub.shape[1:]
+            fits = [p for p in range(1, want + 1) if h % p == w % p == 0 and min(h, w) // p >= 8]
+            out[key] = max(fits, default=1)
+    return out
+
+
+def pooled_space(space: spaces.Dict, pools: Mapping[str, int]) -> spaces.Dict:
+    """``space`` with each pooled image key's sides divided by its pool."""
+    _check(space, pools)
+    out = {}
+    for key, sub in space.spaces.items():
+        p = pools.get(key, 1)
+        if p > 1:
+            c, h, w = sub.shape
+            sub = spaces.Box(0, 255, (c, h // p, w // p), sub.dtype)
+        out[key] = sub
+    return spaces.Dict(out)
+
+
+def pool_observations(obs: Mapping[str, np.ndarray], pools: Mapping[str, int]) -> dict:
+    """A batch ``{key: (K, *shape)}`` with the pooled keys block-max-pooled (others as they are,
+    not copied)."""
+    out = dict(obs)
+    for key, p in pools.items():
+        if p > 1:
+            x = obs[key]
+            k, c, h, w = x.shape
+            out[key] = x.reshape(k, c, h // p, p, w // p, p).max(axis=(3, 5))
+    return out
+
+
+class PooledObservationVecEnv(VecEnvWrapper):
+    """A VecEnv whose observations (and ``terminal_observation`` infos) are pooled."""
+
+    def __init__(self, venv, pools: Mapping[str, int]):
+        self.observation_pools = dict(pools)
+        super().__init__(
+            venv, observation_space=pooled_space(venv.observation_space, self.observation_pools)
+        )
+
+    def reset(self):
+        return pool_observations(self.venv.reset(), self.observation_pools)
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for info in infos:
+            last = info.get("terminal_observation")
+            if last is not None:
+                batch = pool_observations(
+                    {k: v[None] for k, v in last.items()}, self.observation_pools
+                )
+                info["terminal_observation"] = {k: v[0] for k, v in batch.items()}
+        return pool_observations(obs, self.observation_pools), rewards, dones, infos
