@@ -85,8 +85,11 @@ def image_cnn(
     for j, out in enumerate(channels):
         layers += [nn.Conv2d(c, out, 3, stride=2 if j < n_down else 1, padding=1), nn.ReLU()]
         c = out
+        if j < n_down:
+            size = (size + 1) // 2
+    if size != _POOLED:  # an identity at 4x4 still costs a pass
+        layers.append(nn.AdaptiveAvgPool2d(_POOLED))
     layers += [
-        nn.AdaptiveAvgPool2d(_POOLED),
         nn.Flatten(),
         nn.Linear(c * _POOLED * _POOLED, out_features),
         nn.ReLU(),
@@ -179,8 +182,8 @@ class MrcovExtractor(BaseFeaturesExtractor):
 class CriticExtractor(BaseFeaturesExtractor):
     """The centralised critic's features from the ``critic`` key: the env's ``state()`` (the
     whole map's planes, flattened, then every robot's pose) followed by the robot's one-hot index
-    (see ``agents.critic_obs``). The planes go through a small CNN (after a 2x max-pool), poses
-    and index through an MLP.
+    (see ``agents.critic_obs``). The planes go through a small CNN, poses and index through an
+    MLP.
 
     :param planes: the planes' shape (C, G, G) inside the flat vector.
     :param features_dim: output size (the actor's, so SB3's MLP heads fit both).
@@ -205,7 +208,7 @@ class CriticExtractor(BaseFeaturesExtractor):
         super().__init__(observation_space, features_dim=features_dim)
         self.planes = planes
         image = features_dim // 2
-        self.cnn = image_cnn(c, g, image, tuple(cnn_channels), pool=min(2, g // 4))
+        self.cnn = image_cnn(c, g, image, tuple(cnn_channels))
         self.mlp = _mlp(rest, features_dim - image)
 
     takes_raw_observations = True

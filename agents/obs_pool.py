@@ -16,6 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 __all__ = [
@@ -68,15 +69,31 @@ def pooled_space(space: spaces.Dict, pools: Mapping[str, int]) -> spaces.Dict:
     return spaces.Dict(out)
 
 
+@njit(cache=True, nogil=True)
+def _block_max(x: np.ndarray, p: int) -> np.ndarray:
+    k, c, h, w = x.shape
+    out = np.empty((k, c, h // p, w // p), x.dtype)
+    for a in range(k):
+        for b in range(c):
+            for i in range(h // p):
+                for j in range(w // p):
+                    m = x[a, b, i * p, j * p]
+                    for di in range(p):
+                        for dj in range(p):
+                            v = x[a, b, i * p + di, j * p + dj]
+                            if v > m:
+                                m = v
+                    out[a, b, i, j] = m
+    return out
+
+
 def pool_observations(obs: Mapping[str, np.ndarray], pools: Mapping[str, int]) -> dict:
     """A batch ``{key: (K, *shape)}`` with the pooled keys block-max-pooled (others as they are,
-    not copied)."""
+    not copied). A numba loop: numpy's ``max`` over the strided block axes was 10x slower."""
     out = dict(obs)
     for key, p in pools.items():
         if p > 1:
-            x = obs[key]
-            k, c, h, w = x.shape
-            out[key] = x.reshape(k, c, h // p, p, w // p, p).max(axis=(3, 5))
+            out[key] = _block_max(np.ascontiguousarray(obs[key]), int(p))
     return out
 
 
