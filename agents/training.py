@@ -45,6 +45,7 @@ DAGGER_SEED_BASE = 5_000
 EVAL_SEED_BASE = 10_000
 CURVE_SEED_BASE = 20_000
 LEARNED = "learned"
+FINETUNE_TARGET_KL = 0.02
 
 
 def _field(default, help_text: str, **meta):
@@ -66,16 +67,16 @@ class TrainConfig:
     teacher_param: tuple[str, ...] = _field(
         (), "KEY=VALUE parameters of the teacher (repeatable), e.g. idle_mode=global"
     )
-    dagger_rounds: int = _field(3, "DAgger rounds after the demonstrations (beta 1 -> 0)")
-    dagger_episodes: int = _field(6, "episodes per DAgger round (and of the demonstrations)")
-    dagger_epochs: int = _field(4, "epochs of refitting on all labels after each round")
+    dagger_rounds: int = _field(6, "DAgger rounds after the demonstrations (beta 1 -> 0)")
+    dagger_episodes: int = _field(8, "episodes per DAgger round (and of the demonstrations)")
+    dagger_epochs: int = _field(6, "epochs of refitting on all labels after each round")
     dagger_max_steps: int = _field(300, "steps per DAgger episode (later states are not needed)")
     total_timesteps: int = _field(150_000, "PPO samples, counted per robot (slot), after DAgger")
     imitation_coef: float = _field(
         1.0, "weight of the imitation term in PPO's loss at its start (0: none)"
     )
     imitation_anneal: float = _field(
-        0.75, "fraction of the PPO timesteps over which the imitation weight falls to 0"
+        1.0, "fraction of the PPO timesteps over which the imitation weight falls to 0"
     )
     finetune_std: float = _field(
         0.2, "PPO's action noise after imitation (std on each action component)"
@@ -219,8 +220,9 @@ def _curve_point(model, config: TrainConfig, scenario, timesteps: int) -> dict[s
 
 
 class _Curve(BaseCallback):
-    """The learning curve: the current policy through the harness every ``eval_every`` steps;
-    also advances the PPO progress bar (capped at its total)."""
+    """The learning curve: the current policy through the harness after the first update past
+    every ``eval_every`` steps (the final policy is evaluated after ``learn``); also advances the
+    PPO progress bar (capped at its total)."""
 
     def __init__(self, config: TrainConfig, scenario, bar: Any):
         super().__init__()
@@ -244,12 +246,14 @@ class _Curve(BaseCallback):
             cov = point["coverage_200"]
             self.bar.set_postfix_str(f"curve: coverage@200 {100 * (cov or 0):.1f} %")
 
-    def _on_step(self) -> bool:
-        if self.bar is not None:
-            self.bar.update(min(self.training_env.num_envs, self.bar.total - self.bar.n))
+    def _on_rollout_start(self) -> None:  # after an update: the points are policies PPO made
         if self.num_timesteps >= self._next:
             self.evaluate_now(self.num_timesteps)
             self._next += self.config.eval_every
+
+    def _on_step(self) -> bool:
+        if self.bar is not None:
+            self.bar.update(min(self.training_env.num_envs, self.bar.total - self.bar.n))
         return True
 
 
@@ -284,9 +288,12 @@ def _fine_tuning(model: Any, config: TrainConfig) -> None:
     """PPO after imitation explores close to the imitated policy, more slowly and without an
     entropy bonus: with PPO's from-scratch noise (std 0.6) and step size the first updates wash
     the imitated policy out (measured in mrcov 0.1: coverage after 200 steps 82 % -> 27 % in 40k
-    steps)."""
+    steps). An update also stops early once its KL divergence from the rollout's policy passes
+    ``FINETUNE_TARGET_KL``: the deterministic policy's coverage swung by 5 points from one update
+    to the next without it."""
     from stable_baselines3.common.utils import ConstantSchedule
 
+    model.target_kl = FINETUNE_TARGET_KL
     if isinstance(getattr(model.policy, "log_std", None), th.nn.Parameter):  # Gaussian actions
         with th.no_grad():
             model.policy.log_std.fill_(math.log(config.finetune_std))
