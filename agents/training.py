@@ -26,7 +26,7 @@ from agents.callbacks import TeamMetricsCallback
 from agents.dagger import dagger, default_teacher
 from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools
 from agents.policy import LearnedPolicy
-from agents.ppo import _actor_parameters, make_ppo
+from agents.ppo import RegularisedPPO, _actor_parameters, make_ppo
 from agents.vec_env import make_vec_env
 from mrcov_env.cli_args import parse_assignment
 from mrcov_env.evaluation import (
@@ -224,11 +224,13 @@ class _Curve(BaseCallback):
     every ``eval_every`` steps (the final policy is evaluated after ``learn``); also advances the
     PPO progress bar (capped at its total)."""
 
-    def __init__(self, config: TrainConfig, scenario, bar: Any):
+    def __init__(self, config: TrainConfig, scenario, bar: Any, best_path: Path):
         super().__init__()
         self.config = config
         self.scenario = scenario
         self.bar = bar
+        self.best_path = best_path
+        self.best: dict[str, Any] | None = None  # the curve point of the policy saved there
         self.points: list[dict[str, Any]] = []
         self.seconds = 0.0  # spent evaluating, excluded from the training throughput
         self._next = config.eval_every
@@ -236,7 +238,7 @@ class _Curve(BaseCallback):
     def evaluate_now(self, timesteps: int) -> None:
         t = time.perf_counter()
         point = _curve_point(self.model, self.config, self.scenario, timesteps)
-        self.points.append(point)
+        self.add(point)
         self.seconds += time.perf_counter() - t
         if self.logger is not None:
             for key, value in point.items():
@@ -245,6 +247,14 @@ class _Curve(BaseCallback):
         if self.bar is not None:
             cov = point["coverage_200"]
             self.bar.set_postfix_str(f"curve: coverage@200 {100 * (cov or 0):.1f} %")
+
+    def add(self, point: dict[str, Any]) -> None:
+        """Record a point; save the policy if it is the best so far (lowest mean T90, a level never
+        reached counting as the episode's length; the first of equals)."""
+        self.points.append(point)
+        if self.best is None or point["T90"] < self.best["T90"]:
+            self.best = point
+            self.model.save(self.best_path)
 
     def _on_rollout_start(self) -> None:  # after an update: the points are policies PPO made
         if self.num_timesteps >= self._next:
@@ -325,8 +335,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
     venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
     model = make_ppo(venv, config.seed, tensorboard_log=str(out / "tb"))
     report: dict[str, Any] = {"config": dataclasses.asdict(config)}
-    files = ["model.zip", "results.md", "results.csv", "paired.csv", "learning_curve.csv",
-             "learning_curve.png", "report.json", "tb/"]  # fmt: skip
+    files = ["model.zip", "last_model.zip", "results.md", "results.csv", "paired.csv",
+             "learning_curve.csv", "learning_curve.png", "report.json", "tb/"]  # fmt: skip
 
     spec = config.teacher_spec()
     if spec:
@@ -358,8 +368,9 @@ def train(config: TrainConfig) -> dict[str, Any]:
     say("learning curve: the imitated policy before PPO")
     start = _curve_point(model, config, scenario, 0)
     bar = tqdm(total=config.total_timesteps, unit="step", desc="PPO", disable=not config.progress)
-    curve = _Curve(config, scenario, bar)
-    curve.points.append(start)
+    curve = _Curve(config, scenario, bar, out / "model.zip")
+    curve.model = model  # SB3 sets it again in learn(); add() saves through it
+    curve.add(start)
     callbacks = [TeamMetricsCallback(), curve]
     if spec and config.critic_warmup:
         callbacks.append(_CriticWarmup(config.critic_warmup))
@@ -369,7 +380,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     bar.close()
     if curve.points[-1]["timesteps"] != model.num_timesteps:
         curve.evaluate_now(model.num_timesteps)
-    model.save(out / "model.zip")
+    model.save(out / "last_model.zip")
     venv.close()
 
     # Throughput: slots are robots; an env step moves every robot of one copy.
@@ -384,7 +395,11 @@ def train(config: TrainConfig) -> dict[str, Any]:
     report["curve"] = curve.points
 
     seeds = [EVAL_SEED_BASE + i for i in range(config.eval_episodes)]
-    policies = [(LEARNED, LearnedPolicy(model))]
+    chosen = curve.best["timesteps"]
+    policies = [(LEARNED, LearnedPolicy(RegularisedPPO.load(out / "model.zip", device="cpu")))]
+    if chosen != model.num_timesteps:
+        policies.append((f"{LEARNED} (PPO last, step {model.num_timesteps})", LearnedPolicy(model)))
+    report["selected"] = curve.best
     policies += [(name, baselines.make_policy(name)) for name in config.baselines]
     results = []
     for name, policy in tqdm(policies, desc=f"final table ({len(seeds)} seeds)", unit="policy",
@@ -396,7 +411,9 @@ def train(config: TrainConfig) -> dict[str, Any]:
     table = to_markdown(rows)
     paired_table = paired_markdown(paired)
     (out / "results.md").write_text(
-        f"# {config.scenario}: learned vs scripted ({config.eval_episodes} seeds)\n\n{table}\n"
+        f"# {config.scenario}: learned vs scripted ({config.eval_episodes} seeds)\n\n"
+        f"`{LEARNED}`: the policy with the lowest mean T90 on the learning curve's own seeds, at "
+        f"PPO step {chosen} (0: right after DAgger).\n\n{table}\n"
         f"## Paired differences (mean ± standard error over the same seeds)\n\n{paired_table}"
     )
     to_csv(rows, out / "results.csv")
@@ -407,6 +424,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     report["paired"] = paired
     (out / "report.json").write_text(json.dumps(report, indent=2, default=str))
     return {"table": table, "paired_table": paired_table, "model": out / "model.zip", "out": out,
+            "selected_step": chosen,
             "files": [str(out / f) for f in files], **report}  # fmt: skip
 
 

@@ -13,27 +13,30 @@ TINY = ["width=40", "height=40", "n_robots=2", "n_mines=5", "obs_local_size=16",
 
 def test_train_end_to_end(tmp_path, capsys):
     out = tmp_path / "run"
-    argv = ["--set", *TINY[:3], "--set", *TINY[3:], "--total-timesteps", "256", "--n-envs", "1",
+    argv = ["--set", *TINY[:3], "--set", *TINY[3:], "--total-timesteps", "1024", "--n-envs", "1",
             "--dagger-rounds", "1", "--dagger-episodes", "1", "--dagger-epochs", "1",
             "--eval-episodes", "2", "--curve-episodes", "2", "--eval-every", "128",
             "--baselines", "random", "lawnmower", "--out", str(out), "--no-progress"]  # fmt: skip
     assert train.main(argv) == 0
     closing = capsys.readouterr().out.strip().splitlines()[-1]
-    names = ("model.zip", "results.md", "results.csv", "paired.csv", "learning_curve.csv",
-             "learning_curve.png", "report.json")  # fmt: skip
+    names = ("model.zip", "last_model.zip", "results.md", "results.csv", "paired.csv",
+             "learning_curve.csv", "learning_curve.png", "report.json")  # fmt: skip
     for name in names:
         assert (out / name).stat().st_size > 0, name
         assert str(out / name) in closing  # the closing line lists every file written
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))
-    assert [row["policy"] for row in rows] == ["learned", "random", "lawnmower"]
+    report = json.loads((out / "report.json").read_text())
+    chosen, last = report["selected"]["timesteps"], report["curve"][-1]["timesteps"]
+    # the selected policy: the curve's lowest mean T90 (the first of equals)
+    assert report["selected"]["T90"] == min(p["T90"] for p in report["curve"])
+    extra = [] if chosen == last else [f"learned (PPO last, step {last})"]
+    assert [row["policy"] for row in rows] == ["learned", *extra, "random", "lawnmower"]
     assert all("n_robots=2" in row["scenario"] and "width=40" in row["scenario"] for row in rows)
     with open(out / "paired.csv") as f:
         paired = list(csv.DictReader(f))
-    assert [(p["policy"], p["against"]) for p in paired] == [("learned", "random"),
-                                                              ("learned", "lawnmower")]  # fmt: skip
+    assert [(p["against"]) for p in paired] == [*extra, "random", "lawnmower"]
     assert "Paired differences" in (out / "results.md").read_text()
-    report = json.loads((out / "report.json").read_text())
     rounds = report["dagger"]["rounds"]
     assert [r["beta"] for r in rounds] == [1.0, 0.0] and rounds[1]["total_labels"] > 0
     assert report["dagger"]["teacher"] == "discoverage idle_mode=global"
@@ -41,7 +44,7 @@ def test_train_end_to_end(tmp_path, capsys):
     assert 0.0 < report["throughput"]["env_share"] < 1.0
     curve = (out / "learning_curve.csv").read_text().splitlines()
     assert curve[0].startswith("timesteps,coverage_200,coverage_200_se")
-    assert len(curve) >= 4  # after DAgger, two during PPO, the end
+    assert len(curve) == 4  # after DAgger, after the first update, the end
 
 
 def test_bad_options_exit_with_a_message(capsys):
