@@ -73,7 +73,7 @@ class TrainConfig:
     dagger_max_steps: int = _field(300, "steps per DAgger episode (later states are not needed)")
     total_timesteps: int = _field(150_000, "PPO samples, counted per robot (slot), after DAgger")
     imitation_coef: float = _field(
-        1.0, "weight of the imitation term in PPO's loss at its start (0: none)"
+        10.0, "weight of the imitation term in PPO's loss at its start (0: none)"
     )
     imitation_anneal: float = _field(
         1.0, "fraction of the PPO timesteps over which the imitation weight falls to 0"
@@ -81,7 +81,7 @@ class TrainConfig:
     finetune_std: float = _field(
         0.2, "PPO's action noise after imitation (std on each action component)"
     )
-    finetune_lr: float = _field(1e-4, "PPO's learning rate after imitation")
+    finetune_lr: float = _field(5e-5, "PPO's learning rate after imitation")
     critic_warmup: int = _field(
         10_000, "after imitation: timesteps in which only the critic learns (0: none)"
     )
@@ -249,10 +249,10 @@ class _Curve(BaseCallback):
             self.bar.set_postfix_str(f"curve: coverage@200 {100 * (cov or 0):.1f} %")
 
     def add(self, point: dict[str, Any]) -> None:
-        """Record a point; save the policy if it is the best so far (lowest mean T90, a level never
-        reached counting as the episode's length; the first of equals)."""
+        """Record a point; save the policy if it is the best so far (highest mean coverage after
+        200 steps on the curve's seeds; the first of equals)."""
         self.points.append(point)
-        if self.best is None or point["T90"] < self.best["T90"]:
+        if self.best is None or (point["coverage_200"] or 0.0) > (self.best["coverage_200"] or 0.0):
             self.best = point
             self.model.save(self.best_path)
 
@@ -412,8 +412,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
     paired_table = paired_markdown(paired)
     (out / "results.md").write_text(
         f"# {config.scenario}: learned vs scripted ({config.eval_episodes} seeds)\n\n"
-        f"`{LEARNED}`: the policy with the lowest mean T90 on the learning curve's own seeds, at "
-        f"PPO step {chosen} (0: right after DAgger).\n\n{table}\n"
+        f"`{LEARNED}`: the policy with the highest mean coverage after 200 steps on the learning "
+        f"curve's own seeds, at PPO step {chosen} (0: right after DAgger).\n\n{table}\n"
         f"## Paired differences (mean ± standard error over the same seeds)\n\n{paired_table}"
     )
     to_csv(rows, out / "results.csv")

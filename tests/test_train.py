@@ -28,8 +28,9 @@ def test_train_end_to_end(tmp_path, capsys):
         rows = list(csv.DictReader(f))
     report = json.loads((out / "report.json").read_text())
     chosen, last = report["selected"]["timesteps"], report["curve"][-1]["timesteps"]
-    # the selected policy: the curve's lowest mean T90 (the first of equals)
-    assert report["selected"]["T90"] == min(p["T90"] for p in report["curve"])
+    # the selected policy: the curve's highest mean coverage after 200 steps (the first of equals)
+    covs = [p["coverage_200"] or 0.0 for p in report["curve"]]
+    assert chosen == report["curve"][covs.index(max(covs))]["timesteps"]
     extra = [] if chosen == last else [f"learned (PPO last, step {last})"]
     assert [row["policy"] for row in rows] == ["learned", *extra, "random", "lawnmower"]
     assert all("n_robots=2" in row["scenario"] and "width=40" in row["scenario"] for row in rows)
