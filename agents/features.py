@@ -8,10 +8,9 @@ or robot cell visible), then three 3x3 convolutions, as many of them with stride
 allows (the map shrinks towards 4x4), an adaptive average pool to 4x4, flatten and a linear layer.
 Any image side >= 4 works. 1-D keys (``state``) go through a two-layer MLP.
 
-Measured on this 2-core machine (one torch thread, batch 256, forward + backward,
-``python benchmarks/bench_training.py``): the default actor (local crop pooled 4x to 16x16 at
-4 m, the 32x32 map, channels (16, 16, 32)) runs ~2.3x faster than the full-resolution extractor of
-mrcov 0.1 (7x64x64 + 7x32x32, channels (16, 32, 32)). BENCHMARKS.md §5 has the figures.
+The training pipeline pools the images before they reach the network (``agents.obs_pool``: the
+crop 4x to 16x16, the map 2x to 16x16), so by default no pooling happens here; channels default to
+(16, 16, 32). ``python benchmarks/bench_training.py`` measures the options (BENCHMARKS.md §5).
 
 Inputs arrive preprocessed by SB3 (``preprocess_obs``). With the policy's ``normalize_images=True``
 (SB3's default) uint8 images are cast to float and divided by 255 there and this module does not

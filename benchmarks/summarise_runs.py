@@ -1,0 +1,59 @@
+"""One table over several ``train.py`` runs (e.g. training seeds 0, 1, 2): the paired differences
+of the learned policy against each controller, the learning curve and the time of each phase.
+
+    for s in 0 1 2; do python train.py --seed $s --out runs/seed$s; done
+    python benchmarks/summarise_runs.py runs/seed0 runs/seed1 runs/seed2
+
+A goal is met when the learned policy is not worse than the controller by more than two standard
+errors: coverage difference + 2 SE >= 0 and T90 difference - 2 SE <= 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+
+def _f(x: str) -> float | None:
+    return float(x) if x not in ("", None) else None
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p.add_argument("runs", nargs="+", type=Path, help="output folders of train.py")
+    p.add_argument("--against", default="discoverage", help="controller the goal is checked on")
+    args = p.parse_args(argv)
+
+    print("| run | seed | vs | pairs | Δ coverage@200 (points) | Δ T90 (steps) | Δ mines@100 "
+          "| goal (cov + 2 SE >= 0, T90 - 2 SE <= 0) |")  # fmt: skip
+    print("|---|---:|---|---:|---:|---:|---:|---|")
+    for run in args.runs:
+        seed = json.loads((run / "report.json").read_text())["config"]["seed"]
+        with (run / "paired.csv").open() as fh:
+            for row in csv.DictReader(fh):
+                c, cse = _f(row["coverage_200_diff"]), _f(row["coverage_200_se"])
+                t, tse = _f(row["T90_diff"]), _f(row["T90_se"])
+                m, mse = _f(row["mines_100_diff"]), _f(row["mines_100_se"])
+                ok = c is not None and t is not None and c + 2 * cse >= 0 and t - 2 * tse <= 0
+                goal = ("met" if ok else "missed") if row["against"] == args.against else ""
+                print(f"| {run.name} | {seed} | {row['against']} | {row['pairs']} | "
+                      f"{c:+.1f} ± {cse:.1f} | {t:+.1f} ± {tse:.1f} | {m:+.1f} ± {mse:.1f} | {goal} |")  # fmt: skip
+
+    print("\n| run | curve: coverage@200 % (mean ± s.e., 10 episodes) at PPO step | selected step "
+          "| DAgger s | PPO s | PPO samples/s |")  # fmt: skip
+    print("|---|---|---:|---:|---:|---:|")
+    for run in args.runs:
+        rep = json.loads((run / "report.json").read_text())
+        curve = ", ".join(f"{p['timesteps'] // 1000}k: {100 * p['coverage_200']:.1f} ± "
+                          f"{100 * (p['coverage_200_se'] or 0):.1f}" for p in rep["curve"])  # fmt: skip
+        dagger_s = sum(r["seconds"] for r in rep.get("dagger", {}).get("rounds", []))
+        t = rep["throughput"]
+        print(f"| {run.name} | {curve} | {rep['selected']['timesteps']} | {dagger_s:.0f} | "
+              f"{t['learn_seconds']:.0f} | {t['samples_per_s']:.0f} |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
