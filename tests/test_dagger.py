@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch as th
 from pettingzoo.test import parallel_api_test
+from test_agents import TurnPolicy as Turn  # a fixed turn for every robot
 
 import mrcov_env
 from agents.critic_obs import CRITIC_KEY, CriticObservation
@@ -24,20 +25,6 @@ def _one_torch_thread():
     th.set_num_threads(1)
     yield
     th.set_num_threads(n)
-
-
-class Turn:
-    """A fixed turn for every robot; records the seeds it was reset with."""
-
-    def __init__(self, turn):
-        self.turn = turn
-        self.seeds = []
-
-    def reset(self, env, seed):
-        self.seeds.append(seed)
-
-    def act(self, observations, world):
-        return {a: np.array([self.turn], np.float32) for a in observations}
 
 
 def headings(demos):
