@@ -82,6 +82,7 @@ def dagger(
     max_steps: int | None = None,
     turn_rate: float | None = None,
     seed: int = 0,
+    final_lr: float | None = None,
     progress: Any = None,
 ) -> tuple[Demonstrations, list[DaggerRound]]:
     """Round 0 (demonstrations) plus ``rounds`` DAgger rounds of ``episodes`` episodes each.
@@ -90,7 +91,8 @@ def dagger(
     ``turn_rate`` (not None) converts the teacher's heading changes to the direction vectors the
     model acts with (``agents.heading_vector``); observations are recorded pooled as the model's
     (``model.policy.observation_pools``). After each round the actor is refit for
-    ``epochs`` epochs on everything gathered so far. ``progress(round)`` is called after each
+    ``epochs`` epochs on everything gathered so far (the learning rate annealed to ``final_lr``
+    within each fit, if given). ``progress(round)`` is called after each
     round. Returns the aggregated data and one :class:`DaggerRound` per round.
     """
     data: Demonstrations | None = None
@@ -116,7 +118,7 @@ def dagger(
                 actions=heading_vector.to_vector(new.actions, new.observations["state"], turn_rate),
             )
         data = new if data is None else data + new
-        losses = pretrain_bc(model, data, epochs=epochs, seed=seed + r)
+        losses = pretrain_bc(model, data, epochs=epochs, seed=seed + r, final_lr=final_lr)
         covs = [e["coverage_200"] for e in new.episodes if e["coverage_200"] is not None]
         report.append(
             DaggerRound(

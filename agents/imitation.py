@@ -205,13 +205,15 @@ def pretrain_bc(
     loss: str = "nll",
     train_std: bool = False,
     seed: int | None = 0,
+    final_lr: float | None = None,
 ) -> list[float]:
     """Fit ``model.policy``'s actor to ``demos``; returns the mean loss of each epoch.
 
     ``loss``: ``"nll"`` (maximise the log-likelihood of the demonstrated actions) or ``"mse"``
     (squared error of the distribution's mean; Box actions only). ``train_std``: also fit the
     Gaussian's ``log_std`` (off by default, see the module docstring). Minibatches are shuffled
-    with ``numpy.random.default_rng(seed)``.
+    with ``numpy.random.default_rng(seed)``. ``final_lr``: anneal the learning rate from ``lr`` to
+    it (cosine) over the fit.
     """
     if loss not in ("nll", "mse"):
         raise ValueError(f"loss = {loss!r}: expected 'nll' or 'mse'")
@@ -223,6 +225,10 @@ def pretrain_bc(
         raise ValueError(f"loss='mse' needs Box actions, the model has {space}")
     params = _actor_parameters(policy, train_std)
     optim = th.optim.Adam(params, lr=lr)
+    steps = epochs * -(-len(demos) // batch_size)
+    decay = None
+    if final_lr is not None:  # cosine from lr to final_lr over the whole fit
+        decay = th.optim.lr_scheduler.CosineAnnealingLR(optim, T_max=steps, eta_min=final_lr)
     device = policy.device
     if isinstance(space, spaces.Box):
         if demos.actions.shape[1:] != space.shape:
@@ -257,6 +263,8 @@ def pretrain_bc(
                 value.backward()
                 th.nn.utils.clip_grad_norm_(params, 1.0)
                 optim.step()
+                if decay is not None:
+                    decay.step()
                 total += float(value.detach()) * len(idx)
                 count += len(idx)
             curve.append(total / count)

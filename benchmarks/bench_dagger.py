@@ -38,6 +38,7 @@ def main(argv=None) -> None:
     p.add_argument("--pools", nargs="*", default=[f"{k}={v}" for k, v in DEFAULT_POOLS.items()],
                    metavar="KEY=POOL", help="observation pools (agents.obs_pool)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="network initialisation and shuffling")
+    p.add_argument("--final-lr", type=float, default=None, help="anneal each fit's lr to this")
     p.add_argument("--episodes-eval", type=int, default=d.curve_episodes, help="curve seeds")
     args = p.parse_args(argv)
 
@@ -62,7 +63,8 @@ def main(argv=None) -> None:
 
     dagger(model, make_policy(name, **params), args.scenario, overrides, rounds=args.rounds,
            episodes=args.episodes, epochs=args.epochs, seed_base=DAGGER_SEED_BASE,
-           max_steps=args.max_steps, turn_rate=turn_rate, seed=args.seed, progress=show)  # fmt: skip
+           max_steps=args.max_steps, turn_rate=turn_rate, seed=args.seed, final_lr=args.final_lr,
+           progress=show)  # fmt: skip
     seconds = time.perf_counter() - t
     seeds = range(CURVE_SEED_BASE, CURVE_SEED_BASE + args.episodes_eval)
     res = evaluate(LearnedPolicy(model), args.scenario, seeds, overrides=overrides)

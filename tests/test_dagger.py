@@ -188,3 +188,19 @@ def test_labels_of_the_wrong_shape_are_refused():
     with pytest.raises(ValueError, match="shape"):
         pretrain_bc(model, demos, epochs=1)
     venv.close()
+
+
+def test_fit_learning_rate_anneals_to_final_lr():
+    from agents.imitation import collect_demonstrations, pretrain_bc
+
+    demos = collect_demonstrations(Turn(0.3), "thesis-multi5", (0,), TINY)
+    fits = {}
+    for final in (None, 1e-3, 0.0):
+        venv = make_vec_env("thesis-multi5", 1, 0, TINY)
+        model = make_ppo(venv, seed=0, n_steps=16, batch_size=16)
+        pretrain_bc(model, demos, epochs=3, batch_size=4, lr=1e-3, final_lr=final)
+        fits[final] = [p.detach().clone() for p in _actor_parameters(model.policy)]
+        venv.close()
+    same = lambda a, b: all(th.equal(x, y) for x, y in zip(a, b, strict=True))  # noqa: E731
+    assert same(fits[None], fits[1e-3])  # annealing from 1e-3 to 1e-3 changes nothing
+    assert not same(fits[None], fits[0.0])
