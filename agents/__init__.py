@@ -2,10 +2,15 @@
 
 * ``make_vec_env`` / ``MultiAgentVecEnv`` -- multi-agent env -> SB3 ``VecEnv``, one slot per robot
   (parameter sharing), correct ``TimeLimit.truncated`` and seeding (``agents.vec_env``);
-* ``MrcovExtractor`` -- CNN per image key + MLP for ``state`` (``agents.features``);
-* ``default_ppo_kwargs`` / ``make_ppo`` -- PPO for this env (``agents.ppo``);
+* ``MrcovExtractor`` / ``CriticExtractor`` -- the actor's CNN per image key + MLP for ``state``, and
+  the centralised critic's (``agents.features``; its input: ``agents.critic_obs``);
+* ``default_ppo_kwargs`` / ``make_ppo`` / ``MappoPolicy`` / ``RegularisedPPO`` -- PPO with separate
+  actor and centralised critic and an annealed imitation term (``agents.ppo``);
+* ``PooledObservationVecEnv`` -- images block-max-pooled once for the network (``agents.obs_pool``);
 * ``LearnedPolicy`` / ``load_policy`` -- a saved model as an ``mrcov_env.evaluation.Policy``;
-* ``collect_demonstrations`` / ``pretrain_bc`` -- behaviour cloning from any ``Policy``;
+* ``collect_demonstrations`` / ``collect_labelled`` / ``pretrain_bc`` -- imitation data from any
+  ``Policy`` (alone, or mixed with a learner and relabelled) and the fit (``agents.imitation``);
+* ``dagger`` / ``default_teacher`` -- DAgger from a scripted teacher (``agents.dagger``);
 * ``TeamMetricsCallback`` -- logs team coverage / mines / steps-to-90 % during training.
 
 Names are imported lazily, so ``import agents`` (and the adapter's worker processes, which import
@@ -19,8 +24,16 @@ _EXPORTS = {
     "MultiAgentVecEnv": "agents.vec_env",
     "make_vec_env": "agents.vec_env",
     "MrcovExtractor": "agents.features",
+    "CriticExtractor": "agents.features",
+    "CriticObservation": "agents.critic_obs",
     "default_ppo_kwargs": "agents.ppo",
     "make_ppo": "agents.ppo",
+    "MappoPolicy": "agents.ppo",
+    "RegularisedPPO": "agents.ppo",
+    "PooledObservationVecEnv": "agents.obs_pool",
+    "dagger": "agents.dagger",
+    "default_teacher": "agents.dagger",
+    "collect_labelled": "agents.imitation",
     "LearnedPolicy": "agents.policy",
     "load_policy": "agents.policy",
     "Demonstrations": "agents.imitation",
