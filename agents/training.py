@@ -445,14 +445,18 @@ def _write_curve(points: list[dict], levels: dict[str, float], out: Path) -> boo
     xs = np.array([p["timesteps"] for p in points], float)
     ys = np.array([100 * (p["coverage_200"] or 0.0) for p in points])
     se = np.array([100 * (p["coverage_200_se"] or 0.0) for p in points])
-    ax.plot(xs, ys, "o-", label="learned (mean ± s.e.)")
+    ax.plot(xs, ys, "o-", label="learned (mean ± s.e., curve seeds)")
     ax.fill_between(xs, ys - se, ys + se, alpha=0.25)
+    # zoom on the curve: controllers far below it are named in the legend, not drawn
+    bottom = max(0.0, float((ys - se).min()) - 3.0)
     for i, (name, level) in enumerate(levels.items()):
         if level is not None:
-            ax.axhline(100 * level, ls="--", color=f"C{i + 1}", label=name)
+            y = 100 * level
+            ax.axhline(y, ls="--", color=f"C{i + 1}", label=f"{name} ({y:.1f} %, table seeds)")
+            bottom = min(bottom, y - 1.0) if y >= bottom - 5.0 else bottom
     ax.set_xlabel("PPO timesteps (robot samples; 0 = after DAgger)")
     ax.set_ylabel("coverage after 200 steps (%)")
-    ax.set_ylim(0, 105)
+    ax.set_ylim(bottom, 100.5)
     ax.legend(loc="lower right", fontsize="small")
     ax.grid(alpha=0.3)
     fig.tight_layout()
