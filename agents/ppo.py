@@ -14,7 +14,8 @@ the policy it starts from.
 
 Reasoning behind the defaults (``thesis-multi5``: 5 robots, episodes of a few hundred steps, dense
 team reward ~ ``reward_explore`` x new cells): ``n_steps=256`` per slot; ``batch_size=512``;
-``n_epochs=4`` (the networks make epochs the expensive part on a CPU); ``gamma=0.99``,
+``n_epochs=3`` (the updates are the expensive part on a CPU: 3 instead of 4 epochs took PPO from
+2.4x to 3.4x mrcov 0.1's samples/s, and PPO after imitation takes small steps anyway); ``gamma=0.99``,
 ``gae_lambda=0.95``, ``clip_range=0.2``, ``lr=3e-4``, ``max_grad_norm=0.5``, ``ent_coef=0.005``,
 ``log_std_init=-0.5`` (sigma ~0.6 on the action; with sigma = 1 most samples are clipped). Rewards
 are normalised by ``VecNormalize(norm_obs=False, norm_reward=True)`` in ``agents.training``.
@@ -216,7 +217,7 @@ def default_ppo_kwargs() -> dict[str, Any]:
         "learning_rate": 3e-4,
         "n_steps": 256,
         "batch_size": 512,
-        "n_epochs": 4,
+        "n_epochs": 3,
         "gamma": 0.99,
         "gae_lambda": 0.95,
         "clip_range": 0.2,

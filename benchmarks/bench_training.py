@@ -8,7 +8,7 @@
 2. PPO samples/s on thesis-multi5 (2 env copies x 5 robots, in-process), side by side:
    mrcov 0.1's setup (one shared full-resolution extractor, SB3's ``PPO``, 5 epochs, torch's
    default threads) and today's (``train.py``'s: observations pooled once, separate actor and
-   centralised critic, the imitation term on, 4 epochs, one thread).
+   centralised critic, the imitation term on, 3 epochs, one thread).
 3. A learned policy's evaluation speed (env steps/s with 5 robots through the harness), with one
    torch thread and with torch's default.
 """
@@ -139,7 +139,7 @@ def main(argv=None) -> None:
     print("| setup | samples/s | ratio |\n|---|---:|---:|")
     print(f"| mrcov 0.1 (shared full-resolution extractor, 5 epochs, {DEFAULT_THREADS} threads) "
           f"| {old:,.0f} | 1.00x |")  # fmt: skip
-    print(f"| today (actor + centralised critic, imitation term, 4 epochs, 1 thread) | {new:,.0f} "
+    print(f"| today (actor + centralised critic, imitation term, 3 epochs, 1 thread) | {new:,.0f} "
           f"| {new / old:.2f}x |")  # fmt: skip
 
     print("\n## A learned policy's evaluation speed (5 robots, episodes of up to 300 steps)\n")
