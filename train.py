@@ -1,6 +1,6 @@
 """Train a shared policy on mrcov and compare it with the scripted controllers.
 
-    python train.py                      # the default job (~15 min on 2 cores), prints the table
+    python train.py                      # the default job (~7 min on 2 cores), prints the tables
     python train.py --scenario clustered-5 --total-timesteps 1000000 --out runs/long
     python train.py --scenario my_map.toml --set n_robots=8 --set width=200
 
@@ -9,8 +9,9 @@ drives more and more while the teacher labels every state it visits), then PPO w
 critic and an imitation term that fades out, then one table of the learned policy against the
 scripted controllers on the same seeds, with paired differences and their standard errors.
 
-Writes under --out: model.zip, results.md/.csv (learned vs scripted), paired.csv (learned minus
-each controller, per metric), learning_curve.png/.csv (coverage after 200 steps with its standard
+Writes under --out: model.zip (the learning curve's best policy by coverage after 200 steps, the
+post-DAgger one included), last_model.zip (PPO's last), results.md/.csv (learned vs scripted),
+paired.csv (learned minus each controller, per metric), learning_curve.png/.csv (coverage after 200 steps with its standard
 error over the curve's own seeds), report.json (DAgger rounds, throughput, curve) and
 TensorBoard logs (tb/).
 """
