@@ -1,6 +1,6 @@
 """Train a shared policy on mrcov and compare it with the scripted controllers.
 
-    python train.py                      # the default job (~7 min on 2 cores), prints the tables
+    python train.py                      # the default job (~6 min on 2 cores), prints the tables
     python train.py --scenario clustered-5 --total-timesteps 1000000 --out runs/long
     python train.py --scenario my_map.toml --set n_robots=8 --set width=200
 
