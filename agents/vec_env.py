@@ -6,7 +6,7 @@ Every robot of every env copy is one slot of the ``VecEnv``: ``num_envs = n_envs
 ``Dict`` layout ``{key: array (num_envs, *shape)}``.
 
 Why not SuperSuit (``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``)? Checked with
-supersuit 3.11 and SB3 2.9 (``shared/DESIGN.md``): its SB3 wrapper merges truncation into
+supersuit 3.11 and SB3 2.9: its SB3 wrapper merges truncation into
 termination and never sets ``TimeLimit.truncated``, so PPO stops bootstrapping the value at time
 limits and treats a time-out as a real end of the task. Most episodes of this env that do not cover
 the whole map end that way, so the value targets near the limit would be wrong for every one of
