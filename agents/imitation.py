@@ -20,6 +20,8 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
+from agents.ppo import actor_parameters
+
 __all__ = ["Demonstrations", "collect_demonstrations", "collect_labelled", "pretrain_bc"]
 
 
@@ -183,19 +185,6 @@ def collect_demonstrations(
     return collect_labelled(policy, scenario, seeds, overrides, stride=stride, max_steps=max_steps)
 
 
-def _actor_parameters(policy, train_std: bool) -> list[th.nn.Parameter]:
-    modules = [policy.pi_features_extractor, policy.mlp_extractor.policy_net, policy.action_net]
-    params, seen = [], set()
-    for m in modules:
-        for p in m.parameters():
-            if id(p) not in seen:
-                seen.add(id(p))
-                params.append(p)
-    if train_std and isinstance(getattr(policy, "log_std", None), th.nn.Parameter):
-        params.append(policy.log_std)
-    return params
-
-
 def pretrain_bc(
     model: Any,
     demos: Demonstrations,
@@ -223,7 +212,7 @@ def pretrain_bc(
     space = policy.action_space
     if loss == "mse" and not isinstance(space, spaces.Box):
         raise ValueError(f"loss='mse' needs Box actions, the model has {space}")
-    params = _actor_parameters(policy, train_std)
+    params = actor_parameters(policy, with_std=train_std)
     optim = th.optim.Adam(params, lr=lr)
     steps = epochs * -(-len(demos) // batch_size)
     decay = None

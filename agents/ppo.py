@@ -39,7 +39,14 @@ from torch.nn import functional as F
 from agents.critic_obs import CRITIC_KEY
 from agents.features import CriticExtractor, MrcovExtractor
 
-__all__ = ["MappoPolicy", "RegularisedPPO", "default_ppo_kwargs", "make_ppo"]
+__all__ = [
+    "MappoPolicy",
+    "RegularisedPPO",
+    "actor_mean",
+    "actor_parameters",
+    "default_ppo_kwargs",
+    "make_ppo",
+]
 
 
 class MappoPolicy(MultiInputActorCriticPolicy):
@@ -91,10 +98,14 @@ class MappoPolicy(MultiInputActorCriticPolicy):
                 "observation_pools": self.observation_pools}  # fmt: skip
 
 
-def _actor_parameters(policy) -> list[th.nn.Parameter]:
-    """The actor's parameters (features extractor, policy MLP, action head): what imitation fits."""
+def actor_parameters(policy, with_std: bool = False) -> list[th.nn.Parameter]:
+    """The actor's parameters (features extractor, policy MLP, action head; the Gaussian's
+    ``log_std`` too with ``with_std``): what imitation fits and the critic warm-up freezes."""
     modules = [policy.pi_features_extractor, policy.mlp_extractor.policy_net, policy.action_net]
-    return [p for m in modules for p in m.parameters()]
+    params = list(dict.fromkeys(p for m in modules for p in m.parameters()))
+    if with_std and isinstance(getattr(policy, "log_std", None), th.nn.Parameter):
+        params.append(policy.log_std)
+    return params
 
 
 def actor_mean(policy: MappoPolicy, obs: dict[str, th.Tensor]) -> th.Tensor:

@@ -26,7 +26,7 @@ from agents.callbacks import TeamMetricsCallback
 from agents.dagger import dagger, default_teacher
 from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools
 from agents.policy import LearnedPolicy
-from agents.ppo import RegularisedPPO, _actor_parameters, make_ppo
+from agents.ppo import RegularisedPPO, actor_parameters, make_ppo
 from agents.vec_env import make_vec_env
 from mrcov_env.cli_args import parse_assignment
 from mrcov_env.evaluation import (
@@ -276,10 +276,7 @@ class _CriticWarmup(BaseCallback):
         self.steps = steps
 
     def _actor_parameters(self):
-        params = _actor_parameters(self.model.policy)
-        if isinstance(getattr(self.model.policy, "log_std", None), th.nn.Parameter):
-            params.append(self.model.policy.log_std)
-        return params
+        return actor_parameters(self.model.policy, with_std=True)
 
     def _on_training_start(self) -> None:
         for q in self._actor_parameters():

@@ -12,7 +12,7 @@ from agents.dagger import betas, dagger, default_teacher
 from agents.features import CriticExtractor, MrcovExtractor
 from agents.imitation import collect_labelled
 from agents.policy import LearnedPolicy
-from agents.ppo import _actor_parameters, actor_mean, make_ppo
+from agents.ppo import actor_mean, actor_parameters, make_ppo
 from agents.vec_env import make_vec_env
 
 SMALL = dict(width=60, height=60, n_robots=2, obs_local_size=16, obs_global_size=8, max_steps=50)
@@ -113,7 +113,7 @@ def test_actor_and_critic_have_separate_features_and_the_value_loss_spares_the_a
     assert CRITIC_KEY not in p.pi_features_extractor.branches
     obs = p.obs_to_tensor(venv.reset())[0]
     p.predict_values(obs).sum().backward()
-    assert all(q.grad is None for q in _actor_parameters(p))
+    assert all(q.grad is None for q in actor_parameters(p))
     assert any(q.grad is not None for q in p.vf_features_extractor.parameters())
     # the actor does not read the critic key: the plain env's observation is enough to act
     env = mrcov_env.parallel_env("thesis-multi5", **TINY)
@@ -199,7 +199,7 @@ def test_fit_learning_rate_anneals_to_final_lr():
         venv = make_vec_env("thesis-multi5", 1, 0, TINY)
         model = make_ppo(venv, seed=0, n_steps=16, batch_size=16)
         pretrain_bc(model, demos, epochs=3, batch_size=4, lr=1e-3, final_lr=final)
-        fits[final] = [p.detach().clone() for p in _actor_parameters(model.policy)]
+        fits[final] = [p.detach().clone() for p in actor_parameters(model.policy)]
         venv.close()
     same = lambda a, b: all(th.equal(x, y) for x, y in zip(a, b, strict=True))  # noqa: E731
     assert same(fits[None], fits[1e-3])  # annealing from 1e-3 to 1e-3 changes nothing
