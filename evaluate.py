@@ -24,7 +24,7 @@ from typing import Any
 
 from mrcov_env.cli_args import parse_assignment, parse_policy_spec
 
-DEFAULT_START_JITTER = 5.0  # metres, shared/BASELINES.md §7: mine layout plus ±5 m start jitter
+DEFAULT_START_JITTER = 5.0  # metres, docs/controllers.md §7: mine layout plus ±5 m start jitter
 
 EPILOG = """\
 policy specs:
@@ -104,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=10,
         metavar="N",
-        help="run seeds 0..N-1 (default: 10, the minimum of BASELINES §7)",
+        help="run seeds 0..N-1 (default: 10, the minimum of docs/controllers.md §7)",
     )
     seeds.add_argument(
         "--seed-list",
@@ -119,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="M",
         help="uniform ±M metres jitter of each start position, per seed (the "
-        f"Scenario's start_jitter). Default: {DEFAULT_START_JITTER:g} (BASELINES §7), "
+        f"Scenario's start_jitter). Default: {DEFAULT_START_JITTER:g} (docs/controllers.md §7), "
         "unless a .toml scenario sets start_jitter itself; 0 gives the exact starts. "
         "Do not combine with --set start_jitter=...",
     )

@@ -1,4 +1,4 @@
-"""Scripted coverage controllers (``shared/BASELINES.md``), found by name.
+"""Scripted coverage controllers (``docs/controllers.md``), found by name.
 
     policy = make_policy("discoverage", idle_mode="global")
     policy.reset(env, seed); actions = policy.act(observations, env.world)

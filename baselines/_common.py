@@ -44,7 +44,7 @@ def nearest_frontier_targets(
     world, positions: np.ndarray, cells: np.ndarray, labels: np.ndarray | None = None
 ) -> list[np.ndarray | None]:
     """Per robot: centre of the Euclidean-nearest frontier cell of its own Voronoi cell, or of all
-    frontier cells when its own has none; None when there is no frontier at all (BASELINES S3).
+    frontier cells when its own has none; None when there is no frontier at all (docs/controllers.md S3).
 
     Ties go to the first cell in row-major order.
     """

@@ -1,5 +1,5 @@
 """B1 DisCoverage (Haumann et al. 2010), with the B3 collision and B4 obstacle options
-(``shared/BASELINES.md`` sections 0, 1, 3 and 4).
+(``docs/controllers.md`` sections 0, 1, 3 and 4).
 
 For robot i and every candidate heading ``theta_k = -pi + 2 pi k / K``::
 
@@ -62,7 +62,7 @@ SKIPPED = -3
 
 
 def candidate_headings(n: int) -> np.ndarray:
-    """``theta_k = -pi + 2 pi k / n``, k = 0 .. n-1 (BASELINES section 0)."""
+    """``theta_k = -pi + 2 pi k / n``, k = 0 .. n-1 (docs/controllers.md §0)."""
     return -PI + TWO_PI * np.arange(n) / n
 
 
@@ -436,7 +436,7 @@ def _lexicographic(mask: np.ndarray, cost: np.ndarray) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- the policy
 class DisCoverage(ScriptedPolicy):
-    """DisCoverage (BASELINES B1), optionally with collision (B3) and obstacle (B4) avoidance.
+    """DisCoverage (docs/controllers.md B1), optionally with collision (B3) and obstacle (B4) avoidance.
 
     Parameters (keyword only):
         idle_mode: what a robot with no frontier in its Voronoi cell does. "stop" (thesis): it stays

@@ -1,4 +1,4 @@
-"""B5 gradient coverage (Gusrialdi, Hatanaka and Fujita 2008; thesis ch. 4), ``BASELINES.md`` B5.
+"""B5 gradient coverage (Gusrialdi, Hatanaka and Fujita 2008; thesis ch. 4), ``docs/controllers.md`` B5.
 
 The team objective is ``F = sum_q phi(q) P(q)`` with ``P(q) = 1 - prod_k (1 - p_k(q))`` and, for
 exploration, ``phi = Phi * U`` (``U = 1`` on unexplored free cells). Each robot ascends its own
@@ -74,7 +74,7 @@ def sector_objective(positions, headings, phi, R, Theta) -> float:
 
 
 def sector_gradient(i, positions, headings, phi, R, Theta) -> np.ndarray:
-    """Exact (dF/dx_i, dF/dy_i, dF/dtheta_i) of ``sector_objective`` (BASELINES B5a).
+    """Exact (dF/dx_i, dF/dy_i, dF/dtheta_i) of ``sector_objective`` (docs/controllers.md B5a).
 
     Only the cells of robot i's bounding box can contribute; neighbours farther than 2R cannot
     overlap its sector. Cells with d < 1e-6 are skipped; the alpha terms vanish when |z| < 1e-9.
@@ -145,7 +145,7 @@ def _others_miss(x, P, i, R):
 
 def disk_gradient(i, positions, R, phi_fn, n_boundary=72) -> np.ndarray:
     """(dF/dx_i, dF/dy_i, 0): ``(2 pi R / M) sum_m phi(q_m) prod_{k != i}(1 - p_k(q_m))
-    u(psi_m)`` with ``q_m = s_i + R u(psi_m)``, ``psi_m = 2 pi m / M`` (BASELINES B5b)."""
+    u(psi_m)`` with ``q_m = s_i + R u(psi_m)``, ``psi_m = 2 pi m / M`` (docs/controllers.md B5b)."""
     P = np.asarray(positions, float)
     psi = 2.0 * math.pi * np.arange(n_boundary) / n_boundary
     u = np.stack([np.cos(psi), np.sin(psi)], axis=-1)
@@ -170,7 +170,7 @@ def grid_sampler(phi: np.ndarray):
 
 # ---------------------------------------------------------------------------- the policy
 class GradientCoverage(ScriptedPolicy):
-    """Gradient ascent of the coverage objective (BASELINES B5), with nearest-frontier steps
+    """Gradient ascent of the coverage objective (docs/controllers.md B5), with nearest-frontier steps
     when the gradient vanishes.
 
     Parameters (keyword only; None = from the scenario or auto-calibrated):

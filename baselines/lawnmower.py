@@ -1,4 +1,4 @@
-"""S2 lawnmower / boustrophedon (``shared/BASELINES.md`` S2).
+"""S2 lawnmower / boustrophedon (``docs/controllers.md`` S2).
 
 The map is split into N vertical strips of width ``width / N``; robot i sweeps strip i. Lanes sit
 at ``x = x_lo + s/2 + k s`` with the last one clamped to ``x_hi - s/2`` (one lane at the strip's

@@ -1,4 +1,4 @@
-"""S3 greedy nearest-frontier (Yamauchi 1997; Haumann's ``MinDist``), ``shared/BASELINES.md`` S3.
+"""S3 greedy nearest-frontier (Yamauchi 1997; Haumann's ``MinDist``), ``docs/controllers.md`` S3.
 
 Every step each robot targets the Euclidean-nearest frontier cell (centre) of its own Voronoi cell,
 or the globally nearest one when its cell has none, and moves straight towards it at full speed

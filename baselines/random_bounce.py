@@ -1,4 +1,4 @@
-"""S1 random-bounce and S1b uniform random walk (``shared/BASELINES.md`` S1).
+"""S1 random-bounce and S1b uniform random walk (``docs/controllers.md`` S1).
 
 ``mode="bounce"`` (S1): keep the heading; draw a new uniform heading only when the next step would
 leave the map (redrawn until it stays inside). ``mode="uniform"`` (S1b): a new uniform heading every

@@ -1,9 +1,9 @@
 """The thesis's chapter-5 experiments, rerun with the scripted controllers (``evaluate.py --thesis``).
 
 Each experiment names what the thesis reports and what the calibration prototype of
-``shared/BASELINES.md`` §8b gave, runs every configuration over the same seeds through the env API,
+``docs/controllers.md`` §8b gave, runs every configuration over the same seeds through the env API,
 and writes one section of ``EXPERIMENTS.md`` with a table and the figures. Reproduction settings
-(BASELINES §0): v = 4.5 m, instant turns, 72 headings, static Φ for DisCoverage, idle robots
+(docs/controllers.md §0): v = 4.5 m, instant turns, 72 headings, static Φ for DisCoverage, idle robots
 stop — which needs ``speed_control`` (a constant-speed unicycle cannot stand still).
 """
 
@@ -18,7 +18,7 @@ from mrcov_env.evaluation import EpisodeResult, evaluate, format_mean_sd, summar
 
 # Idle robots stop, as in the thesis; everything else is the preset's.
 REPRODUCTION = {"speed_control": True}
-JITTER = 5.0  # metres, BASELINES §7: seeds vary the mines and jitter the starts by ±5 m
+JITTER = 5.0  # metres, docs/controllers.md §7: seeds vary the mines and jitter the starts by ±5 m
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,7 +30,7 @@ class Run:
     scenario: str
     params: dict = dataclasses.field(default_factory=dict)
     overrides: dict = dataclasses.field(default_factory=dict)
-    prototype_t100: float | None = None  # BASELINES §8b
+    prototype_t100: float | None = None  # docs/controllers.md §8b
     thesis_t100: float | None = None  # thesis ch. 5
 
 
@@ -76,7 +76,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     ),
     Experiment(
         "starts",
-        "DisCoverage with the start layouts of BASELINES §8b (thesis §5.3)",
+        "DisCoverage with the start layouts of docs/controllers.md §8b (thesis §5.3)",
         "5 robots, static Φ, 150 mines: **267** iterations; robots stop once their Voronoi cell is "
         "explored (start positions not given; figures missing).",
         "With exact starts DisCoverage is deterministic (static Φ does not depend on the mines), so "
@@ -85,7 +85,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "prototype's 4-robot ±10 m square (267), not its 5-robot line (248): the thesis's 5-robot "
         'start is unknown. "5 robots spread" is our "spread" layout (centres of a 3 × 3 '
         "partition, first five), which need not be the prototype's. The 10-robot line is the one setup "
-        "off by more than 15 %: BASELINES §8b does not say how its 10-robot line was laid out; ours "
+        "off by more than 15 %: docs/controllers.md §8b does not say how its 10-robot line was laid out; ours "
         "is 10 m spacing (x = 105..195) and no natural variant we tried (20 m spacing, evenly "
         "spread over the map, x = 130..170) gets near 96 iterations (113 / 178 / 112 / 126), while "
         "every setup whose starts are specified matches the prototype to the iteration.",
@@ -113,7 +113,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "Six robots, collision avoidance on and off (thesis §5.4)",
         "R_c = 20 m: with avoidance the robots never come closer than 20 m; without it they enter "
         "each other's vision disks. No iteration counts given.",
-        "Avoidance is the lexicographic rule of BASELINES §3 (least predicted violation first, then "
+        "Avoidance is the lexicographic rule of docs/controllers.md §3 (least predicted violation first, then "
         "the largest gain). The prototype gave 225 / 202 iterations and a minimum spacing after "
         "step 10 of 22.9 / 2.3 m (exact starts), which we reproduce to the iteration and the "
         "decimetre: from exact starts avoidance costs 23 iterations (+11 %) and keeps every pair "
@@ -143,7 +143,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "and ≤ 150 mines.",
         "161 iterations cannot be reproduced at the step length that matches 910 and 267: "
         "DisCoverage covers ~4,100 m of path whatever N, so 4 robots need ≈ 4100 / (4 · 4.5) ≈ 228 "
-        "iterations at best (BASELINES §8b); the thesis's 4-robot run was configured differently. "
+        "iterations at best (docs/controllers.md §8b); the thesis's 4-robot run was configured differently. "
         "DisCoverage rows repeat across mine counts because its static Φ ignores the mines. "
         "Uniform mines: VIG needs 3–9 % more iterations than DisCoverage with 4 and 5 robots and "
         "finds fewer mines by iteration 100, but 2–16 % fewer iterations with 10 and 20 robots. "
@@ -159,7 +159,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     ),
     Experiment(
         "sanity",
-        "Sanity baselines (BASELINES §6)",
+        "Sanity baselines (docs/controllers.md §6)",
         "Not in the thesis.",
         "The prototype's figures for lawnmower (641 / 179), nearest-frontier (996 / 206) and "
         "random-bounce (4062 / 1269), with 1 / 5 robots, exact starts. Lawnmower and "
@@ -282,12 +282,12 @@ def write_report(
         "# The thesis's experiments, reproduced\n",
         f"Made by `{command}` ({len(seeds)} seeds: {seeds[0]}..{seeds[-1]}). Every episode runs "
         "through the PettingZoo env API with the scripted controllers of `baselines/`. Settings: "
-        "BASELINES.md §0 (v = 4.5 m per iteration, instant turns, 72 headings, σθ = 0.5, ρ = 10, "
+        "docs/controllers.md §0 (v = 4.5 m per iteration, instant turns, 72 headings, σθ = 0.5, ρ = 10, "
         "Φ centred at (150, 150) with σ = 50), idle robots stop (`speed_control=True`). Seeds "
         "vary the mine layout and, where the row says ±5 m, jitter the start positions "
-        "(BASELINES §7). Tables give mean ± sd over the seeds; T-values are over the seeds that "
+        "(docs/controllers.md §7). Tables give mean ± sd over the seeds; T-values are over the seeds that "
         'reached the level, "(k/n)" says how many did. Δ prototype compares our mean T100 with '
-        "the calibration prototype of BASELINES §8b.\n",
+        "the calibration prototype of docs/controllers.md §8b.\n",
     ]
     for e in EXPERIMENTS:
         if e.key not in results:

@@ -1,4 +1,4 @@
-"""B2 Variable Information Gains (the thesis's contribution, ``shared/BASELINES.md`` section 2).
+"""B2 Variable Information Gains (the thesis's contribution, ``docs/controllers.md`` section 2).
 
 DisCoverage over ``Phi = Phi_static + Phi_dynamic``. The world maintains Phi_dynamic (Gaussians at
 found mines in locally dense spots, or the thesis-literal ``unit`` variant: scenario field

@@ -7,7 +7,7 @@
 On a Ray cluster (mrcov[rllib] installed on every node): `ray start --head` on the head node,
 `ray start --address HEAD_IP:6379` on the others, then on the head node
 
-    python examples/rllib_ppo.py --address auto --num-env-runners 32 --iterations 500 --out /shared/ckpt
+    python examples/rllib_ppo.py --address auto --num-env-runners 32 --iterations 500 --out /mnt/ckpt
 
 The same script: only where the env runners (and learners) run changes. Prints one row per
 iteration (env steps, mean episode return summed over robots, team coverage at episode end) and

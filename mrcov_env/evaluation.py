@@ -7,7 +7,7 @@ returning ``{agent: action}`` in the env's action space. Scripted controllers re
 
 :func:`evaluate` runs a policy for a list of seeds, only through ``env.reset`` / ``env.step``, and
 returns one :class:`EpisodeResult` per seed: the curves (coverage, mines found, idle robots,
-minimum spacing, positions) step by step and the scalar metrics of ``shared/BASELINES.md`` §7
+minimum spacing, positions) step by step and the scalar metrics of ``docs/controllers.md`` §7
 (steps to 50/90/99/100 % coverage, distance per robot, minimum spacing, collisions, ...).
 :func:`summarise` turns results into mean ± sd rows per (policy, scenario);
 :func:`to_markdown` and :func:`to_csv` write them. Figures are in :mod:`mrcov_env.plots`.

@@ -12,7 +12,7 @@ and nothing is silently reinterpreted.
 Presets (:data:`SCENARIOS`, :func:`get_scenario`) reproduce the thesis's chapter-5 experiments
 (Turanli 2011) and a few harder settings; :data:`PRESET_SOURCES` says where each comes from.
 Geometry: cells are 1 m, cell ``[ix, iy]`` has its centre at ``(ix + 0.5, iy + 0.5)`` and the map
-covers ``[0, width] x [0, height]`` (``shared/BASELINES.md`` §0).
+covers ``[0, width] x [0, height]`` (``docs/controllers.md`` §0).
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ MAX_REWARD_WEIGHT = 1e6
 _REWARD_FIELDS = ("reward_explore", "reward_mine", "penalty_collision", "penalty_obstacle",
                   "penalty_time")  # fmt: skip
 
-_LINE_SPACING = 10.0  # metres between neighbours on the "line" layout (BASELINES §3, §8b)
+_LINE_SPACING = 10.0  # metres between neighbours on the "line" layout (docs/controllers.md §3, §8b)
 _GRID_SPACING = 20.0  # metres between neighbours on the "grid" layout (4 robots: ±10 m square)
 _RANDOM_START_ROUNDS = 10_000  # rejection-sampling rounds before "random" starts give up
 
@@ -623,7 +623,7 @@ def _free_cell_count(
 # ---------------------------------------------------------------------- presets
 
 # Six circular obstacles, radius 12-25 m, in the top and bottom thirds: at least 40 m clear of the
-# y = 150 start line (BASELINES §4 has no reference layout; these are this project's choice).
+# y = 150 start line (docs/controllers.md §4 has no reference layout; these are this project's choice).
 _OBSTACLES_5 = (
     (60.0, 60.0, 20.0),
     (150.0, 45.0, 25.0),
@@ -670,13 +670,13 @@ SCENARIOS: dict[str, Scenario] = {
 
 PRESET_SOURCES: dict[str, str] = {
     "thesis-single": "thesis §5.2: one robot at the centre (150, 150), 100 mines, 910 iterations "
-    "reported (BASELINES §8b prototype: 917)",
+    "reported (docs/controllers.md §8b prototype: 917)",
     "thesis-multi5": "thesis §5.3: 5 robots, 150 mines, 267 iterations reported; starts unknown, "
-    "line x = 130..170 from BASELINES §8b",
-    "thesis-collision6": "thesis §5.4: 6 robots 10 m apart with R_c = 20 m (BASELINES §3)",
-    "thesis-vig4": "thesis §5.5: 4 robots, VIG vs DISC, 150 mines; ±10 m square (BASELINES §8b)",
-    "clustered-5": "BASELINES §2: VIG needs clustered mines (4 Gaussian clusters, sigma 20 m)",
-    "obstacles-5": "BASELINES §4: circular-obstacle avoidance; obstacle layout is this project's",
+    "line x = 130..170 from docs/controllers.md §8b",
+    "thesis-collision6": "thesis §5.4: 6 robots 10 m apart with R_c = 20 m (docs/controllers.md §3)",
+    "thesis-vig4": "thesis §5.5: 4 robots, VIG vs DISC, 150 mines; ±10 m square (docs/controllers.md §8b)",
+    "clustered-5": "docs/controllers.md §2: VIG needs clustered mines (4 Gaussian clusters, sigma 20 m)",
+    "obstacles-5": "docs/controllers.md §4: circular-obstacle avoidance; obstacle layout is this project's",
     "swarm-20": "harder: many robots (thesis §5.5 mentions 20-robot runs)",
     "large-10": "harder: 600 x 600 map, 10 robots, Φ centred with sigma 100 m",
     "sector-5": "thesis ch. 4: anisotropic (sector) sensor, Θ = pi/4",

@@ -231,7 +231,7 @@ def test_gradient_sector_sensor_explores():
 
 
 def test_prototype_figures():
-    """Iterations to full coverage of BASELINES 8b (thesis-multi5 line start, no jitter)."""
+    """Iterations to full coverage of docs/controllers.md §8b (thesis-multi5 line start, no jitter)."""
     assert rollout("discoverage", params={"idle_mode": "global"})[1] == 202
     assert rollout("lawnmower", speed_control=True)[1] == 179
     assert rollout("lawnmower", "thesis-single", speed_control=True)[1] == 641
@@ -356,7 +356,7 @@ def test_vig_reads_the_dynamic_gain():
 
 
 def test_idle_stop_stands_still_under_speed_control():
-    # The thesis's five robots: those whose Voronoi cell is explored stop (BASELINES 1).
+    # The thesis's five robots: those whose Voronoi cell is explored stop (docs/controllers.md §1).
     env = mrcov_env.parallel_env("thesis-multi5", n_mines=0, speed_control=True)
     obs, _ = env.reset(seed=0)
     pol = make_policy("discoverage")
@@ -387,10 +387,10 @@ def test_collision_avoidance_keeps_robots_apart():
     )
     assert env.world.coverage == 1.0
     rc = env.world.scenario.collision_distance
-    assert _min_spacing_after(with_ca, 10) >= rc  # BASELINES 8b: 22.9 m
+    assert _min_spacing_after(with_ca, 10) >= rc  # docs/controllers.md §8b: 22.9 m
     without = rollout("discoverage", "thesis-collision6", record=True)[3]
     assert _min_spacing_after(without, 10) < rc  # 2.3 m
-    assert len(with_ca) - 1 == 225 and len(without) - 1 == 202  # BASELINES 8b
+    assert len(with_ca) - 1 == 225 and len(without) - 1 == 202  # docs/controllers.md §8b
 
 
 def test_segment_distance():

@@ -1,11 +1,9 @@
 """DisCoverage through the env reproduces the independent prototype's trajectories move by move
-(``shared/reference/discoverage-trajectories.json``, BASELINES 8b).
+(``tests/data/discoverage-trajectories.json``, docs/controllers.md §8b).
 
 The JSON records, for a single robot at the centre and for five robots on the line x = 130..170,
 the robots' positions and headings after every move t (t = 0: the start) and the explored-cell
-count after every move, plus summary figures for the whole run. The test data is a copy in
-``tests/data`` so that the tests do not depend on ``../shared``; ``test_copy_is_current`` checks
-the copy against the shared file where that exists.
+count after every move, plus summary figures for the whole run.
 """
 
 import json
@@ -18,7 +16,6 @@ import mrcov_env
 from baselines import make_policy
 
 DATA = Path(__file__).parent / "data" / "discoverage-trajectories.json"
-SHARED = Path(__file__).parents[2] / "shared/reference/discoverage-trajectories.json"
 REFERENCE = json.loads(DATA.read_text())
 RUNS = {run["name"]: run for run in REFERENCE["runs"]}
 
@@ -38,12 +35,6 @@ def make_env(run):
         speed_control=True,
         max_steps=3000,
     )
-
-
-def test_copy_is_current():
-    if not SHARED.exists():
-        pytest.skip("no ../shared beside this checkout")
-    assert json.loads(SHARED.read_text()) == REFERENCE
 
 
 @pytest.mark.parametrize("evaluation", ["fast", "exact"])

@@ -1,4 +1,4 @@
-"""The information-gain field Phi = Phi_static + Phi_dynamic shared by all robots (BASELINES 1-2).
+"""The information-gain field Phi = Phi_static + Phi_dynamic shared by all robots (docs/controllers.md §1-2).
 
 Phi_static is a Gaussian around ``gain_mu``. Phi_dynamic is the thesis's variable information gain:
 after each sensing step, a Gaussian of width ``vig_radius`` is added at every newly found mine that

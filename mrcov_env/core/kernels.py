@@ -173,7 +173,7 @@ def sense(
 
     disk: a cell is explored when its centre lies within ``radius``; a mine is found with its cell.
     sector: each cell in the footprint accumulates ``q = 1 - (1 - q)(1 - p)`` with the quality
-    ``p = (d - R)^2 (alpha - Theta)^2 / (R^2 Theta^2)`` (BASELINES 5a) and is explored once
+    ``p = (d - R)^2 (alpha - Theta)^2 / (R^2 Theta^2)`` (docs/controllers.md §5a) and is explored once
     ``q >= threshold``; its mines are found by ``detect_mines_sector`` instead, by chance.
     A newly explored cell is credited to the first robot (lowest index) that explores it.
     Returns the number of mines found.
@@ -226,7 +226,7 @@ def sense(
 
 @njit(cache=True)
 def sector_quality(dx, dy, ch, sh, radius, half_angle):
-    """Anisotropic sensing quality p(q) in [0, 1] of a point at offset (dx, dy) (BASELINES 5a)."""
+    """Anisotropic sensing quality p(q) in [0, 1] of a point at offset (dx, dy) (docs/controllers.md §5a)."""
     d = math.sqrt(dx * dx + dy * dy)
     if d > radius:
         return 0.0

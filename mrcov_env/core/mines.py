@@ -1,4 +1,4 @@
-"""Mine layouts: uniform over free cells, or Gaussian clusters (BASELINES 2 and 9.10)."""
+"""Mine layouts: uniform over free cells, or Gaussian clusters (docs/controllers.md §2 and 9.10)."""
 
 import numpy as np
 

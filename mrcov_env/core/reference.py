@@ -23,7 +23,7 @@ def disk_footprint(positions: np.ndarray, radius: float, width: int, height: int
 
 
 def sector_quality(positions, headings, radius, half_angle, width, height) -> np.ndarray:
-    """Per-robot quality p_i(q), shape (N, width, height) (BASELINES 5a, unsigned angle)."""
+    """Per-robot quality p_i(q), shape (N, width, height) (docs/controllers.md §5a, unsigned angle)."""
     cx, cy = cell_centres(width, height)
     out = np.zeros((len(positions), width, height))
     for i, ((x, y), th) in enumerate(zip(positions, headings, strict=True)):
@@ -39,7 +39,7 @@ def sector_quality(positions, headings, radius, half_angle, width, height) -> np
 
 
 def frontier(explored: np.ndarray, free: np.ndarray) -> np.ndarray:
-    """Unexplored free cells with an explored 8-neighbour, edge-replicated padding (BASELINES 0)."""
+    """Unexplored free cells with an explored 8-neighbour, edge-replicated padding (docs/controllers.md §0)."""
     padded = np.pad(explored, 1, mode="edge")
     w, h = explored.shape
     any_neighbour = np.zeros_like(explored)
