@@ -9,7 +9,6 @@ and the final learned-vs-scripted table with paired differences.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import json
 import math
 import time
@@ -33,6 +32,7 @@ from mrcov_env.evaluation import (
     evaluate,
     paired_differences,
     paired_markdown,
+    paired_value,
     summarise,
     to_csv,
     to_markdown,
@@ -168,16 +168,13 @@ class TrainConfig:
         scenario = self.resolve_scenario()
         get_scenario(scenario, **self.overrides())  # ValueError / TypeError naming the field
         spec = self.teacher_spec()
-        names = [("--teacher", spec[0])] if spec else []
-        names += [("--baselines", name) for name in self.baselines]
-        for flag, name in names:
-            if name not in baselines.POLICIES:
-                close = difflib.get_close_matches(name, baselines.POLICIES, n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise ValueError(f"{flag}: unknown controller {name!r}{hint}: expected one of "
-                                 f"{sorted(baselines.POLICIES)}")  # fmt: skip
-        if spec:
-            baselines.make_policy(spec[0], **spec[1])  # a bad parameter fails now
+        controllers = [("--teacher", *spec)] if spec else []
+        controllers += [("--baselines", name, {}) for name in self.baselines]
+        for flag, name, params in controllers:
+            try:  # its errors name the controller or parameter and suggest the nearest name
+                baselines.make_policy(name, **params)
+            except (ValueError, TypeError) as exc:
+                raise type(exc)(f"{flag}: {exc}") from None
 
 
 class _TimedVecEnv(VecEnvWrapper):
@@ -208,9 +205,8 @@ def _curve_point(model, config: TrainConfig, scenario, timesteps: int) -> dict[s
     point: dict[str, Any] = {"timesteps": timesteps}
     for key, attr in (("coverage_200", "coverage_at_200"), ("T90", "t90"),
                       ("mines_100", "mines_at_100")):  # fmt: skip
-        vals = [getattr(r, attr) for r in res]
-        if attr == "t90":  # never reached: the episode's length, as in the paired table
-            vals = [r.steps if v is None else v for v, r in zip(vals, res, strict=True)]
+        # as in the paired table: a level never reached counts as the episode's length
+        vals = [paired_value(r, attr) for r in res]
         vals = np.array([v for v in vals if v is not None], float)
         point[key] = float(vals.mean()) if len(vals) else None
         point[f"{key}_se"] = (

@@ -49,6 +49,7 @@ __all__ = [
     "evaluate",
     "paired_differences",
     "paired_markdown",
+    "paired_value",
     "summarise",
     "to_csv",
     "to_markdown",
@@ -443,7 +444,7 @@ PAIRED_METRICS: tuple[tuple[str, str, str, float], ...] = (
 )
 
 
-def _paired_value(r: EpisodeResult, attr: str) -> float | None:
+def paired_value(r: EpisodeResult, attr: str) -> float | None:
     """A metric for pairing; a coverage level never reached counts as the episode's length (a
     lower bound of the true value, so the policy that missed it is not favoured)."""
     v = getattr(r, attr)
@@ -481,7 +482,7 @@ def paired_differences(
             for key, _, attr, scale in PAIRED_METRICS:
                 d = [
                     (a - b) * scale
-                    for a, b in ((_paired_value(x, attr), _paired_value(y, attr)) for x, y in pairs)
+                    for a, b in ((paired_value(x, attr), paired_value(y, attr)) for x, y in pairs)
                     if a is not None and b is not None
                 ]
                 n = len(d)
