@@ -1,81 +1,9 @@
-"""Train a shared policy on mrcov and compare it with the scripted controllers.
+#!/usr/bin/env python
+"""``python train.py --help``: the training CLI (``mrcov_cli/train.py``, also ``mrcov-train``)."""
 
-    python train.py                      # the default job (~6 min on 2 cores), prints the tables
-    python train.py --scenario clustered-5 --total-timesteps 1000000 --out runs/long
-    python train.py --scenario my_map.toml --set n_robots=8 --set width=200
-
-The pipeline: DAgger from a scripted teacher (demonstrations, then rounds in which the learner
-drives more and more while the teacher labels every state it visits), then PPO with a centralised
-critic and an imitation term that fades out, then one table of the learned policy against the
-scripted controllers on the same seeds, with paired differences and their standard errors.
-
-Writes under --out: model.zip (the learning curve's best policy by coverage after 200 steps, the
-post-DAgger one included), last_model.zip (PPO's last), results.md/.csv (learned vs scripted),
-paired.csv (learned minus each controller, per metric), learning_curve.png/.csv (coverage after 200 steps with its standard
-error over the curve's own seeds), report.json (DAgger rounds, throughput, curve) and
-TensorBoard logs (tb/).
-"""
-
-import argparse
-import dataclasses
 import sys
-import typing
 
-from agents.training import TrainConfig
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """One option per ``TrainConfig`` field, its help from the field's metadata."""
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    hints = typing.get_type_hints(TrainConfig)
-    for f in dataclasses.fields(TrainConfig):
-        flags = f.metadata.get("flags", ("--" + f.name.replace("_", "-"),))
-        help_text = f"{f.metadata['help']} (default: {f.default})"
-        if hints[f.name] is bool:
-            p.add_argument(*flags, action=argparse.BooleanOptionalAction, default=f.default,
-                           help=help_text)  # fmt: skip
-        elif hints[f.name] == tuple[str, ...]:
-            repeatable = f.name != "baselines"  # --set a=1 --set b=2: both count
-            p.add_argument(
-                *flags,
-                nargs="+",
-                action="extend" if repeatable else "store",
-                default=None if repeatable else list(f.default),
-                dest=f.name,
-                metavar="NAME" if f.name == "baselines" else "KEY=VALUE",
-                help=help_text,
-            )
-        elif f.name == "teacher":
-            p.add_argument(*flags, default=f.default, dest=f.name, metavar="NAME",
-                           help=help_text)  # fmt: skip
-        else:
-            p.add_argument(*flags, type=hints[f.name], default=f.default, dest=f.name,
-                           help=help_text)  # fmt: skip
-    return p
-
-
-def main(argv=None) -> int:
-    parser = build_parser()
-    args = vars(parser.parse_args(argv))
-    for name in ("baselines", "scenario_set", "teacher_param"):
-        args[name] = tuple(args[name] or ())
-    config = TrainConfig(**args)
-    try:
-        config.validate()
-    except (ValueError, TypeError) as exc:
-        parser.exit(2, f"{parser.prog}: error: {exc}\n")
-    from agents.training import train
-
-    result = train(config)
-    t = result["throughput"]
-    print(f"\nPPO: {t['samples_per_s']:.0f} samples/s ({t['env_steps_per_s']:.0f} env steps/s), "
-          f"{100 * t['env_share']:.0f} % of the time in the env")  # fmt: skip
-    print(f"\n{result['table']}\n{result['paired_table']}")
-    print("wrote " + ", ".join(result["files"]))
-    return 0
-
+from mrcov_cli.train import main
 
 if __name__ == "__main__":
     sys.exit(main())

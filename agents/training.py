@@ -27,7 +27,7 @@ from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools
 from agents.policy import LearnedPolicy
 from agents.ppo import RegularisedPPO, actor_parameters, make_ppo
 from agents.vec_env import make_vec_env
-from mrcov_env.cli_args import parse_assignment
+from mrcov_cli.args import parse_assignment
 from mrcov_env.evaluation import (
     evaluate,
     paired_differences,

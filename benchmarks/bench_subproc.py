@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from mrcov_env.cli_args import parse_assignment
+from mrcov_cli.args import parse_assignment
 
 
 def make_venv(workers: int, scenario: str, overrides: dict, start_method: str, stock: bool):

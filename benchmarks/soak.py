@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from mrcov_env.cli_args import parse_assignment
+from mrcov_cli.args import parse_assignment
 
 
 def rss_mb() -> float:

@@ -53,7 +53,7 @@ FULL_TRAINING = {"train_batch_size": 4000, "minibatch_size": 1000, "num_epochs":
 
 
 def _assignment(text: str) -> tuple[str, Any]:
-    from mrcov_env.cli_args import parse_assignment
+    from mrcov_cli.args import parse_assignment
 
     try:
         return parse_assignment(text)

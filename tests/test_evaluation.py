@@ -4,7 +4,6 @@ mrcov_env.plots, evaluate.py), with tiny local policies so they do not depend on
 from __future__ import annotations
 
 import csv
-import importlib.util
 import math
 import subprocess
 import sys
@@ -111,10 +110,9 @@ def mixed_results(seek_results):
 
 
 def _load_cli():
-    spec = importlib.util.spec_from_file_location("mrcov_evaluate_cli", ROOT / "evaluate.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    from mrcov_cli import evaluate as cli
+
+    return cli
 
 
 # ---------------------------------------------------------------------- metrics

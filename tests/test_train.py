@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-import train
+from mrcov_cli import train
 
 TINY = ["width=40", "height=40", "n_robots=2", "n_mines=5", "obs_local_size=16",
         "obs_global_size=8", "max_steps=30"]  # fmt: skip
@@ -84,7 +84,7 @@ def test_critic_warmup_freezes_the_actor_then_releases_it():
     from agents.ppo import make_ppo
     from agents.training import _CriticWarmup
     from agents.vec_env import make_vec_env
-    from mrcov_env.cli_args import parse_assignment
+    from mrcov_cli.args import parse_assignment
 
     venv = make_vec_env("thesis-multi5", 1, 0, dict(parse_assignment(a) for a in TINY))
     model = make_ppo(venv, 0, n_steps=32, batch_size=32, n_epochs=1)
@@ -110,7 +110,7 @@ def test_heading_vector_round_trip_and_wrapper_drive_the_same_world():
     import mrcov_env
     from agents import heading_vector as hv
     from agents.vec_env import make_vec_env
-    from mrcov_env.cli_args import parse_assignment
+    from mrcov_cli.args import parse_assignment
 
     rng = np.random.default_rng(0)
     heading = rng.uniform(-np.pi, np.pi, 50)

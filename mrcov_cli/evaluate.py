@@ -1,0 +1,423 @@
+#!/usr/bin/env python
+"""Evaluate coverage policies on mrcov scenarios: a markdown/CSV table, the thesis's figures, videos.
+
+Example::
+
+    python evaluate.py --policies discoverage vig lawnmower --scenario thesis-vig4 --seeds 10 \\
+        --out results/
+
+runs every policy on seeds 0..9 through the env API (``mrcov_env.evaluation.evaluate``) and writes
+``results.md`` (the table and how it was made), ``results.csv`` (mean / sd / n per metric),
+``episodes.csv`` (one row per episode) and the figures (``mrcov_env.plots.save_figures``) into
+``--out``; the table is printed at the end. This file holds no logic of its own beyond parsing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import shlex
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from mrcov_cli.args import parse_assignment, parse_policy_spec
+
+DEFAULT_START_JITTER = 5.0  # metres, docs/controllers.md §7: mine layout plus ±5 m start jitter
+
+EPILOG = """\
+policy specs:
+  NAME or NAME:KEY=VALUE,KEY=VALUE, passed to baselines.make_policy(NAME, KEY=VALUE, ...),
+  e.g. discoverage:idle_mode=global,collision_avoidance=true. The whole spec is the policy's label
+  in the table. Values are Python literals (3, 4.5, [1, 2], True; true/false also work), anything
+  else is a string.
+
+metrics (mean ± sd over seeds):
+  T50/T90/T99/T100  first step at which 50/90/99/100 % of the free cells are explored, over the
+                    seeds that reached it, "(k/n)" = how many did;
+  coverage@200      explored fraction after 200 steps; mines found (of the total);
+  total distance    metres travelled by all robots; min spacing after step 10: smallest distance
+                    between two robots once they have separated; collisions: robot-steps closer
+                    than the scenario's collision_distance.
+
+examples:
+  python evaluate.py --policies random lawnmower --scenario thesis-multi5 --seeds 3 \\
+      --set width=100 --set height=100 --set n_robots=2 --out /tmp/mrcov-eval
+  python evaluate.py --policies vig discoverage --scenario my_map.toml --seed-list 3 7 --video
+  python evaluate.py --policies runs/default/model.zip discoverage lawnmower --seeds 20 \\
+      --seed-list $(seq 10000 10019) --paired runs/default/model.zip --set n_robots=8
+"""
+
+
+# ---------------------------------------------------------------------- parsing
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        description="Run coverage policies on mrcov scenarios for several seeds, through the\n"
+        "PettingZoo env API; write a results table (markdown + CSV), the thesis's figures and\n"
+        "optional videos.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--policies",
+        nargs="+",
+        default=["discoverage", "vig", "lawnmower", "random"],
+        metavar="SPEC",
+        help="policies to evaluate: names for baselines.make_policy (discoverage, vig, "
+        "gradient, random, lawnmower, nearest-frontier), each optionally with "
+        "parameters as NAME:KEY=VALUE,KEY=VALUE (see below), or paths of checkpoints "
+        "saved by train.py (a .zip: agents.load_policy, deterministic actions); default: "
+        "discoverage vig lawnmower random",
+    )
+    p.add_argument(
+        "--paired",
+        metavar="SPEC",
+        help="also report SPEC minus every other policy, seed by seed (mean ± standard error "
+        "of the paired differences of coverage@200, T90 and mines@100) in results.md and "
+        "paired.csv; SPEC must be one of --policies",
+    )
+    p.add_argument(
+        "--scenario",
+        nargs="+",
+        default=["thesis-multi5"],
+        metavar="NAME_OR_TOML",
+        help="scenario preset name (mrcov_env.SCENARIOS) or path to a .toml scenario "
+        "file; several give one table row per policy and scenario and a robots x mines "
+        "figure (default: thesis-multi5)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        dest="overrides",
+        help="override a Scenario field in every scenario, e.g. --set n_robots=10 "
+        "--set sensor=sector --set gain_mu=[100,100]; repeatable",
+    )
+    seeds = p.add_mutually_exclusive_group()
+    seeds.add_argument(
+        "--seeds",
+        type=int,
+        default=10,
+        metavar="N",
+        help="run seeds 0..N-1 (default: 10, the minimum of docs/controllers.md §7)",
+    )
+    seeds.add_argument(
+        "--seed-list",
+        type=int,
+        nargs="+",
+        metavar="SEED",
+        help="run exactly these seeds instead of 0..N-1",
+    )
+    p.add_argument(
+        "--start-jitter",
+        type=float,
+        default=None,
+        metavar="M",
+        help="uniform ±M metres jitter of each start position, per seed (the "
+        f"Scenario's start_jitter). Default: {DEFAULT_START_JITTER:g} (docs/controllers.md §7), "
+        "unless a .toml scenario sets start_jitter itself; 0 gives the exact starts. "
+        "Do not combine with --set start_jitter=...",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("results"),
+        metavar="DIR",
+        help="output folder for results.md, results.csv, episodes.csv, figures and "
+        "videos; created if needed (default: results/)",
+    )
+    p.add_argument(
+        "--video",
+        action="store_true",
+        help="also record the first seed of every policy and scenario as a video "
+        "(video_<policy>.gif, or .mp4 with --video-format mp4)",
+    )
+    p.add_argument(
+        "--video-format",
+        choices=("gif", "mp4"),
+        default="gif",
+        help="video file type (default: gif; mp4 uses imageio-ffmpeg or OpenCV)",
+    )
+    p.add_argument(
+        "--video-every",
+        type=int,
+        default=5,
+        metavar="K",
+        help="keep every K-th frame in videos (default: 5)",
+    )
+    p.add_argument("--fps", type=float, default=10.0, help="video frame rate (default: 10)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures (tables only)")
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bars or messages: print only the final table",
+    )
+    thesis = p.add_argument_group("the thesis's experiments")
+    thesis.add_argument(
+        "--thesis",
+        action="store_true",
+        help="rerun every experiment of the thesis's chapter 5 with the scripted controllers "
+        "(single robot; 5 robots; 6 robots with and without collision avoidance; DisCoverage vs "
+        "VIG with 4/5/10/20 robots at 150/300/450 uniform and clustered mines; sanity baselines) "
+        "over --seeds seeds, write the figures under --out and the report to --report. "
+        "--policies, --scenario, --set and --start-jitter do not apply",
+    )
+    thesis.add_argument(
+        "--experiments",
+        nargs="+",
+        metavar="KEY",
+        help="with --thesis: only these experiments (single, starts, collision, vig, sanity)",
+    )
+    thesis.add_argument(
+        "--report",
+        default="EXPERIMENTS.md",
+        help="with --thesis: where the report goes (default: EXPERIMENTS.md)",
+    )
+    return p
+
+
+def run_thesis(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    """``--thesis``: the chapter-5 experiment suite and its report."""
+    from experiments.thesis import run_experiments, write_report
+
+    seeds = args.seed_list if args.seed_list is not None else list(range(args.seeds))
+    results = run_experiments(seeds, args.out, only=args.experiments,
+                              progress=None if args.quiet else print)  # fmt: skip
+    command = "python evaluate.py " + " ".join(argv)
+    path = write_report(results, args.out, args.report, command.strip(), seeds)
+    print(path.read_text())
+    return 0
+
+
+# ---------------------------------------------------------------------- running
+
+
+def _load_scenarios(
+    specs: Sequence[str], overrides: dict[str, Any], start_jitter: float | None
+) -> list[tuple[str, Any, dict[str, Any]]]:
+    """(label, base scenario, overrides incl. start_jitter) per --scenario, each validated."""
+    from mrcov_env.scenario import SCENARIOS, Scenario, get_scenario
+
+    out = []
+    for spec in specs:
+        path = Path(spec)
+        own_jitter = False
+        if spec.endswith(".toml") or (spec not in SCENARIOS and path.is_file()):
+            if not path.is_file():
+                raise ValueError(f"scenario file {spec!r} not found")
+            base = Scenario.from_toml(path)
+            label = path.stem
+            own_jitter = "start_jitter" in _toml_keys(path)
+        else:
+            base = spec  # a preset name; get_scenario below explains an unknown one
+            label = spec
+        ov = dict(overrides)
+        if start_jitter is not None:
+            ov["start_jitter"] = start_jitter
+        elif "start_jitter" not in ov and not own_jitter:
+            ov["start_jitter"] = DEFAULT_START_JITTER
+        get_scenario(base, **ov)  # validate now, not after the first policy has run
+        out.append((label, base, ov))
+    labels = [label for label, _, _ in out]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"scenario names repeat: {labels}")
+    return out
+
+
+def _toml_keys(path: Path) -> set[str]:
+    import tomllib
+
+    with path.open("rb") as fh:
+        return set(tomllib.load(fh))
+
+
+def _default_make_policy() -> Callable[..., Any]:
+    try:
+        from baselines import make_policy
+    except ImportError as exc:
+        raise RuntimeError(
+            f"cannot import baselines.make_policy ({exc}); run from the repository root or "
+            "`pip install -e .`"
+        ) from exc
+    return make_policy
+
+
+def _write_episodes(results, path: Path) -> None:
+    rows = [r.scalars() for r in results]
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: "" if v is None else v for k, v in row.items()})
+
+
+def _describe(label: str, base: Any, ov: dict[str, Any]) -> str:
+    from mrcov_env.scenario import get_scenario
+
+    s = get_scenario(base, **ov)
+    settings = ", ".join(f"{k}={v!r}" for k, v in ov.items()) or "none"
+    return (
+        f"`{label}`: {s.width} x {s.height} m, {s.n_robots} robots "
+        f"(starts {s.start_positions if isinstance(s.start_positions, str) else 'explicit'}), "
+        f"{s.n_mines} {s.mine_layout} mines, {s.sensor} sensor R={s.vision_radius:g} m, "
+        f"speed {s.speed:g} m/step, max_steps {s.max_steps}; overrides: {settings}"
+    )
+
+
+def _is_checkpoint(spec: str) -> bool:
+    return spec.endswith(".zip")
+
+
+def _policy_spec(spec: str) -> tuple[str, dict[str, Any]]:
+    """(name, params) of a controller spec; a checkpoint path must exist."""
+    if _is_checkpoint(spec):
+        if not Path(spec).is_file():
+            raise ValueError(f"checkpoint {spec!r} not found")
+        return spec, {}
+    return parse_policy_spec(spec)
+
+
+def _make(make_policy: Callable[..., Any], name: str, params: dict[str, Any]) -> Any:
+    if not _is_checkpoint(name):
+        return make_policy(name, **params)
+    from agents import load_policy
+
+    return load_policy(name)  # with one torch thread: one env's robots gain nothing from more
+
+
+def prepare(args: argparse.Namespace, make_policy: Callable[..., Any]) -> dict[str, Any]:
+    """Check every input and build the policies, before anything runs: a mistake in the command
+    line fails here, in seconds, with a one-line message."""
+    overrides = dict(parse_assignment(a) for a in args.overrides)
+    if args.start_jitter is not None and "start_jitter" in overrides:
+        raise ValueError("give the start jitter once: --start-jitter or --set start_jitter=...")
+    scenarios = _load_scenarios(args.scenario, overrides, args.start_jitter)
+    specs = list(dict.fromkeys(args.policies))
+    if len(specs) != len(args.policies):
+        raise ValueError(f"policies repeat: {args.policies}")
+    if args.paired is not None and args.paired not in specs:
+        raise ValueError(f"--paired {args.paired!r} is not one of --policies {specs}")
+    parsed = [(spec, *_policy_spec(spec)) for spec in specs]
+    seeds = args.seed_list if args.seed_list is not None else list(range(args.seeds))
+    if not seeds:
+        raise ValueError("no seeds to run (--seeds must be >= 1)")
+    if args.video_every < 1:
+        raise ValueError("--video-every must be >= 1")
+    if args.fps <= 0:
+        raise ValueError("--fps must be > 0")
+    # a fresh policy object per scenario, so that no state carries over between scenarios
+    runs = [
+        (label, base, ov, spec, _make(make_policy, name, params))
+        for label, base, ov in scenarios
+        for spec, name, params in parsed
+    ]
+    return {"scenarios": scenarios, "specs": specs, "seeds": seeds, "runs": runs}
+
+
+def run(args: argparse.Namespace, plan: dict[str, Any], argv: Sequence[str]) -> str:
+    """Evaluate, write every output file, and return the markdown table (and the paired
+    differences with ``--paired``)."""
+    from mrcov_env.evaluation import evaluate, summarise, to_csv, to_markdown
+
+    scenarios, specs, seeds = plan["scenarios"], plan["specs"], plan["seeds"]
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    for label, base, ov, spec, policy in plan["runs"]:
+        results += evaluate(
+            policy,
+            base,
+            seeds,
+            overrides=ov,
+            progress=not args.quiet,
+            record_video=[seeds[0]] if args.video else False,
+            video_every=args.video_every,
+            policy_name=spec,
+            scenario_name=label,
+        )
+
+    rows = summarise(results)
+    table = to_markdown(rows)
+    to_csv(rows, out / "results.csv")
+    _write_episodes(results, out / "episodes.csv")
+    written = ["results.md", "results.csv", "episodes.csv"]
+    paired = ""
+    if args.paired is not None:
+        from mrcov_env.evaluation import paired_differences, paired_markdown
+
+        diffs = paired_differences(results, args.paired)
+        to_csv(diffs, out / "paired.csv")
+        written.append("paired.csv")
+        paired = ("## Paired differences (mean ± standard error over the same seeds)\n\n"
+                  + paired_markdown(diffs) + "\n")  # fmt: skip
+    if not args.no_plots:
+        from mrcov_env.plots import save_figures
+
+        written += [p.name for p in save_figures(results, out)]
+    if args.video:
+        from mrcov_env.plots import save_video, slug
+
+        several = len(scenarios) > 1
+        for r in results:
+            if r.frames:
+                name = f"video_{slug(r.policy)}" + (f"_{slug(r.scenario)}" if several else "")
+                path = save_video(r.frames, out / f"{name}.{args.video_format}", fps=args.fps)
+                written.append(path.name)
+
+    seed_text = (
+        f"{seeds[0]}..{seeds[-1]}"
+        if seeds == list(range(seeds[0], seeds[-1] + 1))
+        else ", ".join(map(str, seeds))
+    )
+    lines = [
+        "# mrcov evaluation",
+        "",
+        f"- command: `python evaluate.py {shlex.join(argv)}`",
+        f"- policies: {', '.join(f'`{s}`' for s in specs)}",
+        f"- seeds: {seed_text} ({len(seeds)} per policy and scenario)",
+        *(f"- scenario {_describe(label, base, ov)}" for label, base, ov in scenarios),
+        "",
+        table,
+        "Mean ± sd over seeds. T50..T100: first step with at least 50/90/99/100 % of the free "
+        "cells explored, averaged over the seeds that reached it; (k/n): seeds that did. "
+        "Collisions: robot-steps closer than `collision_distance`. Per-episode values: "
+        "`episodes.csv`; mean, sd and n of every metric: `results.csv`.",
+        "",
+        paired,
+        "Files: " + ", ".join(f"`{w}`" for w in written),
+        "",
+    ]
+    (out / "results.md").write_text("\n".join(lines), encoding="utf-8")
+    if not args.quiet:
+        print(f"wrote {len(written)} files to {out}/", file=sys.stderr)
+    return table + ("\n" + paired if paired else "")
+
+
+def main(argv: Sequence[str] | None = None, make_policy: Callable[..., Any] | None = None) -> int:
+    """CLI entry point; ``make_policy(name, **params)`` defaults to ``baselines.make_policy``.
+
+    Bad input (an unknown scenario, field, policy or parameter) exits with status 2 and a one-line
+    message; errors while the episodes run are not caught, so they keep their traceback."""
+    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(argv)
+    if args.thesis:
+        try:
+            return run_thesis(args, argv)
+        except ValueError as exc:
+            parser.exit(2, f"{parser.prog}: error: {exc}\n")
+    try:
+        plan = prepare(args, make_policy or _default_make_policy())
+    except (ValueError, TypeError, KeyError, RuntimeError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        parser.exit(2, f"{parser.prog}: error: {msg}\n")
+    print(run(args, plan, argv), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
