@@ -37,7 +37,8 @@ from mrcov_env.evaluation import (
     to_csv,
     to_markdown,
 )
-from mrcov_env.scenario import Scenario, get_scenario
+from mrcov_env.presets import get_scenario
+from mrcov_env.scenario import Scenario
 
 # Seeds apart from training's (seed + k): DAgger's rollouts, the learning curve and the final
 # table each have their own, so nothing is chosen or fitted on the table's seeds.

@@ -25,7 +25,7 @@ def main(argv=None) -> None:
     from agents.vec_env import make_vec_env
     from baselines import make_policy
     from mrcov_env.evaluation import evaluate, summarise
-    from mrcov_env.scenario import get_scenario
+    from mrcov_env.presets import get_scenario
 
     d = TrainConfig()
     p = argparse.ArgumentParser(description=__doc__,

@@ -200,7 +200,8 @@ def _load_scenarios(
     specs: Sequence[str], overrides: dict[str, Any], start_jitter: float | None
 ) -> list[tuple[str, Any, dict[str, Any]]]:
     """(label, base scenario, overrides incl. start_jitter) per --scenario, each validated."""
-    from mrcov_env.scenario import SCENARIOS, Scenario, get_scenario
+    from mrcov_env.presets import SCENARIOS, get_scenario
+    from mrcov_env.scenario import Scenario
 
     out = []
     for spec in specs:
@@ -256,7 +257,7 @@ def _write_episodes(results, path: Path) -> None:
 
 
 def _describe(label: str, base: Any, ov: dict[str, Any]) -> str:
-    from mrcov_env.scenario import get_scenario
+    from mrcov_env.presets import get_scenario
 
     s = get_scenario(base, **ov)
     settings = ", ".join(f"{k}={v!r}" for k, v in ov.items()) or "none"

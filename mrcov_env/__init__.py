@@ -7,8 +7,9 @@ importing the package also registers ``mrcov/mrcov-v0`` in PettingZoo's registry
 from mrcov_env.core import WorldView
 from mrcov_env.gym_wrapper import CentralisedCoverageEnv  # importing it registers mrcov/Coverage-v0
 from mrcov_env.mrcov_v0 import env, parallel_env, raw_env
+from mrcov_env.presets import SCENARIOS, get_scenario
 from mrcov_env.registration import ENV_ID, register_pettingzoo
-from mrcov_env.scenario import SCENARIOS, Scenario, get_scenario
+from mrcov_env.scenario import Scenario
 
 register_pettingzoo()
 

@@ -12,8 +12,9 @@ from pettingzoo import ParallelEnv
 
 from mrcov_env.core import World, WorldView
 from mrcov_env.observations import ObservationBuilder, observation_space
+from mrcov_env.presets import get_scenario
 from mrcov_env.rewards import step_rewards
-from mrcov_env.scenario import Scenario, get_scenario
+from mrcov_env.scenario import Scenario
 
 
 def _resolve(scenario: str | Scenario, overrides: dict) -> Scenario:

@@ -34,7 +34,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from mrcov_env.core import WorldView
-from mrcov_env.scenario import SCENARIOS, Scenario
+from mrcov_env.presets import SCENARIOS
+from mrcov_env.scenario import Scenario
 
 __all__ = [
     "COVERAGE_AT",

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from mrcov_env.core import World, WorldView
+from mrcov_env.presets import get_scenario
 from mrcov_env.render import (
     FOUND_MINE_COLOUR,
     FRONTIER_COLOUR,
@@ -17,7 +18,6 @@ from mrcov_env.render import (
     Renderer,
     robot_colour,
 )
-from mrcov_env.scenario import get_scenario
 
 SAMPLE_PNG = "/tmp/mrcov_render_test.png"
 SCENARIOS = {

@@ -10,13 +10,8 @@ import re
 import numpy as np
 import pytest
 
-from mrcov_env.scenario import (
-    PRESET_SOURCES,
-    SCENARIOS,
-    START_LAYOUTS,
-    Scenario,
-    get_scenario,
-)
+from mrcov_env.presets import PRESET_SOURCES, SCENARIOS, get_scenario
+from mrcov_env.scenario import START_LAYOUTS, Scenario
 
 # ---------------------------------------------------------------------- defaults
 

@@ -1,0 +1,96 @@
+"""The named scenarios: the thesis's chapter-5 experiments (Turanli 2011) and a few harder settings.
+
+:data:`SCENARIOS` maps each name to its frozen :class:`~mrcov_env.scenario.Scenario`,
+:data:`PRESET_SOURCES` says where each comes from, and :func:`get_scenario` is the one place a
+name (or a Scenario) plus overrides becomes the Scenario everything downstream reads.
+"""
+
+from __future__ import annotations
+
+import difflib
+from typing import Any
+
+from mrcov_env.scenario import Scenario
+
+__all__ = ["PRESET_SOURCES", "SCENARIOS", "get_scenario"]
+
+# Six circular obstacles, radius 12-25 m, in the top and bottom thirds: at least 40 m clear of the
+# y = 150 start line (docs/controllers.md §4 has no reference layout; these are this project's choice).
+_OBSTACLES_5 = (
+    (60.0, 60.0, 20.0),
+    (150.0, 45.0, 25.0),
+    (245.0, 75.0, 15.0),
+    (65.0, 240.0, 18.0),
+    (155.0, 250.0, 12.0),
+    (235.0, 225.0, 22.0),
+)
+
+SCENARIOS: dict[str, Scenario] = {
+    "thesis-single": Scenario(n_robots=1, start_positions="line", n_mines=100, max_steps=3000),
+    "thesis-multi5": Scenario(n_robots=5, start_positions="line", n_mines=150, max_steps=1000),
+    "thesis-collision6": Scenario(
+        n_robots=6, start_positions="line", n_mines=150, collision_distance=20.0, max_steps=1000
+    ),
+    "thesis-vig4": Scenario(n_robots=4, start_positions="grid", n_mines=150, max_steps=1000),
+    "clustered-5": Scenario(
+        n_robots=5,
+        start_positions="line",
+        n_mines=150,
+        mine_layout="clustered",
+        mine_clusters=4,
+        mine_cluster_sigma=20.0,
+        max_steps=1000,
+    ),
+    "obstacles-5": Scenario(
+        n_robots=5, start_positions="line", n_mines=150, obstacles=_OBSTACLES_5, max_steps=1000
+    ),
+    "swarm-20": Scenario(n_robots=20, start_positions="line", n_mines=300, max_steps=500),
+    "large-10": Scenario(
+        width=600,
+        height=600,
+        n_robots=10,
+        start_positions="grid",
+        n_mines=600,
+        gain_mu=None,
+        gain_sigma=100.0,
+        max_steps=2000,
+    ),
+    "sector-5": Scenario(
+        n_robots=5, start_positions="line", sensor="sector", n_mines=150, max_steps=1500
+    ),
+}
+
+PRESET_SOURCES: dict[str, str] = {
+    "thesis-single": "thesis §5.2: one robot at the centre (150, 150), 100 mines, 910 iterations "
+    "reported (docs/controllers.md §8b prototype: 917)",
+    "thesis-multi5": "thesis §5.3: 5 robots, 150 mines, 267 iterations reported; starts unknown, "
+    "line x = 130..170 from docs/controllers.md §8b",
+    "thesis-collision6": "thesis §5.4: 6 robots 10 m apart with R_c = 20 m (docs/controllers.md §3)",
+    "thesis-vig4": "thesis §5.5: 4 robots, VIG vs DISC, 150 mines; ±10 m square (docs/controllers.md §8b)",
+    "clustered-5": "docs/controllers.md §2: VIG needs clustered mines (4 Gaussian clusters, sigma 20 m)",
+    "obstacles-5": "docs/controllers.md §4: circular-obstacle avoidance; obstacle layout is this project's",
+    "swarm-20": "harder: many robots (thesis §5.5 mentions 20-robot runs)",
+    "large-10": "harder: 600 x 600 map, 10 robots, Φ centred with sigma 100 m",
+    "sector-5": "thesis ch. 4: anisotropic (sector) sensor, Θ = pi/4",
+}
+
+
+def get_scenario(name_or_scenario: str | Scenario, **overrides: Any) -> Scenario:
+    """A preset by name (or a given Scenario), with ``overrides`` applied and validated."""
+    if isinstance(name_or_scenario, Scenario):
+        base = name_or_scenario
+    elif isinstance(name_or_scenario, str):
+        base = SCENARIOS.get(name_or_scenario)
+        if base is None:
+            close = difflib.get_close_matches(name_or_scenario, SCENARIOS, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ValueError(
+                f"unknown scenario {name_or_scenario!r}{hint}: expected a Scenario or one of "
+                f"{', '.join(map(repr, SCENARIOS))}"
+            )
+    else:
+        raise TypeError(
+            "get_scenario expects a preset name or a Scenario, got "
+            f"{type(name_or_scenario).__name__} {name_or_scenario!r}"
+        )
+    return base.replace(**overrides) if overrides else base
