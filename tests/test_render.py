@@ -19,7 +19,6 @@ from mrcov_env.render import (
     robot_colour,
 )
 
-SAMPLE_PNG = "/tmp/mrcov_render_test.png"
 SCENARIOS = {
     "disk": lambda: get_scenario("thesis-multi5"),
     "sector": lambda: get_scenario("thesis-multi5", sensor="sector"),
@@ -205,12 +204,13 @@ def test_scale_and_bad_input():
         Renderer(small).draw(WorldView(world), np.zeros((3, 2)))
 
 
-def test_sample_png():
+def test_sample_png(tmp_path):
+    sample = str(tmp_path / "render.png")
     scenario = get_scenario("obstacles-5")
     world, trails = _run(scenario, steps=30)
     img = Renderer(scenario).draw(WorldView(world), trails)
-    assert cv2.imwrite(SAMPLE_PNG, cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-    back = cv2.cvtColor(cv2.imread(SAMPLE_PNG), cv2.COLOR_BGR2RGB)
+    assert cv2.imwrite(sample, cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    back = cv2.cvtColor(cv2.imread(sample), cv2.COLOR_BGR2RGB)
     np.testing.assert_array_equal(back, img)
 
 
