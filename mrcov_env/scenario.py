@@ -56,7 +56,6 @@ _REWARD_FIELDS = ("reward_explore", "reward_mine", "penalty_collision", "penalty
 
 _LINE_SPACING = 10.0  # metres between neighbours on the "line" layout (docs/controllers.md §3, §8b)
 _GRID_SPACING = 20.0  # metres between neighbours on the "grid" layout (4 robots: ±10 m square)
-_RANDOM_START_ROUNDS = 10_000  # rejection-sampling rounds before "random" starts give up
 
 _INT_FIELDS = (
     "width", "height", "n_robots", "n_mines", "mine_clusters", "discrete_turns", "max_steps",
@@ -84,7 +83,8 @@ class Scenario:
 
     Lengths are in metres (1 cell = 1 m), angles in radians, rates per step. ``start_positions``
     is either explicit ``(x, y)`` points, one per robot, or a layout name from
-    :data:`START_LAYOUTS`; the actual poses come from :meth:`start_poses`. Lists given for tuple
+    :data:`START_LAYOUTS`; the actual poses come from :func:`mrcov_env.core.generation.start_poses`.
+    Lists given for tuple
     fields are stored as tuples of floats, so equal inputs give equal, hashable scenarios.
     """
 
@@ -254,7 +254,9 @@ class Scenario:
                 _bad("start_headings", self.start_headings, "a finite number (radians)")
             )
 
-        free = self.free_cell_count()
+        free = self.width * self.height
+        if self.obstacles:
+            free -= int(np.count_nonzero(blocked_cells(self.width, self.height, self.obstacles)))
         if free < 1:
             raise ValueError(
                 f"Scenario.obstacles = {self.obstacles!r} is invalid: they cover every cell of the "
@@ -274,7 +276,7 @@ class Scenario:
                 _check_choice("start_positions", sp, START_LAYOUTS, "a layout name in")
             if sp == "random":
                 return
-            pos = _layout_positions(sp, self.n_robots, self.width, self.height)
+            pos = layout_positions(sp, self.n_robots, self.width, self.height)
             where = f"layout {sp!r} puts"
             fix = "; pass explicit start_positions=((x, y), ...) or use the 'random' layout"
         else:
@@ -296,11 +298,11 @@ class Scenario:
                     f"({x:g}, {y:g}), outside the map: expected every start in "
                     f"[0, {w}] x [0, {h}]{fix}"
                 )
-        inside = _inside_obstacles(pos, self.obstacles)
+        inside = inside_obstacles(pos, self.obstacles)
         if inside.any():
             i = int(np.flatnonzero(inside)[0])
             x, y = pos[i]
-            j = int(np.flatnonzero(_inside_obstacles(pos[i : i + 1], self.obstacles, each=True))[0])
+            j = int(np.flatnonzero(inside_obstacles(pos[i : i + 1], self.obstacles, each=True))[0])
             raise ValueError(
                 f"Scenario.start_positions = {_short(sp)} is invalid: {where} robot {i} at "
                 f"({x:g}, {y:g}), inside obstacles[{j}] = {self.obstacles[j]}: expected every "
@@ -319,75 +321,6 @@ class Scenario:
         if self.gain_mu is not None:
             return self.gain_mu
         return (self.width / 2.0, self.height / 2.0)
-
-    def obstacle_mask(self) -> np.ndarray:
-        """Read-only bool ``(width, height)`` array ``[ix, iy]``: True where a cell is blocked.
-
-        A cell is blocked when its centre lies within distance <= radius of an obstacle's centre.
-        The array is cached per (width, height, obstacles) and shared, hence read-only.
-        """
-        return _obstacle_mask(self.width, self.height, self.obstacles)
-
-    def free_cell_count(self) -> int:
-        """Number of cells not blocked by obstacles: the coverage denominator."""
-        if not self.obstacles:
-            return self.width * self.height
-        return _free_cell_count(self.width, self.height, self.obstacles)
-
-    def start_poses(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Start positions ``(N, 2)`` and headings ``(N,)``, both fresh float64 arrays.
-
-        Deterministic for a given ``rng`` state. ``rng`` is drawn from only for the "random"
-        layout and for ``start_jitter > 0`` (it may be None otherwise). Jitter moves each start
-        uniformly within ±start_jitter per axis, clamped to the map; a jittered start that lands
-        strictly inside an obstacle keeps its unjittered position.
-        """
-        n, w, h = self.n_robots, self.width, self.height
-        sp = self.start_positions
-        needs_rng = sp == "random" or self.start_jitter > 0
-        if needs_rng and not isinstance(rng, np.random.Generator):
-            raise TypeError(
-                "Scenario.start_poses needs a numpy.random.Generator when start_positions is "
-                f"'random' or start_jitter > 0; got {type(rng).__name__}"
-            )
-        if sp == "random":
-            pos = self._random_positions(rng)
-        elif isinstance(sp, str):
-            pos = _layout_positions(sp, n, w, h)
-        else:
-            pos = np.array(sp, dtype=np.float64).reshape(n, 2)
-
-        if self.start_jitter > 0:
-            j = self.start_jitter
-            moved = pos + rng.uniform(-j, j, size=(n, 2))
-            np.clip(moved[:, 0], 0.0, float(w), out=moved[:, 0])
-            np.clip(moved[:, 1], 0.0, float(h), out=moved[:, 1])
-            blocked = _inside_obstacles(moved, self.obstacles)
-            moved[blocked] = pos[blocked]
-            pos = moved
-
-        if isinstance(self.start_headings, tuple):
-            headings = np.array(self.start_headings, dtype=np.float64)
-        else:
-            headings = np.full(n, self.start_headings, dtype=np.float64)
-        return pos, headings
-
-    def _random_positions(self, rng: np.random.Generator) -> np.ndarray:
-        n = self.n_robots
-        high = np.array([self.width, self.height], dtype=np.float64)
-        found: list[np.ndarray] = []
-        missing = n
-        for _ in range(_RANDOM_START_ROUNDS):
-            cand = rng.uniform(0.0, 1.0, size=(missing, 2)) * high
-            ok = cand[~_inside_obstacles(cand, self.obstacles)]
-            found.append(ok)
-            missing -= len(ok)
-            if missing == 0:
-                return np.concatenate(found)
-        raise RuntimeError(
-            f"Scenario.start_positions = 'random': no free start found for {missing} robot(s) "
-            f"after {_RANDOM_START_ROUNDS} rounds; the obstacles leave almost no free space"
-        )
 
     # ------------------------------------------------------------------ serialisation
 
@@ -415,18 +348,22 @@ class Scenario:
     @classmethod
     def from_toml(cls, path: str | PathLike[str]) -> Scenario:
         """Load a scenario file: top-level keys are fields, omitted ones take their defaults."""
+        return cls.from_dict(load_toml(path))
+
+
+def load_toml(path: str | PathLike[str]) -> dict[str, Any]:
+    """The top-level table of a TOML file, for callers that need to know which keys it sets."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10: the same parser, packaged as tomli
         try:
-            import tomllib
-        except ModuleNotFoundError:  # Python 3.10: the same parser, packaged as tomli
-            try:
-                import tomli as tomllib
-            except ModuleNotFoundError as exc:
-                raise ImportError(
-                    "Scenario.from_toml needs Python >= 3.11 (tomllib) or `pip install tomli`"
-                ) from exc
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-        return cls.from_dict(data)
+            import tomli as tomllib
+        except ModuleNotFoundError as exc:
+            raise ImportError(
+                "reading a scenario file needs Python >= 3.11 (tomllib) or `pip install tomli`"
+            ) from exc
+    with open(path, "rb") as fh:
+        return tomllib.load(fh)
 
 
 # ---------------------------------------------------------------------- keyword checking
@@ -528,11 +465,6 @@ def _positive(name: str, value: float) -> None:
         raise ValueError(_bad(name, value, "a finite number > 0"))
 
 
-def _non_negative(name: str, value: float) -> None:
-    if not value >= 0:
-        raise ValueError(_bad(name, value, "a finite number >= 0"))
-
-
 def _in_half_open(name: str, value: float, hi: float, text: str) -> None:
     if not 0 < value <= hi:
         raise ValueError(_bad(name, value, f"a number in {text}"))
@@ -552,7 +484,13 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _layout_positions(layout: str, n: int, width: int, height: int) -> np.ndarray:
+# ---------------------------------------------------------------------- geometry
+# What a layout name and an obstacle mean, rng-free: validation checks the starts and the free cells
+# with it, and mrcov_env.core.generation builds the world's starts and obstacle mask on it (core
+# imports this module, so this module cannot import core).
+
+
+def layout_positions(layout: str, n: int, width: int, height: int) -> np.ndarray:
     """Positions of a deterministic layout ("line", "grid", "spread"), float64 ``(n, 2)``."""
     cx, cy = width / 2.0, height / 2.0
     k = np.arange(n, dtype=np.float64)
@@ -579,7 +517,7 @@ def _layout_positions(layout: str, n: int, width: int, height: int) -> np.ndarra
     return pos
 
 
-def _inside_obstacles(
+def inside_obstacles(
     pos: np.ndarray, obstacles: tuple[tuple[float, float, float], ...], each: bool = False
 ) -> np.ndarray:
     """Points strictly inside (distance < radius) any obstacle; per obstacle if ``each``."""
@@ -591,10 +529,11 @@ def _inside_obstacles(
     return inside[0] if each else inside.any(axis=1)
 
 
-@functools.lru_cache(maxsize=16)
-def _obstacle_mask(
+def blocked_cells(
     width: int, height: int, obstacles: tuple[tuple[float, float, float], ...]
 ) -> np.ndarray:
+    """Fresh bool ``(width, height)`` array: True where a cell's centre lies within distance
+    <= radius of an obstacle's centre."""
     mask = np.zeros((width, height), dtype=bool)
     for x, y, r in obstacles:
         # Only the obstacle's bounding box can contain blocked cell centres.
@@ -605,12 +544,4 @@ def _obstacle_mask(
         gx = np.arange(x0, x1, dtype=np.float64)[:, None] + 0.5 - x
         gy = np.arange(y0, y1, dtype=np.float64)[None, :] + 0.5 - y
         mask[x0:x1, y0:y1] |= gx * gx + gy * gy <= r * r
-    mask.flags.writeable = False
     return mask
-
-
-@functools.lru_cache(maxsize=16)
-def _free_cell_count(
-    width: int, height: int, obstacles: tuple[tuple[float, float, float], ...]
-) -> int:
-    return int(width * height - np.count_nonzero(_obstacle_mask(width, height, obstacles)))

@@ -1,4 +1,5 @@
-"""Tests for mrcov_env.scenario: defaults, validation messages, layouts, presets, TOML."""
+"""Tests for mrcov_env.scenario and mrcov_env.core.generation: defaults, validation messages,
+layouts, start poses, the obstacle mask, presets, TOML."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import re
 import numpy as np
 import pytest
 
+from mrcov_env.core.generation import free_cell_count, obstacle_mask, start_poses
 from mrcov_env.presets import PRESET_SOURCES, SCENARIOS, get_scenario
 from mrcov_env.scenario import START_LAYOUTS, Scenario
 
@@ -26,7 +28,7 @@ def test_defaults_match_baselines_section_0():
     assert s.gain_centre == (150.0, 150.0)
     assert s.gain_sigma == 50.0
     assert s.vig_radius == 20.0 and s.vig_max_amplitude == 1.0
-    assert s.free_cell_count() == 300 * 300
+    assert free_cell_count(s) == 300 * 300
 
 
 def test_field_order_and_names():
@@ -256,7 +258,7 @@ def test_replace_validates():
 
 
 def _pos(scenario, seed=0):
-    return scenario.start_poses(np.random.default_rng(seed))
+    return start_poses(scenario, np.random.default_rng(seed))
 
 
 def test_line_layout_five_robots_baselines_8b():
@@ -298,18 +300,18 @@ def test_spread_row_major_first_n():
 def test_explicit_starts_and_headings():
     starts = ((10.0, 20.0), (30.0, 40.0))
     s = Scenario(n_robots=2, start_positions=starts, start_headings=(0.5, -1.0))
-    pos, head = s.start_poses()
+    pos, head = start_poses(s)
     np.testing.assert_array_equal(pos, starts)
     np.testing.assert_array_equal(head, [0.5, -1.0])
     pos[0, 0] = 999.0  # a fresh array: the scenario is untouched
-    assert s.start_poses()[0][0, 0] == 10.0
+    assert start_poses(s)[0][0, 0] == 10.0
 
 
 def test_deterministic_layouts_draw_nothing():
     rng = np.random.default_rng(3)
     state = rng.bit_generator.state
     for layout in ("line", "grid", "spread"):
-        Scenario(start_positions=layout).start_poses(rng)
+        start_poses(Scenario(start_positions=layout), rng)
     assert rng.bit_generator.state == state
 
 
@@ -341,14 +343,14 @@ def test_random_layout_with_big_obstacle_rejects():
 
 def test_rng_required_for_randomness():
     with pytest.raises(TypeError, match="Generator"):
-        Scenario(start_positions="random").start_poses()
+        start_poses(Scenario(start_positions="random"))
     with pytest.raises(TypeError, match="Generator"):
-        Scenario(start_jitter=1.0).start_poses(None)
+        start_poses(Scenario(start_jitter=1.0), None)
 
 
 def test_jitter_within_bounds_and_deterministic():
     s = Scenario(n_robots=20, start_jitter=5.0)
-    base, _ = s.replace(start_jitter=0.0).start_poses()
+    base, _ = start_poses(s.replace(start_jitter=0.0))
     a, _ = _pos(s, seed=11)
     b, _ = _pos(s, seed=11)
     np.testing.assert_array_equal(a, b)
@@ -377,12 +379,12 @@ def test_jitter_clamped_to_map_and_kept_out_of_obstacles():
 
 def test_obstacle_mask_geometry():
     s = Scenario(width=4, height=3, n_robots=1, n_mines=0, obstacles=((0.5, 0.5, 1.0),))
-    m = s.obstacle_mask()
+    m = obstacle_mask(s)
     assert m.shape == (4, 3) and m.dtype == bool
     # centre (0.5, 0.5) d=0; (1.5, 0.5) and (0.5, 1.5) exactly at d = radius -> blocked
     assert m[0, 0] and m[1, 0] and m[0, 1]
     assert not m[1, 1] and not m[2, 0]
-    assert m.sum() == 3 and s.free_cell_count() == 12 - 3
+    assert m.sum() == 3 and free_cell_count(s) == 12 - 3
     with pytest.raises(ValueError):
         m[3, 2] = True
 
@@ -393,18 +395,20 @@ def test_obstacle_mask_matches_bruteforce():
     ref = np.zeros((300, 300), dtype=bool)
     for x, y, r in s.obstacles:
         ref |= (ix - x) ** 2 + (iy - y) ** 2 <= r * r
-    np.testing.assert_array_equal(s.obstacle_mask(), ref)
-    assert s.free_cell_count() == int((~ref).sum())
+    np.testing.assert_array_equal(obstacle_mask(s), ref)
+    assert free_cell_count(s) == int((~ref).sum())
 
 
 def test_obstacle_partly_outside_map():
     s = Scenario(obstacles=((-5.0, -5.0, 10.0), (1000.0, 1000.0, 5.0)))
-    assert 0 < s.obstacle_mask().sum() < 100
+    assert 0 < obstacle_mask(s).sum() < 100
 
 
 def test_mines_fill_free_cells_exactly():
     s = Scenario(width=10, height=10, n_robots=1, obstacles=((0.5, 0.5, 1.0),), n_mines=97)
-    assert s.free_cell_count() == 97
+    assert free_cell_count(s) == 97
+    with pytest.raises(ValueError, match=r"n_mines.*\(97\)"):  # validation counts the same cells
+        s.replace(n_mines=98)
 
 
 # ---------------------------------------------------------------------- presets
@@ -426,16 +430,16 @@ def test_every_preset_has_a_source_and_thesis_turn_rate():
 def test_preset_contents():
     single = SCENARIOS["thesis-single"]
     assert (single.n_robots, single.n_mines, single.max_steps) == (1, 100, 3000)
-    np.testing.assert_array_equal(single.start_poses()[0], [[150.0, 150.0]])
+    np.testing.assert_array_equal(start_poses(single)[0], [[150.0, 150.0]])
     multi = SCENARIOS["thesis-multi5"]
     assert (multi.n_robots, multi.n_mines, multi.max_steps) == (5, 150, 1000)
-    np.testing.assert_array_equal(multi.start_poses()[0][:, 0], [130, 140, 150, 160, 170])
+    np.testing.assert_array_equal(start_poses(multi)[0][:, 0], [130, 140, 150, 160, 170])
     col = SCENARIOS["thesis-collision6"]
     assert col.n_robots == 6 and col.collision_distance == 20.0
-    np.testing.assert_array_equal(np.diff(col.start_poses()[0][:, 0]), 10.0)
+    np.testing.assert_array_equal(np.diff(start_poses(col)[0][:, 0]), 10.0)
     vig = SCENARIOS["thesis-vig4"]
     np.testing.assert_array_equal(
-        vig.start_poses()[0], [[140, 140], [160, 140], [140, 160], [160, 160]]
+        start_poses(vig)[0], [[140, 140], [160, 140], [140, 160], [160, 160]]
     )
     clu = SCENARIOS["clustered-5"]
     assert (clu.mine_layout, clu.mine_clusters, clu.mine_cluster_sigma) == ("clustered", 4, 20.0)
@@ -455,7 +459,7 @@ def test_preset_contents():
 def test_preset_accepts_any_robot_count(name):
     for n in range(1, 21):
         s = get_scenario(name, n_robots=n)
-        pos, head = s.start_poses(np.random.default_rng(n))
+        pos, head = start_poses(s, np.random.default_rng(n))
         assert pos.shape == (n, 2) and head.shape == (n,)
 
 

@@ -12,6 +12,8 @@ import numpy as np
 
 from mrcov_env.core import kernels as K
 from mrcov_env.core.gain import InformationGain
+from mrcov_env.core.generation import free_cell_count, obstacle_mask, start_poses
+from mrcov_env.core.geometry import sector_qualities
 from mrcov_env.core.mines import place_mines
 from mrcov_env.scenario import Scenario
 
@@ -36,9 +38,9 @@ class World:
         self.n = scenario.n_robots
         self.width, self.height = w, h = scenario.width, scenario.height
         self.pad = pad
-        self.free = ~scenario.obstacle_mask()
+        self.free = ~obstacle_mask(scenario)
         self.free.flags.writeable = False
-        self.n_free = int(self.free.sum())
+        self.n_free = free_cell_count(scenario)
         self.obstacles = np.array(scenario.obstacles, np.float64).reshape(-1, 3)
         self.sensor = K.SENSOR_SECTOR if scenario.sensor == "sector" else K.SENSOR_DISK
         self.kinematics = K.HOLONOMIC if scenario.kinematics == "holonomic" else K.UNICYCLE
@@ -86,7 +88,7 @@ class World:
         """Start a new episode (start poses, mines) from ``rng`` and sense from the start poses."""
         s = self.scenario
         self.rng = rng
-        self.positions, self.headings = s.start_poses(rng)
+        self.positions, self.headings = start_poses(s, rng)
         self.mine_cells = place_mines(s, self.free, rng)
         self.mine_grid.fill(-1)
         self.mine_grid[self.mine_cells[:, 0], self.mine_cells[:, 1]] = np.arange(
@@ -182,16 +184,8 @@ class World:
         if len(idx) == 0:
             return 0
         d = self.mine_cells[idx][None, :, :] + 0.5 - self.positions[:, None, :]
-        dist = np.hypot(d[..., 0], d[..., 1])
-        with np.errstate(invalid="ignore", divide="ignore"):
-            c = (
-                d[..., 0] * np.cos(self.headings)[:, None]
-                + d[..., 1] * np.sin(self.headings)[:, None]
-            ) / dist
-        alpha = np.where(dist < 1e-9, 0.0, np.arccos(np.clip(c, -1.0, 1.0)))
-        r, th = s.vision_radius, s.sensor_half_angle
-        inside = (dist <= r) & (alpha <= th)
-        p = np.where(inside, (dist - r) ** 2 * (alpha - th) ** 2 / (r * r * th * th), 0.0)
+        ch, sh = np.cos(self.headings)[:, None], np.sin(self.headings)[:, None]
+        p = sector_qualities(d[..., 0], d[..., 1], ch, sh, s.vision_radius, s.sensor_half_angle)
         p_found = 1.0 - np.prod(1.0 - p, axis=0)
         hit = self.rng.random(len(idx)) < p_found
         for m, finder in zip(idx[hit], np.argmax(p[:, hit], axis=0), strict=True):
