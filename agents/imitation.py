@@ -21,6 +21,7 @@ import torch as th
 from gymnasium import spaces
 
 from agents.ppo import actor_parameters
+from mrcov_env.evaluation import evaluate
 
 __all__ = ["Demonstrations", "collect_demonstrations", "collect_labelled", "pretrain_bc"]
 
@@ -80,6 +81,52 @@ def _as_action(space: spaces.Space, agent: str, action: Any) -> np.ndarray:
     raise TypeError(f"{agent}: demonstrations support Box and Discrete actions, not {space}")
 
 
+class _Labeller:
+    """The policy :func:`collect_labelled` rolls out: every robot executes the teacher's action with
+    probability ``beta``, the learner's otherwise, and each ``stride``-th step's observations are
+    recorded with the teacher's actions as labels."""
+
+    def __init__(self, teacher, learner, beta: float, rng, stride: int, transform) -> None:
+        self.teacher, self.learner, self.beta, self.rng = teacher, learner, beta, rng
+        self.stride, self.transform = stride, transform
+        self.episode, self.step = -1, 0
+        self.space: spaces.Space | None = None
+        self.keys: list[str] = []
+        self.obs_parts: dict[str, list[np.ndarray]] = {}
+        self.act_parts: list[np.ndarray] = []
+        self.ep_parts: list[np.ndarray] = []
+
+    def reset(self, env: Any, seed: int | None) -> None:
+        if self.space is None:
+            self.space = env.action_space(env.possible_agents[0])
+            self.keys = list(env.observation_space(env.possible_agents[0]).spaces)
+            self.obs_parts = {k: [] for k in self.keys}
+        self.teacher.reset(env, seed)
+        if self.learner is not None:
+            self.learner.reset(env, seed)
+        self.episode += 1
+        self.step = 0
+
+    def act(self, obs: dict, world: Any) -> dict:
+        labels = self.teacher.act(obs, world)
+        live = list(obs)
+        actions = labels
+        if self.learner is not None and self.beta < 1.0:
+            own = self.learner.act(obs, world)
+            keep = self.rng.random(len(live)) < self.beta
+            actions = {a: labels[a] if keep[i] else own[a] for i, a in enumerate(live)}
+        if self.step % self.stride == 0:
+            batch = {k: np.stack([obs[a][k] for a in live]) for k in self.keys}
+            if self.transform is not None:
+                batch = self.transform(batch)
+            for k in self.keys:
+                self.obs_parts[k].append(batch[k])
+            self.act_parts.append(np.stack([_as_action(self.space, a, labels[a]) for a in live]))
+            self.ep_parts.append(np.full(len(live), self.episode, np.int64))
+        self.step += 1
+        return actions
+
+
 def collect_labelled(
     teacher: Any,
     scenario: Any = "thesis-multi5",
@@ -103,9 +150,8 @@ def collect_labelled(
     every k-th step; ``transform`` maps each recorded step's ``{key: (robots, ...)}`` batch (e.g.
     ``agents.obs_pool.pool_observations``). Each episode's record has its ``seed``, ``steps``, final ``coverage``,
     ``coverage_200`` (None if it ended sooner without covering the map) and ``mines_found``.
+    The episodes run through ``mrcov_env.evaluation.evaluate``, the rollout of every evaluation.
     """
-    import mrcov_env
-
     if stride < 1:
         raise ValueError(f"stride = {stride!r}: expected an integer >= 1")
     if not 0.0 <= beta <= 1.0:
@@ -113,59 +159,24 @@ def collect_labelled(
     if learner is None and beta < 1.0:
         raise ValueError("beta < 1 needs a learner to mix with the teacher")
     rng = np.random.default_rng(rng_seed)
-    env = mrcov_env.parallel_env(scenario, **(overrides or {}))
-    space = env.action_space(env.possible_agents[0])
-    keys = list(env.observation_space(env.possible_agents[0]).spaces)
-    obs_parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
-    act_parts: list[np.ndarray] = []
-    ep_parts: list[np.ndarray] = []
-    episodes: list[dict] = []
-    limit = max_steps if max_steps is not None else float("inf")
-    try:
-        for e, seed in enumerate(seeds):
-            obs, infos = env.reset(seed=seed)
-            teacher.reset(env, seed)
-            if learner is not None:
-                learner.reset(env, seed)
-            step, cov_200, last = 0, None, {}
-            while env.agents and step < limit:
-                labels = teacher.act(obs, env.unwrapped.world)
-                live = list(obs)
-                actions = labels
-                if learner is not None and beta < 1.0:
-                    own = learner.act(obs, env.unwrapped.world)
-                    keep = rng.random(len(live)) < beta
-                    actions = {a: labels[a] if keep[i] else own[a] for i, a in enumerate(live)}
-                if step % stride == 0:
-                    batch = {k: np.stack([obs[a][k] for a in live]) for k in keys}
-                    if transform is not None:
-                        batch = transform(batch)
-                    for k in keys:
-                        obs_parts[k].append(batch[k])
-                    act_parts.append(np.stack([_as_action(space, a, labels[a]) for a in live]))
-                    ep_parts.append(np.full(len(live), e, np.int64))
-                obs, _, terms, _, infos = env.step(actions)
-                step += 1
-                last = next(iter(infos.values()), {}) if infos else last
-                if step == 200 or (any(terms.values()) and step < 200):
-                    cov_200 = last.get("coverage")
-            episodes.append(
-                {
-                    "seed": seed,
-                    "steps": step,
-                    "coverage": last.get("coverage"),
-                    "coverage_200": cov_200,
-                    "mines_found": last.get("mines_found"),
-                }
-            )
-    finally:
-        env.close()
-    if not act_parts:
+    labeller = _Labeller(teacher, learner, beta, rng, stride, transform)
+    results = evaluate(labeller, scenario, seeds, overrides=overrides, step_limit=max_steps)
+    if not labeller.act_parts:
         raise ValueError("no demonstrations recorded: seeds is empty")
+    episodes = [
+        {
+            "seed": r.seed,
+            "steps": r.steps,
+            "coverage": r.final_coverage,
+            "coverage_200": r.coverage_at_200,
+            "mines_found": r.mines_found,
+        }
+        for r in results
+    ]
     return Demonstrations(
-        {k: np.concatenate(v) for k, v in obs_parts.items()},
-        np.concatenate(act_parts),
-        np.concatenate(ep_parts),
+        {k: np.concatenate(v) for k, v in labeller.obs_parts.items()},
+        np.concatenate(labeller.act_parts),
+        np.concatenate(labeller.ep_parts),
         episodes,
     )
 

@@ -252,7 +252,7 @@ def experiment_table(e: Experiment, results: list[EpisodeResult]) -> str:
 def _figures(e: Experiment, results: list[EpisodeResult], fig_dir: Path) -> list[Path]:
     """The figure set of one experiment; DisCoverage vs VIG gets the thesis's layout: curves for
     4 robots at 150 and 300 mines (Figs 5.21-5.25) and iterations by robots x mines (5.27-5.29)."""
-    from mrcov_env import plots
+    from mrcov_env.evaluation import plots
 
     if e.key != "vig":
         return plots.save_figures(results, fig_dir)

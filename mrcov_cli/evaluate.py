@@ -8,8 +8,9 @@ Example::
 
 runs every policy on seeds 0..9 through the env API (``mrcov_env.evaluation.evaluate``) and writes
 ``results.md`` (the table and how it was made), ``results.csv`` (mean / sd / n per metric),
-``episodes.csv`` (one row per episode) and the figures (``mrcov_env.plots.save_figures``) into
-``--out``; the table is printed at the end. This file holds no logic of its own beyond parsing.
+``episodes.csv`` (one row per episode) and the figures
+(``mrcov_env.evaluation.plots.save_figures``) into ``--out``; the table is printed at the end.
+This file holds no logic of its own beyond parsing.
 """
 
 from __future__ import annotations
@@ -356,11 +357,11 @@ def run(args: argparse.Namespace, plan: dict[str, Any], argv: Sequence[str]) -> 
         paired = ("## Paired differences (mean ± standard error over the same seeds)\n\n"
                   + paired_markdown(diffs) + "\n")  # fmt: skip
     if not args.no_plots:
-        from mrcov_env.plots import save_figures
+        from mrcov_env.evaluation.plots import save_figures
 
         written += [p.name for p in save_figures(results, out)]
     if args.video:
-        from mrcov_env.plots import save_video, slug
+        from mrcov_env.evaluation.plots import save_video, slug
 
         several = len(scenarios) > 1
         for r in results:

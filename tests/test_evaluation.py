@@ -1,5 +1,6 @@
 """Tests of the rollout metrics, tables, figures and the evaluate.py CLI (mrcov_env.evaluation,
-mrcov_env.plots, evaluate.py), with tiny local policies so they do not depend on ``baselines``."""
+mrcov_env.evaluation.plots, evaluate.py), with tiny local policies so they do not depend on
+``baselines``."""
 
 from __future__ import annotations
 
@@ -18,12 +19,12 @@ from mrcov_env.evaluation import (
     SEPARATION_STEPS,
     EpisodeResult,
     Policy,
-    _idle_robots,
     evaluate,
     summarise,
     to_csv,
     to_markdown,
 )
+from mrcov_env.evaluation.metrics import _idle_robots
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -269,7 +270,7 @@ def test_summarise_markdown_csv(mixed_results, tmp_path):
 
 
 def test_figures_are_non_empty_pngs(mixed_results, tmp_path):
-    plots = pytest.importorskip("mrcov_env.plots")
+    plots = pytest.importorskip("mrcov_env.evaluation.plots")
     pytest.importorskip("matplotlib")
     paths = plots.save_figures(mixed_results, tmp_path)
     names = {p.name for p in paths}
@@ -299,7 +300,7 @@ def test_figures_are_non_empty_pngs(mixed_results, tmp_path):
 
 
 def test_save_video(tmp_path):
-    plots = pytest.importorskip("mrcov_env.plots")
+    plots = pytest.importorskip("mrcov_env.evaluation.plots")
     pytest.importorskip("imageio")
     frames = [np.full((32, 48, 3), i * 40, np.uint8) for i in range(4)]
     gif = plots.save_video(frames, tmp_path / "v.gif", fps=5)

@@ -9,9 +9,11 @@
 - :func:`plot_gain_2d` / :func:`plot_gain_3d` — the information-gain field Phi;
 - :func:`save_figures` — all of the above into a folder; :func:`save_video` — GIF or MP4.
 
-matplotlib is imported only when a figure is drawn (``pip install mrcov[plot]``). Figures are
-built with ``matplotlib.figure.Figure`` (no pyplot, no global backend switch: Agg renders them),
-so this works headless and does not disturb an interactive session.
+The figures part of :mod:`mrcov_env.evaluation`, in a module of its own that the package does not
+import, so that evaluating needs no plotting library: matplotlib is imported only when a figure is
+drawn (``pip install mrcov[plot]``). Figures are built with ``matplotlib.figure.Figure`` (no
+pyplot, no global backend switch: Agg renders them), so this works headless and does not disturb
+an interactive session.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from mrcov_env.evaluation import EpisodeResult
+from mrcov_env.evaluation.metrics import EpisodeResult
 
 __all__ = [
     "gain_field",
@@ -48,7 +50,8 @@ def _figure(**kwargs):
         from matplotlib.figure import Figure
     except ModuleNotFoundError as exc:
         raise ImportError(
-            "mrcov_env.plots needs matplotlib: pip install 'mrcov[plot]' (or pip install matplotlib)"
+            "mrcov_env.evaluation.plots needs matplotlib: pip install 'mrcov[plot]' "
+            "(or pip install matplotlib)"
         ) from exc
     kwargs.setdefault("layout", "constrained")
     return Figure(**kwargs)
