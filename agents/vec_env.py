@@ -34,7 +34,8 @@ rather than pickling them through the pipe; only rewards, flags, infos and termi
 travel by pipe. ``env_fns[0]`` is called once in this process as well, to size those buffers.
 The env factories are sent with cloudpickle, so lambdas work. As with any start method other than
 fork, a script that starts workers needs an ``if __name__ == "__main__":`` guard. An exception in a
-worker comes back as a ``RuntimeError`` that includes the worker's traceback. ``get_attr`` / ``set_attr`` / ``env_method`` / ``env_is_wrapped`` take slot indices and act
+worker comes back as a ``RuntimeError`` that includes the worker's traceback, and so does a worker
+that died (killed, out of memory). ``get_attr`` / ``set_attr`` / ``env_method`` / ``env_is_wrapped`` take slot indices and act
 once per env copy (the result is repeated for each of the copy's slots).
 """
 
@@ -161,6 +162,14 @@ class MultiAgentVecEnv(VecEnv):
                 raise RuntimeError(f"MultiAgentVecEnv worker {w} failed:\n{result}")
         return [result for _, _, result in answers]
 
+    def _send(self, w: int, message: tuple) -> None:
+        """Send a command to worker ``w``; a dead worker's broken pipe is left to :meth:`_recv_all`,
+        which reports it (a killed worker is a ``RuntimeError``, not a bare ``BrokenPipeError``)."""
+        try:
+            self._remotes[w].send(message)
+        except ConnectionError:
+            pass
+
     def _check_ready(self, cmd: str) -> None:
         if self.closed:
             raise RuntimeError(f"MultiAgentVecEnv.{cmd}: the VecEnv is closed")
@@ -172,8 +181,8 @@ class MultiAgentVecEnv(VecEnv):
         self._check_ready(cmd)
         if self._local is not None:
             return [getattr(self._local, cmd)(*per_group_args[0])]
-        for remote, args in zip(self._remotes, per_group_args, strict=True):
-            remote.send((cmd, args))
+        for w, args in enumerate(per_group_args):
+            self._send(w, (cmd, args))
         return self._recv_all(range(len(self._remotes)))
 
     def _on_copies(self, cmd: str, copies: list[int], *args) -> dict[int, Any]:
@@ -188,7 +197,7 @@ class MultiAgentVecEnv(VecEnv):
             res = getattr(self._local, cmd)(*args, wanted.get(0, []))
             return dict(zip(copies, res, strict=True)) if res is not None else {}
         for w, js in wanted.items():
-            self._remotes[w].send((cmd, (*args, js)))
+            self._send(w, (cmd, (*args, js)))
         for (w, js), res in zip(wanted.items(), self._recv_all(wanted), strict=True):
             if res is not None:
                 for j, r in zip(js, res, strict=True):
@@ -254,8 +263,8 @@ class MultiAgentVecEnv(VecEnv):
         if self._local is not None:
             self._actions = actions
         else:
-            for remote, (part,) in zip(self._remotes, self._group_slices([actions]), strict=True):
-                remote.send(("step", (part,)))
+            for w, (part,) in enumerate(self._group_slices([actions])):
+                self._send(w, ("step", (part,)))
         self.waiting = True
 
     def step_wait(self):

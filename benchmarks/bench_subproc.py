@@ -20,20 +20,18 @@ import numpy as np
 from mrcov_cli.args import parse_assignment
 
 
-def make_venv(workers: int, scenario: str, overrides: dict, start_method: str, stock: bool):
-    from mrcov_env.gym_wrapper import env_factory, subproc_vec_env
+def make_venv(workers: int, scenario: str, overrides: dict, start_method: str):
+    from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    if stock:  # SB3's own class: a worker exception reaches the parent as a bare EOFError
-        from stable_baselines3.common.vec_env import SubprocVecEnv
+    from mrcov_env.wrappers.centralised import env_factory
 
-        fns = [env_factory(scenario, **overrides) for _ in range(workers)]
-        return SubprocVecEnv(fns, start_method=start_method)
-    return subproc_vec_env(workers, scenario, start_method=start_method, **overrides)
+    fns = [env_factory(scenario, **overrides) for _ in range(workers)]
+    return SubprocVecEnv(fns, start_method=start_method)
 
 
 def bench_subproc(args, overrides: dict) -> dict:
     t0 = time.perf_counter()
-    venv = make_venv(args.workers, args.scenario, overrides, args.start_method, args.stock)
+    venv = make_venv(args.workers, args.scenario, overrides, args.start_method)
     venv.seed(args.seed)
     venv.reset()
     startup = time.perf_counter() - t0
@@ -60,7 +58,7 @@ def bench_subproc(args, overrides: dict) -> dict:
 
 
 def bench_inprocess(args, overrides: dict, steps: int) -> float:
-    from mrcov_env.gym_wrapper import CentralisedCoverageEnv
+    from mrcov_env.wrappers.centralised import CentralisedCoverageEnv
 
     env = CentralisedCoverageEnv(args.scenario, **overrides)
     env.reset(seed=args.seed)
@@ -94,17 +92,13 @@ def main(argv: list[str] | None = None) -> int:
         "--start-method", default="forkserver", choices=["forkserver", "spawn", "fork"]
     )
     parser.add_argument(
-        "--stock", action="store_true", help="SB3's SubprocVecEnv, not mrcov's forwarding subclass"
-    )
-    parser.add_argument(
         "--baseline", action="store_true", help="also time the env in this process (no workers)"
     )
     args = parser.parse_args(argv)
     overrides = dict(parse_assignment(item) for item in args.set)
     r = bench_subproc(args, overrides)
-    kind = "SubprocVecEnv" if args.stock else "ForwardingSubprocVecEnv"
     line = (
-        f"{kind} x{args.workers} ({args.start_method}) {args.scenario}"
+        f"SubprocVecEnv x{args.workers} ({args.start_method}) {args.scenario}"
         f"{' ' + str(overrides) if overrides else ''}: {r['env_steps']:,} env steps, "
         f"{r['episodes']:,} episodes in {r['seconds']:.1f} s = {r['steps_per_s']:,.0f} steps/s "
         f"({r['steps_per_s'] / args.workers:,.0f} per worker); start-up {r['startup_s']:.1f} s, "

@@ -1,6 +1,10 @@
 """agents/: the VecEnv adapter (time limits, seeding, workers), the features extractor, PPO,
 saved models as Policies, and behaviour cloning."""
 
+import os
+import signal
+import time
+
 import numpy as np
 import pytest
 import torch as th
@@ -220,6 +224,20 @@ def test_workers_give_the_same_episodes_as_in_process():
     remote.close()
     remote.close()
     local.close()
+
+
+def test_a_killed_worker_is_a_runtime_error_and_close_is_prompt():
+    venv = make_vec_env("thesis-multi5", 2, 0, TINY, n_workers=2)
+    venv.reset()
+    os.kill(venv._procs[0].pid, signal.SIGKILL)
+    venv._procs[0].join(5)
+    with pytest.raises(RuntimeError, match="worker 0 failed(.|\n)*died"):
+        venv.step(random_actions(np.random.default_rng(0), venv.num_envs))
+    t = time.monotonic()
+    venv.close()
+    venv.close()
+    assert time.monotonic() - t < 5.0
+    assert not any(p.is_alive() for p in venv._procs)
 
 
 # ---------------------------------------------------------------------- model

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import mrcov_env
-from mrcov_env import gym_wrapper
-from mrcov_env.gym_wrapper import ENV_ID, CentralisedCoverageEnv
+from mrcov_env.wrappers import centralised
+from mrcov_env.wrappers.centralised import ENV_ID, CentralisedCoverageEnv
 
 TINY = dict(n_mines=10, max_steps=15, obs_local_size=16, obs_global_size=8)
 
@@ -79,9 +79,9 @@ CNN_KW = dict(obs_local_size=40, obs_global_size=40)  # SB3's NatureCNN wants >=
 
 def test_register_is_idempotent_and_the_id_is_known():
     assert ENV_ID == "mrcov/Coverage-v0"
-    assert gym_wrapper.register() is False  # importing the module registered it already
-    assert gym_wrapper.register() is False
-    assert gym.spec(ENV_ID).entry_point == "mrcov_env.gym_wrapper:CentralisedCoverageEnv"
+    assert centralised.register() is False  # importing the module registered it already
+    assert centralised.register() is False
+    assert gym.spec(ENV_ID).entry_point == "mrcov_env.wrappers.centralised:CentralisedCoverageEnv"
 
 
 @pytest.mark.parametrize(

@@ -9,7 +9,7 @@ import pytest
 HEAVY = ("matplotlib", "torch", "stable_baselines3")
 
 
-@pytest.mark.parametrize("module", ["mrcov_env", "mrcov_env.evaluation"])
+@pytest.mark.parametrize("module", ["mrcov_env", "mrcov_env.evaluation", "mrcov_env.wrappers"])
 def test_import_loads_no_plotting_or_learning_library(module):
     code = (
         f"import sys, {module}\n"

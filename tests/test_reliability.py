@@ -13,7 +13,6 @@ import hashlib
 import math
 import os
 import pickle
-import signal
 import subprocess
 import sys
 import time
@@ -24,7 +23,6 @@ import pytest
 from gymnasium import spaces
 
 import mrcov_env
-from mrcov_env.gym_wrapper import CentralisedCoverageEnv, env_factory
 from mrcov_env.scenario import (
     KINEMATICS,
     MINE_LAYOUTS,
@@ -32,6 +30,7 @@ from mrcov_env.scenario import (
     SENSORS,
     VIG_MODES,
 )
+from mrcov_env.wrappers.centralised import CentralisedCoverageEnv, env_factory
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(width=40, height=40, n_mines=5, max_steps=20, obs_local_size=16, obs_global_size=8)
@@ -489,65 +488,6 @@ def test_env_factory_pickles_and_env_pickles_mid_episode():
     o1, r1, *_ = env.step(a)
     o2, r2, *_ = copy_.step(a)
     assert r1 == r2 and all(np.array_equal(o1[k], o2[k]) for k in o1)
-
-
-@pytest.fixture(scope="module")
-def forwarding_venv():
-    from mrcov_env.gym_wrapper import subproc_vec_env
-
-    venv = subproc_vec_env(3, "thesis-multi5", seed=0, **VEC_KW)
-    yield venv
-    venv.close()
-
-
-def test_subproc_steps_with_autoreset(forwarding_venv):
-    venv = forwarding_venv
-    obs = venv.reset()
-    assert set(obs) == {"local", "global", "state"} and obs["local"].shape[0] == 3
-    n_done = 0
-    rng = np.random.default_rng(0)
-    for _ in range(40):
-        obs, rew, dones, infos = venv.step(rng.uniform(-1, 1, (3, *venv.action_space.shape)))
-        n_done += int(dones.sum())
-        assert rew.shape == (3,) and np.isfinite(rew).all()
-        for i in range(3):
-            assert venv.observation_space.contains({k: v[i] for k, v in obs.items()})
-    assert n_done >= 6  # 40 steps of 15-step episodes, 3 workers: auto-reset works
-
-
-def test_subproc_worker_exception_reaches_parent_and_close_is_prompt(forwarding_venv):
-    venv = forwarding_venv
-    venv.reset()
-    action = np.zeros((3, *venv.action_space.shape), np.float32)
-    action[1, 0] = np.nan
-    with pytest.raises(ValueError, match="NaN and infinite values are not allowed") as info:
-        venv.step(action)
-    if sys.version_info >= (3, 11):  # exception notes
-        notes = "\n".join(info.value.__notes__)
-        assert "worker 1" in notes and "_joint_action" in notes  # the worker's own traceback
-    t = time.monotonic()
-    venv.close()
-    venv.close()  # idempotent
-    assert time.monotonic() - t < 5.0
-    assert not any(p.is_alive() for p in venv.processes)
-
-
-def test_subproc_constructor_error_and_killed_worker():
-    from mrcov_env.gym_wrapper import subproc_vec_env
-
-    with pytest.raises(ValueError, match="n_robots"):
-        subproc_vec_env(2, n_robots=-1)
-    venv = subproc_vec_env(2, "thesis-multi5", **VEC_KW)
-    venv.reset()
-    os.kill(venv.processes[0].pid, signal.SIGKILL)
-    venv.processes[0].join(5)
-    with pytest.raises(RuntimeError, match="worker 0 died"):
-        venv.step(np.zeros((2, *venv.action_space.shape), np.float32))
-    t = time.monotonic()
-    venv.close()
-    venv.close()
-    assert time.monotonic() - t < 5.0
-    assert not any(p.is_alive() for p in venv.processes)
 
 
 def test_stock_sb3_subproc_vec_env_forkserver():

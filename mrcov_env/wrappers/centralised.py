@@ -1,11 +1,15 @@
 """A centralised, single-agent Gymnasium view of ``mrcov_v0``: one policy drives the whole team.
 
+An adapter to another API (Gymnasium's single-agent ``Env``), hence in :mod:`mrcov_env.wrappers`,
+above the env it wraps. For SB3 training with one policy shared by every robot, use
+``agents.make_vec_env`` (the multi-agent ``VecEnv``, in-process or in worker processes) instead.
+
 ``CentralisedCoverageEnv(scenario="thesis-multi5", render_mode=None, **overrides)`` wraps the
 ``ParallelEnv`` (same scenario names and ``Scenario`` overrides, ``max_cycles`` included) so that
 single-agent libraries (Stable-Baselines3, Gymnasium's wrappers and vector envs) can train a joint
 controller. Importing this module registers it (:func:`register`, idempotent) as
 ``mrcov/Coverage-v0``: ``gymnasium.make("mrcov/Coverage-v0", n_robots=2, ...)``, or with no import
-at all ``gymnasium.make("mrcov_env.gym_wrapper:mrcov/Coverage-v0", ...)``.
+at all ``gymnasium.make("mrcov_env.wrappers.centralised:mrcov/Coverage-v0", ...)``.
 
 Spaces, for N robots, per-robot action size A (1 on the unicycle, 2 with ``speed_control``, 3 for
 ``holonomic``), crop size S = ``obs_local_size`` and map size G = ``obs_global_size``:
@@ -39,9 +43,6 @@ env's ``np_random`` is the generator the world draws from.
 from __future__ import annotations
 
 import functools
-import pickle
-import time
-import traceback
 from typing import Any
 
 import gymnasium as gym
@@ -56,11 +57,10 @@ __all__ = [
     "CentralisedCoverageEnv",
     "env_factory",
     "register",
-    "subproc_vec_env",
 ]
 
 ENV_ID = "mrcov/Coverage-v0"
-ENTRY_POINT = "mrcov_env.gym_wrapper:CentralisedCoverageEnv"
+ENTRY_POINT = "mrcov_env.wrappers.centralised:CentralisedCoverageEnv"
 
 
 class CentralisedCoverageEnv(gym.Env):
@@ -204,241 +204,10 @@ def register(env_id: str = ENV_ID) -> bool:
     return True
 
 
-# ---------------------------------------------------------------------- vectorised (SB3)
-
-
 def env_factory(scenario: Any = "thesis-multi5", **kwargs: Any) -> functools.partial:
     """A picklable zero-argument factory of :class:`CentralisedCoverageEnv` (plain ``pickle``
     works, so it suits every multiprocessing start method and SB3's ``SubprocVecEnv``)."""
     return functools.partial(CentralisedCoverageEnv, scenario, **kwargs)
-
-
-class _WorkerFailure:
-    """What a worker sends back instead of a reply when its env raised: the exception itself
-    (or a ``RuntimeError`` with its text when it does not pickle) and the worker's traceback."""
-
-    def __init__(self, exc: BaseException):
-        self.traceback = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
-        try:
-            pickle.loads(pickle.dumps(exc))
-            self.exc = exc
-        except Exception:
-            self.exc = RuntimeError(f"{type(exc).__qualname__}: {exc}")
-        self.exc.__traceback__ = None
-
-
-def _forwarding_worker(remote, parent_remote, env_fn_wrapper) -> None:
-    """SB3's own worker loop; an exception that escapes it (from the env's constructor, reset,
-    step, ...) is sent to the parent as the reply to the command that raised, then the worker ends."""
-    from stable_baselines3.common.vec_env.subproc_vec_env import _worker
-
-    try:
-        _worker(remote, parent_remote, env_fn_wrapper)
-    except BaseException as exc:  # noqa: B036 - forwarded to the parent, never swallowed
-        try:
-            remote.send(_WorkerFailure(exc))
-        except Exception:
-            pass
-    finally:
-        remote.close()
-
-
-class _CheckedRemote:
-    """The parent's end of a worker's pipe: ``recv`` re-raises what the worker raised, with the
-    worker's traceback as a note, and a worker that died silently is a ``RuntimeError``."""
-
-    def __init__(self, conn, process, index: int):
-        self._conn, self._process, self.index = conn, process, index
-        self.failed = False
-
-    def send(self, obj) -> None:
-        try:
-            self._conn.send(obj)
-        except (BrokenPipeError, ConnectionResetError, EOFError) as e:
-            # The worker may have failed before this command (in the env's constructor): its
-            # report is waiting in the pipe.
-            self.failed = True
-            if self.poll(0):
-                self.recv()  # raises the worker's exception
-            raise self._died() from e
-
-    def recv(self):
-        try:
-            msg = self._conn.recv()
-        except (EOFError, ConnectionResetError) as e:
-            self.failed = True
-            raise self._died() from e
-        if isinstance(msg, _WorkerFailure):
-            self.failed = True
-            exc = msg.exc
-            if hasattr(exc, "add_note"):  # Python >= 3.11
-                exc.add_note(f"(raised in SubprocVecEnv worker {self.index}; its traceback:)")
-                exc.add_note(msg.traceback.rstrip())
-            raise exc
-        return msg
-
-    def poll(self, timeout: float = 0.0) -> bool:
-        try:
-            return self._conn.poll(timeout)
-        except (OSError, EOFError):
-            return False
-
-    def close(self) -> None:
-        self._conn.close()
-
-    def _died(self) -> RuntimeError:
-        self._process.join(0.5)
-        return RuntimeError(
-            f"SubprocVecEnv worker {self.index} died without a reply (exit code "
-            f"{self._process.exitcode}): killed, out of memory or crashed in native code"
-        )
-
-
-@functools.cache
-def _forwarding_class():
-    import multiprocessing as mp
-
-    from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv
-    from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper
-
-    class ForwardingSubprocVecEnv(SubprocVecEnv):
-        """SB3's ``SubprocVecEnv`` whose workers send their exceptions to the parent.
-
-        Stock ``SubprocVecEnv`` workers die on an exception (the message goes to the worker's
-        stderr) and the parent gets a bare ``EOFError``, after which ``close()`` raises too. Here
-        the parent re-raises the worker's exception (same type and message, the worker's
-        traceback as a note), and ``close()`` is prompt and idempotent after any failure.
-        Everything else is SB3's (same worker loop, same protocol).
-        """
-
-        def __init__(self, env_fns, start_method: str | None = "forkserver"):
-            self.waiting = False
-            self.closed = False
-            if start_method is None:
-                methods = mp.get_all_start_methods()
-                start_method = "forkserver" if "forkserver" in methods else "spawn"
-            ctx = mp.get_context(start_method)
-            pipes = [ctx.Pipe() for _ in env_fns]
-            self.processes = []
-            remotes = []
-            try:
-                for i, ((remote, work_remote), fn) in enumerate(zip(pipes, env_fns, strict=True)):
-                    args = (work_remote, remote, CloudpickleWrapper(fn))
-                    process = ctx.Process(target=_forwarding_worker, args=args, daemon=True)
-                    process.start()
-                    self.processes.append(process)
-                    work_remote.close()
-                    remotes.append(_CheckedRemote(remote, process, i))
-                self.remotes = tuple(remotes)
-                self.remotes[0].send(("get_spaces", None))
-                observation_space, action_space = self.remotes[0].recv()
-            except BaseException:
-                self.remotes = tuple(remotes)
-                self.close()
-                raise
-            VecEnv.__init__(self, len(env_fns), observation_space, action_space)
-
-        def _recv_all(self):
-            """Every worker's reply; then the first worker exception, if any, is raised."""
-            results, error = [], None
-            for remote in self.remotes:
-                try:
-                    results.append(remote.recv())
-                except Exception as exc:
-                    error = error or exc
-            self.waiting = False
-            if error is not None:
-                raise error
-            return results
-
-        def step_wait(self):
-            results = self._recv_all()
-            obs, rews, dones, infos, self.reset_infos = zip(*results, strict=True)
-            return _stack(obs, self.observation_space), np.stack(rews), np.stack(dones), infos
-
-        def reset(self):
-            for i, remote in enumerate(self.remotes):
-                remote.send(("reset", (self._seeds[i], self._options[i])))
-            self.waiting = True
-            obs, self.reset_infos = zip(*self._recv_all(), strict=True)
-            self._reset_seeds()
-            self._reset_options()
-            return _stack(obs, self.observation_space)
-
-        def close(self, timeout: float = 5.0) -> None:
-            """Stop every worker within ``timeout`` seconds (terminating stragglers); repeatable."""
-            if self.closed:
-                return
-            self.closed = True
-            remotes = getattr(self, "remotes", ())
-            for remote, process in zip(remotes, self.processes, strict=False):
-                if remote.failed or not process.is_alive():
-                    continue
-                try:
-                    if self.waiting and remote.poll(timeout):
-                        remote.recv()  # the reply to the command in flight
-                    remote.send(("close", None))
-                except Exception:
-                    pass
-            deadline = time.monotonic() + timeout
-            for process in self.processes:
-                process.join(max(0.0, deadline - time.monotonic()))
-                if process.is_alive():
-                    process.terminate()
-                    process.join(1.0)
-            for remote in remotes:
-                remote.close()
-            self.waiting = False
-
-    def _stack(obs_list, space):
-        from stable_baselines3.common.vec_env.subproc_vec_env import _stack_obs
-
-        return _stack_obs(obs_list, space)
-
-    ForwardingSubprocVecEnv.__module__ = __name__
-    ForwardingSubprocVecEnv.__qualname__ = "ForwardingSubprocVecEnv"
-    return ForwardingSubprocVecEnv
-
-
-_PRELOAD = (
-    "mrcov_env.gym_wrapper",
-    "stable_baselines3.common.env_util",
-    "stable_baselines3.common.vec_env.subproc_vec_env",
-)
-
-
-def subproc_vec_env(
-    n_envs: int,
-    scenario: Any = "thesis-multi5",
-    *,
-    seed: int | None = None,
-    start_method: str | None = "forkserver",
-    preload: bool = True,
-    **kwargs: Any,
-):
-    """``n_envs`` :class:`CentralisedCoverageEnv` s in SB3 worker processes (needs
-    stable-baselines3), as a :class:`ForwardingSubprocVecEnv`; ``seed`` seeds env i with
-    ``seed + i``. ``kwargs`` go to every env (``render_mode``, ``Scenario`` overrides).
-
-    With ``preload`` (and the forkserver start method) this process's fork server is told to
-    import mrcov and SB3's worker once (``multiprocessing.set_forkserver_preload``), so workers
-    start without importing SB3 and torch each; it only applies if the server is not running yet.
-    """
-    if preload and start_method in (None, "forkserver"):
-        import multiprocessing as mp
-
-        mp.set_forkserver_preload(list(_PRELOAD))
-    fns = [env_factory(scenario, **kwargs) for _ in range(n_envs)]
-    venv = _forwarding_class()(fns, start_method)
-    if seed is not None:
-        venv.seed(seed)
-    return venv
-
-
-def __getattr__(name: str):
-    if name == "ForwardingSubprocVecEnv":  # built on first use: SB3 (and torch) load lazily
-        return _forwarding_class()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 register()  # importing this module makes gymnasium.make("mrcov/Coverage-v0") work
