@@ -130,11 +130,3 @@ def test_own_cell_crop_with_coincident_robots():
             gy[None] - positions[:, 1, None, None]
         ) ** 2
         assert np.array_equal(out, np.where(np.argmin(d2, axis=0) == i, 255, 0))
-
-
-def test_wrap_angle_range():
-    for a in np.linspace(-20, 20, 4001):
-        w = K.wrap_angle(a)
-        assert -np.pi < w <= np.pi
-        assert np.isclose(np.cos(w), np.cos(a)) and np.isclose(np.sin(w), np.sin(a))
-    assert K.wrap_angle(-np.pi) == np.pi

@@ -13,21 +13,14 @@ import math
 import numpy as np
 from numba import njit
 
+from mrcov_env.core.geometry import sector_quality_at, wrap_angle
+
 # Indices of the shared uint8 planes (map-wide, padded) that sensing keeps up to date.
 EXPLORED, FRONTIER, GAIN, OBSTACLE, MINES = 0, 1, 2, 3, 4
 N_SHARED_PLANES = 5
 
 SENSOR_DISK, SENSOR_SECTOR = 0, 1
 UNICYCLE, HOLONOMIC = 0, 1
-
-
-@njit(cache=True)
-def wrap_angle(a):
-    """Map an angle into (-pi, pi]."""
-    r = (a + math.pi) % (2.0 * math.pi)  # Python's float modulo: r in [0, 2 pi)
-    if r == 0.0:
-        r = 2.0 * math.pi
-    return r - math.pi
 
 
 @njit(cache=True)
@@ -199,7 +192,7 @@ def sense(
                 if planes[OBSTACLE, ix + pad, iy + pad] != 0:
                     continue
                 if sensor == SENSOR_SECTOR:
-                    p = sector_quality(dx, dy, ch, sh, radius, half_angle)
+                    p = sector_quality_at(dx, dy, ch, sh, radius, half_angle)
                     if p <= 0.0:
                         continue
                     quality[ix, iy] = 1.0 - (1.0 - quality[ix, iy]) * (1.0 - p)
@@ -222,24 +215,6 @@ def sense(
                         factor,
                     )
     return found
-
-
-@njit(cache=True)
-def sector_quality(dx, dy, ch, sh, radius, half_angle):
-    """Anisotropic sensing quality p(q) in [0, 1] of a point at offset (dx, dy) (docs/controllers.md §5a)."""
-    d = math.sqrt(dx * dx + dy * dy)
-    if d > radius:
-        return 0.0
-    if d < 1e-9:
-        alpha = 0.0
-    else:
-        c = (dx * ch + dy * sh) / d
-        alpha = math.acos(min(1.0, max(-1.0, c)))
-    if alpha > half_angle:
-        return 0.0
-    return (
-        (d - radius) ** 2 * (alpha - half_angle) ** 2 / (radius * radius * half_angle * half_angle)
-    )
 
 
 @njit(cache=True)
