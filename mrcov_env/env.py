@@ -4,12 +4,12 @@ See ``mrcov_v0`` for the user-facing documentation (arguments, spaces, rewards, 
 """
 
 import functools
-from numbers import Integral, Real
 
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from mrcov_env.actions import ActionCodec
 from mrcov_env.core import World, WorldView
 from mrcov_env.observations import ObservationBuilder, observation_space
 from mrcov_env.presets import get_scenario
@@ -54,9 +54,7 @@ class MrcovParallelEnv(ParallelEnv):
         self._obs = ObservationBuilder(self._world)
         self._view = WorldView(self._world)
         self._rng: np.random.Generator | None = None
-        self._turns = (
-            np.linspace(-1.0, 1.0, s.discrete_turns) * s.max_turn_rate if s.discrete_turns else None
-        )
+        self._codec = ActionCodec(s)
         self._trails: list[np.ndarray] = []
         self._renderer = None
         self._window = None
@@ -69,19 +67,11 @@ class MrcovParallelEnv(ParallelEnv):
 
     def action_space(self, agent: str) -> spaces.Space:
         self._check_agent(agent)
-        return self._action_space
+        return self._codec.space
 
     @functools.cached_property
     def _observation_space(self) -> spaces.Dict:
         return observation_space(self.scenario.obs_local_size, self.scenario.obs_global_size)
-
-    @functools.cached_property
-    def _action_space(self) -> spaces.Space:
-        s = self.scenario
-        if s.discrete_turns:
-            return spaces.Discrete(s.discrete_turns)
-        dim = 3 if s.kinematics == "holonomic" else 2 if s.speed_control else 1
-        return spaces.Box(-1.0, 1.0, (dim,), np.float32)
 
     @functools.cached_property
     def state_space(self) -> spaces.Box:
@@ -215,91 +205,7 @@ class MrcovParallelEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise KeyError(f"no action for agent(s) {missing}: every live agent must act each step")
-        s = self.scenario
-        n = s.n_robots
-        fast = self._controls_fast(actions)
-        if fast is not None:
-            return fast
-        if s.kinematics == "holonomic":
-            controls = np.zeros((n, 3))
-        else:
-            controls = np.zeros((n, 2))
-            controls[:, 1] = s.speed
-        for agent, action in actions.items():
-            i = self._index[agent]
-            if self._turns is not None:
-                controls[i, 0] = self._turns[self._discrete(agent, action)]
-                continue
-            a = self._continuous(agent, action)
-            if s.kinematics == "holonomic":
-                v = a[:2] * s.speed
-                norm = float(np.hypot(v[0], v[1]))
-                if norm > s.speed:  # the speed is the largest step in any direction
-                    v *= s.speed / norm
-                controls[i] = (v[0], v[1], a[2] * s.max_turn_rate)
-            else:
-                controls[i, 0] = a[0] * s.max_turn_rate
-                if s.speed_control:
-                    controls[i, 1] = (a[1] + 1.0) / 2.0 * s.speed
-        return controls
-
-    def _controls_fast(self, actions: dict) -> np.ndarray | None:
-        """The common case, vectorised: every robot alive and acting with a finite float array of
-        the right shape on the 1-D unicycle. None means: take the checked per-robot path."""
-        s = self.scenario
-        if (
-            self._turns is not None
-            or s.speed_control
-            or s.kinematics == "holonomic"
-            or len(self.agents) != s.n_robots
-        ):
-            return None
-        acts = [actions[a] for a in self.possible_agents]
-        if not all(type(a) is np.ndarray and a.shape == (1,) and a.dtype.kind == "f" for a in acts):
-            return None
-        turns = np.concatenate(acts).astype(np.float64)
-        if not np.isfinite(turns).all():
-            return None
-        controls = np.empty((s.n_robots, 2))
-        np.clip(turns, -1.0, 1.0, out=controls[:, 0])
-        controls[:, 0] *= s.max_turn_rate
-        controls[:, 1] = s.speed
-        return controls
-
-    def _continuous(self, agent, action) -> np.ndarray:
-        shape = self._action_space.shape
-        if isinstance(action, (bool, np.bool_)) or not (
-            isinstance(action, (np.ndarray, list, tuple, Real))
-        ):
-            raise TypeError(
-                f"action for {agent} must be a float array of shape {shape}, got "
-                f"{type(action).__name__}"
-            )
-        a = np.asarray(action)
-        if a.dtype.kind not in "fiu":
-            raise TypeError(
-                f"action for {agent} must be numeric with shape {shape}, got dtype {a.dtype}"
-            )
-        if a.shape != shape:
-            raise ValueError(f"action for {agent} has shape {a.shape}, expected {shape}")
-        a = a.astype(np.float64)
-        if not np.all(np.isfinite(a)):
-            raise ValueError(
-                f"action for {agent} is {a.tolist()}: NaN and infinite values are not "
-                f"allowed (finite values outside [-1, 1] are clipped)"
-            )
-        return np.clip(a, -1.0, 1.0)
-
-    def _discrete(self, agent, action) -> int:
-        k = self.scenario.discrete_turns
-        a = action.item() if isinstance(action, np.ndarray) and action.shape == () else action
-        if isinstance(a, (bool, np.bool_)) or not isinstance(a, Integral):
-            raise TypeError(
-                f"action for {agent} must be an integer in [0, {k - 1}], got {action!r}"
-            )
-        if not 0 <= a < k:
-            raise ValueError(f"action for {agent} is {a}, expected an integer in [0, {k - 1}]")
-        return int(a)
+        return self._codec.decode(actions, self._index)
 
     def __getstate__(self):
         state = self.__dict__.copy()
