@@ -28,8 +28,8 @@ that straddle the wrap at +-pi use a zeroth-order bound). Only the candidates wh
 reaches the best lower bound are evaluated exactly, so the chosen heading is *the same* as that
 of the exact evaluation (``evaluation="exact"``: all K candidates exactly). On thesis-multi5 about
 0.7 candidates per robot-step need the exact sum, and the kernel takes ~12 us per robot, ~5x less
-than the exact numba kernel (``benchmarks/bench_discoverage.py``). ``exact_log_scores`` is a plain
-numpy reference of ``log H`` for tests, ``score_bounds`` exposes ``A``, ``E`` and the exact values.
+than the exact numba kernel (``benchmarks/bench_discoverage.py``). ``baselines.discoverage_reference``
+holds the plain numpy reference of ``log H`` and one-robot entry points for tests.
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ from baselines._common import (
     check_positive,
     frontier_cells,
 )
+from mrcov_env.core.geometry import wrap_difference, wrap_differences
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
@@ -67,16 +68,6 @@ def candidate_headings(n: int) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- numba kernels
-@njit(cache=True, inline="always")
-def _wrap_diff(a):
-    """wrap(a) into (-pi, pi] for a in [-2 pi, 2 pi] (differences of two wrapped angles)."""
-    if a > PI:
-        return a - TWO_PI
-    if a <= -PI:
-        return a + TWO_PI
-    return a
-
-
 @njit(cache=True)
 def _gather(px, py, qx, qy, logphi, labels, lab, inv2rho2, beta, lw):
     """Bearing and log weight of the cells labelled ``lab`` (all if lab < 0); returns (n, max)."""
@@ -104,7 +95,7 @@ def _exact_score(beta, lw, n, m, theta, c):
     """``H(theta) / e^m`` evaluated cell by cell."""
     s = 0.0
     for j in range(n):
-        d = _wrap_diff(beta[j] - theta)
+        d = wrap_difference(beta[j] - theta)
         s += math.exp(lw[j] - m - c * d * d)
     return s
 
@@ -123,11 +114,15 @@ def _select(scores, valid, thetas, cur, tol):
     dmin = np.inf
     for k in range(scores.shape[0]):
         if valid[k] and scores[k] >= thr:
-            d = abs(_wrap_diff(thetas[k] - cur))
+            d = abs(wrap_difference(thetas[k] - cur))
             if d < dmin:
                 dmin = d
     for k in range(scores.shape[0]):
-        if valid[k] and scores[k] >= thr and abs(_wrap_diff(thetas[k] - cur)) <= dmin + DIST_TOL:
+        if (
+            valid[k]
+            and scores[k] >= thr
+            and abs(wrap_difference(thetas[k] - cur)) <= dmin + DIST_TOL
+        ):
             return k
     return NO_CANDIDATE  # unreachable
 
@@ -275,7 +270,7 @@ def decide_all(
         out_exact[i] = ne
 
 
-# ---------------------------------------------------------------------------- kernels, reference
+# ---------------------------------------------------------------------------- Taylor kernels
 @functools.lru_cache(maxsize=8)
 def bin_kernels(n_headings: int, n_bins: int, sigma_theta: float):
     """The four ``(n_bins, K)`` kernels of the fast evaluation, for ``g(d) = exp(-c d^2)``:
@@ -288,7 +283,7 @@ def bin_kernels(n_headings: int, n_bins: int, sigma_theta: float):
     centres = -PI + (np.arange(n_bins) + 0.5) * width
     thetas = candidate_headings(n_headings)
     delta = centres[:, None] - thetas[None, :]
-    delta = np.where(delta > PI, delta - TWO_PI, np.where(delta <= -PI, delta + TWO_PI, delta))
+    delta = wrap_differences(delta)
 
     def g(x):
         return np.exp(-c * x * x)
@@ -311,109 +306,6 @@ def bin_kernels(n_headings: int, n_bins: int, sigma_theta: float):
     for a in out:
         a.flags.writeable = False
     return out
-
-
-def choose_heading(
-    position,
-    heading,
-    cells,
-    logphi,
-    allowed=None,
-    *,
-    n_headings=72,
-    sigma_theta=0.5,
-    rho=10.0,
-    evaluation="fast",
-    n_bins=720,
-    tie_tol=1e-9,
-):
-    """One robot's DisCoverage choice over ``cells`` (n, 2) with ``logphi`` (n,) = log Phi.
-
-    Returns ``(k, n_exact)``: the candidate index (NO_CELLS / NO_CANDIDATE codes when there is
-    nothing to choose) and how many candidates were evaluated exactly.
-    """
-    check_choice("evaluation", evaluation, EVALUATIONS)
-    thetas = candidate_headings(n_headings)
-    if allowed is None:
-        allowed = np.ones(n_headings, bool)
-    q = np.asarray(cells, np.float64).reshape(-1, 2) + 0.5
-    out_k = np.zeros(1, np.int64)
-    out_e = np.zeros(1, np.int64)
-    decide_all(
-        np.asarray(position, np.float64).reshape(1, 2),
-        np.array([float(heading)]),
-        np.ascontiguousarray(q[:, 0]),
-        np.ascontiguousarray(q[:, 1]),
-        np.asarray(logphi, np.float64),
-        np.zeros(len(q), np.int32),
-        np.array([-1], np.int64),
-        np.asarray(allowed, np.bool_).reshape(1, -1),
-        thetas,
-        1.0 / (2.0 * sigma_theta**2),
-        1.0 / (2.0 * rho**2),
-        evaluation == "fast",
-        *bin_kernels(n_headings, n_bins, float(sigma_theta)),
-        float(tie_tol),
-        out_k,
-        out_e,
-    )
-    return int(out_k[0]), int(out_e[0])
-
-
-def score_bounds(position, cells, logphi, *, n_headings=72, sigma_theta=0.5, rho=10.0, n_bins=720):
-    """``(A, E, S)``, each (K,): the fast estimate, its error bound and the exact value of
-    ``H_k / e^m`` (``m = max_q log w_q``); ``|S - A| <= E`` is what makes the fast choice exact."""
-    thetas = candidate_headings(n_headings)
-    q = np.asarray(cells, np.float64).reshape(-1, 2) + 0.5
-    beta = np.empty(len(q))
-    lw = np.empty(len(q))
-    n, m = _gather(
-        float(position[0]),
-        float(position[1]),
-        np.ascontiguousarray(q[:, 0]),
-        np.ascontiguousarray(q[:, 1]),
-        np.asarray(logphi, np.float64),
-        np.zeros(len(q), np.int32),
-        -1,
-        1.0 / (2.0 * rho**2),
-        beta,
-        lw,
-    )
-    A = np.zeros(n_headings)
-    E = np.zeros(n_headings)
-    _histogram_bounds(beta, lw, n, m, *bin_kernels(n_headings, n_bins, float(sigma_theta)), A, E)
-    c = 1.0 / (2.0 * sigma_theta**2)
-    S = np.array([_exact_score(beta, lw, n, m, t, c) for t in thetas])
-    return A, E, S
-
-
-def exact_log_scores(position, cells, logphi, thetas, sigma_theta=0.5, rho=10.0):
-    """Plain numpy reference: ``log H(theta_k)`` for every candidate (logsumexp over the cells).
-
-    ``cells``: (n, 2) cell indices (centres at +0.5), ``logphi``: (n,) log Phi at those cells.
-    """
-    from scipy.special import logsumexp
-
-    q = np.asarray(cells, np.float64) + 0.5
-    dx, dy = q[:, 0] - position[0], q[:, 1] - position[1]
-    beta = np.arctan2(dy, dx)
-    lw = np.asarray(logphi, np.float64) - (dx * dx + dy * dy) / (2.0 * rho**2)
-    keep = lw > -np.inf
-    d = beta[keep][None, :] - np.asarray(thetas)[:, None]
-    d = np.where(d > PI, d - TWO_PI, np.where(d <= -PI, d + TWO_PI, d))
-    return logsumexp(lw[keep][None, :] - d * d / (2.0 * sigma_theta**2), axis=1)
-
-
-def select_from_log_scores(log_scores, allowed, thetas, heading, tie_tol=1e-9) -> int:
-    """The selection rule on exact ``log H`` (numpy): best allowed, ties within ``tie_tol``
-    relative to the candidate closest to ``heading``, then the lowest index; -2 if none allowed."""
-    ls = np.where(allowed, log_scores, -np.inf)
-    if not np.isfinite(ls).any():
-        return NO_CANDIDATE
-    tie = allowed & (ls >= ls.max() + math.log1p(-tie_tol))
-    d = np.abs(np.array([_wrap_diff(float(t) - heading) for t in thetas]))
-    d = np.where(tie, d, np.inf)
-    return int(np.flatnonzero(d <= d.min() + DIST_TOL)[0])
 
 
 def segment_distance(points, a, b):
@@ -621,7 +513,7 @@ class DisCoverage(ScriptedPolicy):
         return mask
 
     def _actions(self, observations, world, P, th, n_cells):
-        enc = self.encoder
+        codec = self.codec
         out = {}
         centroids = None
         for agent in self.live_agents(observations):
@@ -629,21 +521,21 @@ class DisCoverage(ScriptedPolicy):
             k = int(self.out_k[i])
             self.stopped[i] = False
             if k >= 0:
-                out[agent] = enc.heading(float(self.thetas[k]), float(th[i]))
+                out[agent] = codec.encode_heading(float(self.thetas[k]), float(th[i]))
             elif k == NO_CANDIDATE:
                 c = self.centre - P[i]
-                out[agent] = enc.heading(math.atan2(c[1], c[0]), float(th[i]))
+                out[agent] = codec.encode_heading(math.atan2(c[1], c[0]), float(th[i]))
             elif self.idle_mode == "lloyd" and n_cells:
                 if centroids is None:
                     centroids = voronoi_centroids(world)
                 c = centroids[i] - P[i]
                 if math.hypot(c[0], c[1]) <= self.scenario.speed or not np.isfinite(c).all():
-                    out[agent] = enc.stay(float(th[i]))
+                    out[agent] = codec.encode_stay(float(th[i]))
                     self.stopped[i] = True
                 else:
-                    out[agent] = enc.heading(math.atan2(c[1], c[0]), float(th[i]))
+                    out[agent] = codec.encode_heading(math.atan2(c[1], c[0]), float(th[i]))
             else:
-                out[agent] = enc.stay(float(th[i]))
+                out[agent] = codec.encode_stay(float(th[i]))
                 self.stopped[i] = True
         return out
 

@@ -42,6 +42,7 @@ import numpy as np
 
 from baselines._common import ScriptedPolicy, check_choice, check_positive, frontier_cells
 from baselines.nearest_frontier import nearest_frontier
+from mrcov_env.core.geometry import sector_qualities
 
 SENSORS = ("disk", "sector")
 GAINS = ("static", "total")
@@ -51,12 +52,7 @@ GAINS = ("static", "total")
 def sector_quality(q: np.ndarray, s: np.ndarray, theta: float, R: float, Theta: float):
     """p(q) of a sector sensor at pose (s, theta) for points ``q`` (..., 2)."""
     dx, dy = q[..., 0] - s[0], q[..., 1] - s[1]
-    d = np.hypot(dx, dy)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        c = (dx * math.cos(theta) + dy * math.sin(theta)) / d
-    alpha = np.where(d < 1e-9, 0.0, np.arccos(np.clip(c, -1.0, 1.0)))
-    inside = (d <= R) & (alpha <= Theta)
-    return np.where(inside, (d - R) ** 2 * (alpha - Theta) ** 2 / (R * R * Theta * Theta), 0.0)
+    return sector_qualities(dx, dy, math.cos(theta), math.sin(theta), R, Theta)
 
 
 def _cell_centres(shape):
@@ -286,21 +282,21 @@ class GradientCoverage(ScriptedPolicy):
                 if self.gamma_ is not None:
                     omega = float(np.clip(self.gamma_ * g[i, 2], -self.max_yaw, self.max_yaw))
                 ux, uy = step * g[i, 0] / norm, step * g[i, 1] / norm
-                out[agent] = self.encoder.velocity(ux, uy, omega, th)
+                out[agent] = self.codec.encode_velocity(ux, uy, omega, th)
                 self.last_mode[i] = 1
                 continue
             if targets is None:
                 cells, _ = frontier_cells(world)
                 targets = nearest_frontier(
-                    world, P, cells, min_distance=0.0 if self.encoder.can_stop else v
+                    world, P, cells, min_distance=0.0 if self.codec.can_stop else v
                 )
             t = targets[i]
             if not np.isfinite(t).all():
-                out[agent] = self.encoder.stay(th)
+                out[agent] = self.codec.encode_stay(th)
                 self.last_mode[i] = 0
             else:
                 dx, dy = t[0] - P[i, 0], t[1] - P[i, 1]
-                out[agent] = self.encoder.heading(
+                out[agent] = self.codec.encode_heading(
                     math.atan2(dy, dx), th, min(1.0, math.hypot(dx, dy) / v)
                 )
                 self.last_mode[i] = 2

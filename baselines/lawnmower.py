@@ -70,7 +70,7 @@ class Lawnmower(ScriptedPolicy):
             strip_waypoints(i * strip, (i + 1) * strip, s.height, self.spacing) for i in range(n)
         ]
         self.next = np.zeros(n, np.int64)
-        self.tol = 1e-3 if self.encoder.can_stop else s.speed / 2.0
+        self.tol = 1e-3 if self.codec.can_stop else s.speed / 2.0
 
     def act(self, observations, world):
         s = self.scenario
@@ -82,11 +82,11 @@ class Lawnmower(ScriptedPolicy):
             while self.next[i] < len(wps) and np.hypot(*(wps[self.next[i]] - P[i])) <= self.tol:
                 self.next[i] += 1
             if self.next[i] >= len(wps):
-                out[agent] = self.encoder.stay(float(th[i]))
+                out[agent] = self.codec.encode_stay(float(th[i]))
                 continue
             d = wps[self.next[i]] - P[i]
             dist = math.hypot(d[0], d[1])
-            out[agent] = self.encoder.heading(
+            out[agent] = self.codec.encode_heading(
                 math.atan2(d[1], d[0]), float(th[i]), min(1.0, dist / s.speed)
             )
         return out

@@ -62,17 +62,17 @@ class NearestFrontier(ScriptedPolicy):
         P, th = world.positions, world.headings
         cells, _ = frontier_cells(world)
         v = self.scenario.speed
-        stops = self.encoder.can_stop
+        stops = self.codec.can_stop
         targets = nearest_frontier(world, P, cells, min_distance=0.0 if stops else v)
         out = {}
         for agent in self.live_agents(observations):
             i = self.index[agent]
             t = targets[i]
             if not np.isfinite(t).all():
-                out[agent] = self.encoder.stay(float(th[i]))
+                out[agent] = self.codec.encode_stay(float(th[i]))
             else:
                 dx, dy = t[0] - P[i, 0], t[1] - P[i, 1]
-                out[agent] = self.encoder.heading(
+                out[agent] = self.codec.encode_heading(
                     math.atan2(dy, dx), float(th[i]), min(1.0, math.hypot(dx, dy) / v)
                 )
         return out

@@ -52,5 +52,5 @@ class RandomBounce(ScriptedPolicy):
                     self.direction[i] = self.rng.uniform(-math.pi, math.pi)
                     if self._inside(P[i], self.direction[i]):
                         break
-            out[agent] = self.encoder.heading(float(self.direction[i]), float(th[i]))
+            out[agent] = self.codec.encode_heading(float(self.direction[i]), float(th[i]))
         return out

@@ -22,7 +22,8 @@ def run(scenario: str, seed: int, steps: int, numpy_every: int) -> str:
     import mrcov_env
     from baselines import make_policy
     from baselines._common import frontier_cells
-    from baselines.discoverage import candidate_headings, exact_log_scores
+    from baselines.discoverage import candidate_headings
+    from baselines.discoverage_reference import exact_log_scores
 
     env = mrcov_env.parallel_env(scenario, max_steps=max(steps, 1))
     obs, _ = env.reset(seed=seed)

@@ -8,15 +8,11 @@ import pytest
 
 import mrcov_env
 from baselines import POLICIES, make_policy
-from baselines._common import ActionEncoder, wrap
-from baselines.discoverage import (
-    NO_CANDIDATE,
-    NO_CELLS,
-    candidate_headings,
+from baselines.discoverage import NO_CANDIDATE, NO_CELLS, candidate_headings, segment_distance
+from baselines.discoverage_reference import (
     choose_heading,
     exact_log_scores,
     score_bounds,
-    segment_distance,
     select_from_log_scores,
 )
 from baselines.gradient import (
@@ -27,6 +23,7 @@ from baselines.gradient import (
     sector_objective,
 )
 from baselines.lawnmower import lane_positions, strip_waypoints
+from mrcov_env.core.geometry import wrap_angles
 from mrcov_env.evaluation import Policy
 
 # A smaller world keeps the coverage runs fast (each well under a second).
@@ -146,15 +143,6 @@ def test_actions_in_space_for_every_live_agent(name, kin):
             if not kin == "discrete":
                 assert a.dtype == np.float32
         obs, *_ = env.step(actions)
-
-
-def test_encoder_turns_to_the_target_heading():
-    s = mrcov_env.get_scenario("thesis-multi5")
-    env = mrcov_env.parallel_env("thesis-multi5")
-    enc = ActionEncoder(s, env.action_space("robot_0"))
-    for target, heading in [(0.3, -2.0), (-math.pi, 0.5), (math.pi, -math.pi), (2.0, 2.0)]:
-        a = enc.heading(target, heading)
-        assert wrap(heading + float(a[0]) * s.max_turn_rate - target) == pytest.approx(0, abs=1e-6)
 
 
 @pytest.mark.parametrize("name", sorted(POLICIES))
@@ -526,7 +514,7 @@ def test_random_bounce_keeps_heading_until_the_edge():
     for _ in range(300):
         p, h = env.world.positions, env.world.headings
         obs, *_ = env.step(pol.act(obs, env.world))
-        changed = np.abs(wrap(env.world.headings - h)) > 1e-5
+        changed = np.abs(wrap_angles(env.world.headings - h)) > 1e-5
         ahead = p + s.speed * np.column_stack([np.cos(h), np.sin(h)])
         leaves = ((ahead < 0) | (ahead > [s.width, s.height])).any(axis=1)
         assert not (changed & ~leaves).any()
