@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from agents import heading_vector
 from agents.imitation import Demonstrations, collect_labelled, pretrain_bc
 from agents.obs_pool import pool_observations
 from agents.policy import LearnedPolicy
+from mrcov_env.actions import turn_to_vector
 
 __all__ = [
     "DEFAULT_TEACHER",
@@ -89,8 +89,8 @@ def dagger(
 
     Round ``r`` runs seeds ``seed_base + r * episodes + i``; ``max_steps`` cuts its episodes;
     ``turn_rate`` (not None) converts the teacher's heading changes to the direction vectors the
-    model acts with (``agents.heading_vector``); observations are recorded pooled as the model's
-    (``model.policy.observation_pools``). After each round the actor is refit for
+    model acts with (``mrcov_env.actions.turn_to_vector``); observations are recorded pooled as
+    the model's (``model.policy.observation_pools``). After each round the actor is refit for
     ``epochs`` epochs on everything gathered so far (the learning rate annealed to ``final_lr``
     within each fit, if given). ``progress(round)`` is called after each
     round. Returns the aggregated data and one :class:`DaggerRound` per round.
@@ -115,7 +115,7 @@ def dagger(
         if turn_rate is not None:  # the labels are env actions: heading changes
             new = dataclasses.replace(
                 new,
-                actions=heading_vector.to_vector(new.actions, new.observations["state"], turn_rate),
+                actions=turn_to_vector(new.actions, new.observations["state"], turn_rate),
             )
         data = new if data is None else data + new
         losses = pretrain_bc(model, data, epochs=epochs, seed=seed + r, final_lr=final_lr)

@@ -234,7 +234,7 @@ def pretrain_bc(
         if demos.actions.shape[1:] != space.shape:
             raise ValueError(
                 f"the demonstrations' actions have shape {demos.actions.shape[1:]}, the model acts "
-                f"in {space} (direction-vector models need agents.heading_vector.to_vector labels)"
+                f"in {space} (direction-vector models need mrcov_env.actions.turn_to_vector labels)"
             )
         targets = np.clip(demos.actions.astype(np.float32), space.low, space.high)
         targets = targets.reshape(len(demos), -1)

@@ -19,6 +19,7 @@ from gymnasium import spaces
 from agents import heading_vector
 from agents.critic_obs import CRITIC_KEY
 from agents.obs_pool import pool_observations, pooled_space
+from mrcov_env.actions import vector_to_turn
 
 __all__ = ["LearnedPolicy", "load_policy"]
 
@@ -95,7 +96,7 @@ class LearnedPolicy:
         if isinstance(space, spaces.Box):  # as SB3's predict: clipped to the bounds
             actions = np.clip(actions.reshape(len(agents), *space.shape), space.low, space.high)
         if self._turn_rate is not None:
-            turns = heading_vector.to_turn(actions, batch["state"], self._turn_rate)
+            turns = vector_to_turn(actions, batch["state"], self._turn_rate)
             return {a: turns[i] for i, a in enumerate(agents)}
         if isinstance(space, spaces.Box):
             actions = actions.astype(np.float32)

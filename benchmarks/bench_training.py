@@ -68,12 +68,13 @@ def ppo_throughput(timesteps: int, old: bool) -> float:
     from stable_baselines3.common.vec_env import VecNormalize
 
     from agents.features import MrcovExtractor
-    from agents.heading_vector import HeadingVectorVecEnv, to_vector
+    from agents.heading_vector import HeadingVectorVecEnv
     from agents.imitation import collect_demonstrations
     from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, pool_observations
     from agents.ppo import make_ppo
     from agents.vec_env import make_vec_env
     from baselines import make_policy
+    from mrcov_env.actions import turn_to_vector
 
     th.set_num_threads(DEFAULT_THREADS if old else 1)
     if old:
@@ -91,7 +92,7 @@ def ppo_throughput(timesteps: int, old: bool) -> float:
         demos = collect_demonstrations(make_policy("discoverage"), "thesis-multi5", (0,),
                                        max_steps=100)  # fmt: skip
         obs = pool_observations(demos.observations, DEFAULT_POOLS)
-        vectors = to_vector(demos.actions, demos.observations["state"], np.pi)
+        vectors = turn_to_vector(demos.actions, demos.observations["state"], np.pi)
         model.set_imitation(obs, vectors, 1.0, 10 * timesteps)
     model.learn(2560)  # warm-up: one rollout and update
     t = time.perf_counter()

@@ -111,13 +111,14 @@ def test_heading_vector_round_trip_and_wrapper_drive_the_same_world():
     from agents import heading_vector as hv
     from agents.vec_env import make_vec_env
     from mrcov_cli.args import parse_assignment
+    from mrcov_env.actions import turn_to_vector, vector_to_turn
 
     rng = np.random.default_rng(0)
     heading = rng.uniform(-np.pi, np.pi, 50)
     state = np.zeros((50, 7), np.float32)
     state[:, 2], state[:, 3] = np.cos(heading), np.sin(heading)
     turns = rng.uniform(-1, 1, (50, 1)).astype(np.float32)
-    back = hv.to_turn(hv.to_vector(turns, state, math.pi), state, math.pi)
+    back = vector_to_turn(turn_to_vector(turns, state, math.pi), state, math.pi)
     assert np.allclose(back, turns, atol=1e-5)
 
     overrides = dict(parse_assignment(a) for a in TINY)
@@ -128,7 +129,7 @@ def test_heading_vector_round_trip_and_wrapper_drive_the_same_world():
     twin.reset(seed=3)
     for _ in range(5):
         vectors = rng.normal(size=(2, 2)).astype(np.float32)
-        turns = hv.to_turn(vectors, obs["state"], math.pi)
+        turns = vector_to_turn(vectors, obs["state"], math.pi)
         obs, *_ = wrapped.step(vectors)
         twin.step({f"robot_{i}": turns[i] for i in range(2)})
         assert np.array_equal(obs["local"], np.stack([o["local"] for o in [
