@@ -15,10 +15,10 @@ from pathlib import Path
 
 from baselines import make_policy
 from mrcov_env.evaluation import EpisodeResult, evaluate, format_mean_sd, summarise
+from mrcov_env.presets import DEFAULT_START_JITTER
 
 # Idle robots stop, as in the thesis; everything else is the preset's.
 REPRODUCTION = {"speed_control": True}
-JITTER = 5.0  # metres, docs/controllers.md §7: seeds vary the mines and jitter the starts by ±5 m
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,7 +50,7 @@ def _runs_dis_vs_vig() -> tuple[Run, ...]:
             for n_mines in (150, 300, 450):
                 base = "thesis-vig4" if n_robots == 4 else "thesis-multi5"
                 ov = {"n_robots": n_robots, "n_mines": n_mines, "mine_layout": layout,
-                      "start_jitter": JITTER}  # fmt: skip
+                      "start_jitter": DEFAULT_START_JITTER}  # fmt: skip
                 for policy in ("discoverage", "vig"):
                     label = f"{policy} N={n_robots} M={n_mines} {layout}"
                     runs.append(Run(label, policy, base, overrides=ov))
@@ -105,7 +105,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                 ("5 robots spread", "thesis-multi5", {"start_positions": "spread"}, 226),
                 ("10 robots line", "thesis-multi5", {"n_robots": 10}, 96),
             )
-            for j in (0.0, JITTER)
+            for j in (0.0, DEFAULT_START_JITTER)
         ),  # fmt: skip
     ),
     Experiment(
@@ -129,7 +129,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                 overrides={"start_jitter": j},
                 prototype_t100=225 if ca else 202,
             )
-            for j in (0.0, JITTER)
+            for j in (0.0, DEFAULT_START_JITTER)
             for ca in (True, False)
         ),  # fmt: skip
     ),

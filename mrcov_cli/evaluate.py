@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from mrcov_cli.args import parse_assignment, parse_policy_spec
-
-DEFAULT_START_JITTER = 5.0  # metres, docs/controllers.md §7: mine layout plus ±5 m start jitter
+from mrcov_env.presets import DEFAULT_START_JITTER, SCENARIOS, get_scenario
+from mrcov_env.scenario import Scenario, load_toml
 
 EPILOG = """\
 policy specs:
@@ -46,8 +46,9 @@ examples:
   python evaluate.py --policies random lawnmower --scenario thesis-multi5 --seeds 3 \\
       --set width=100 --set height=100 --set n_robots=2 --out /tmp/mrcov-eval
   python evaluate.py --policies vig discoverage --scenario my_map.toml --seed-list 3 7 --video
-  python evaluate.py --policies runs/default/model.zip discoverage lawnmower --seeds 20 \\
-      --seed-list $(seq 10000 10019) --paired runs/default/model.zip --set n_robots=8
+  python evaluate.py --policies runs/<run>/model.zip discoverage lawnmower \\
+      --seed-list $(seq 10000 10019) --paired runs/<run>/model.zip --set n_robots=8
+  (runs/<run>: the run folder train.py's closing line names)
 """
 
 
@@ -199,11 +200,9 @@ def run_thesis(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
 def _load_scenarios(
     specs: Sequence[str], overrides: dict[str, Any], start_jitter: float | None
-) -> list[tuple[str, Any, dict[str, Any]]]:
-    """(label, base scenario, overrides incl. start_jitter) per --scenario, each validated."""
-    from mrcov_env.presets import SCENARIOS, get_scenario
-    from mrcov_env.scenario import Scenario
-
+) -> list[tuple[str, Scenario, dict[str, Any]]]:
+    """(label, resolved Scenario, the overrides applied incl. start_jitter) per --scenario: each
+    resolved here, once, and validated before the first policy runs."""
     out = []
     for spec in specs:
         path = Path(spec)
@@ -211,9 +210,10 @@ def _load_scenarios(
         if spec.endswith(".toml") or (spec not in SCENARIOS and path.is_file()):
             if not path.is_file():
                 raise ValueError(f"scenario file {spec!r} not found")
-            base = Scenario.from_toml(path)
+            data = load_toml(path)
+            base = Scenario.from_dict(data)
             label = path.stem
-            own_jitter = "start_jitter" in _toml_keys(path)
+            own_jitter = "start_jitter" in data
         else:
             base = spec  # a preset name; get_scenario below explains an unknown one
             label = spec
@@ -222,19 +222,11 @@ def _load_scenarios(
             ov["start_jitter"] = start_jitter
         elif "start_jitter" not in ov and not own_jitter:
             ov["start_jitter"] = DEFAULT_START_JITTER
-        get_scenario(base, **ov)  # validate now, not after the first policy has run
-        out.append((label, base, ov))
+        out.append((label, get_scenario(base, **ov), ov))
     labels = [label for label, _, _ in out]
     if len(set(labels)) != len(labels):
         raise ValueError(f"scenario names repeat: {labels}")
     return out
-
-
-def _toml_keys(path: Path) -> set[str]:
-    import tomllib
-
-    with path.open("rb") as fh:
-        return set(tomllib.load(fh))
 
 
 def _default_make_policy() -> Callable[..., Any]:
@@ -257,10 +249,7 @@ def _write_episodes(results, path: Path) -> None:
             writer.writerow({k: "" if v is None else v for k, v in row.items()})
 
 
-def _describe(label: str, base: Any, ov: dict[str, Any]) -> str:
-    from mrcov_env.presets import get_scenario
-
-    s = get_scenario(base, **ov)
+def _describe(label: str, s: Scenario, ov: dict[str, Any]) -> str:
     settings = ", ".join(f"{k}={v!r}" for k, v in ov.items()) or "none"
     return (
         f"`{label}`: {s.width} x {s.height} m, {s.n_robots} robots "
@@ -313,8 +302,8 @@ def prepare(args: argparse.Namespace, make_policy: Callable[..., Any]) -> dict[s
         raise ValueError("--fps must be > 0")
     # a fresh policy object per scenario, so that no state carries over between scenarios
     runs = [
-        (label, base, ov, spec, _make(make_policy, name, params))
-        for label, base, ov in scenarios
+        (label, scenario, spec, _make(make_policy, name, params))
+        for label, scenario, _ in scenarios
         for spec, name, params in parsed
     ]
     return {"scenarios": scenarios, "specs": specs, "seeds": seeds, "runs": runs}
@@ -329,12 +318,11 @@ def run(args: argparse.Namespace, plan: dict[str, Any], argv: Sequence[str]) -> 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     results = []
-    for label, base, ov, spec, policy in plan["runs"]:
+    for label, scenario, spec, policy in plan["runs"]:
         results += evaluate(
             policy,
-            base,
+            scenario,
             seeds,
-            overrides=ov,
             progress=not args.quiet,
             record_video=[seeds[0]] if args.video else False,
             video_every=args.video_every,
@@ -381,7 +369,7 @@ def run(args: argparse.Namespace, plan: dict[str, Any], argv: Sequence[str]) -> 
         f"- command: `python evaluate.py {shlex.join(argv)}`",
         f"- policies: {', '.join(f'`{s}`' for s in specs)}",
         f"- seeds: {seed_text} ({len(seeds)} per policy and scenario)",
-        *(f"- scenario {_describe(label, base, ov)}" for label, base, ov in scenarios),
+        *(f"- scenario {_describe(label, s, ov)}" for label, s, ov in scenarios),
         "",
         table,
         "Mean ± sd over seeds. T50..T100: first step with at least 50/90/99/100 % of the free "

@@ -12,7 +12,12 @@ from typing import Any
 
 from mrcov_env.scenario import Scenario
 
-__all__ = ["PRESET_SOURCES", "SCENARIOS", "get_scenario"]
+__all__ = ["DEFAULT_START_JITTER", "PRESET_SOURCES", "SCENARIOS", "get_scenario"]
+
+# The evaluation protocol (docs/controllers.md §7): seeds vary the mines and jitter each start by
+# up to ±5 m per axis. The default start_jitter of evaluate.py, train.py and the thesis suite; the
+# presets themselves start exactly where their source says (start_jitter 0).
+DEFAULT_START_JITTER = 5.0  # metres
 
 # Six circular obstacles, radius 12-25 m, in the top and bottom thirds: at least 40 m clear of the
 # y = 150 start line (docs/controllers.md §4 has no reference layout; these are this project's choice).

@@ -25,6 +25,7 @@ from mrcov_env.evaluation import (
     to_markdown,
 )
 from mrcov_env.evaluation.metrics import _idle_robots
+from mrcov_env.presets import DEFAULT_START_JITTER
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -355,10 +356,10 @@ def test_cli_parsing_helpers():
 
 def test_cli_start_jitter_resolution(tmp_path):
     cli = _load_cli()
-    ((_, _, ov),) = cli._load_scenarios(["thesis-vig4"], {}, None)
-    assert ov["start_jitter"] == cli.DEFAULT_START_JITTER
-    ((_, _, ov),) = cli._load_scenarios(["thesis-vig4"], {"start_jitter": 1.0}, None)
-    assert ov["start_jitter"] == 1.0
+    ((_, scenario, ov),) = cli._load_scenarios(["thesis-vig4"], {}, None)
+    assert scenario.start_jitter == ov["start_jitter"] == DEFAULT_START_JITTER == 5.0
+    ((_, scenario, ov),) = cli._load_scenarios(["thesis-vig4"], {"start_jitter": 1.0}, None)
+    assert scenario.start_jitter == ov["start_jitter"] == 1.0
     path = tmp_path / "mine.toml"
     mrcov_env.Scenario(width=50, height=50, n_robots=2, start_jitter=2.0).to_toml(path)
     ((label, base, ov),) = cli._load_scenarios([str(path)], {}, None)
