@@ -204,3 +204,18 @@ def test_fit_learning_rate_anneals_to_final_lr():
     same = lambda a, b: all(th.equal(x, y) for x, y in zip(a, b, strict=True))  # noqa: E731
     assert same(fits[None], fits[1e-3])  # annealing from 1e-3 to 1e-3 changes nothing
     assert not same(fits[None], fits[0.0])
+
+
+def test_labels_come_from_the_evaluation_rollout():
+    from mrcov_env.evaluation import evaluate
+
+    kw = dict(SMALL, n_mines=10)
+    alone = collect_labelled(Turn(0.2), "thesis-multi5", (4, 5), kw, max_steps=30)
+    runs = evaluate(Turn(0.2), "thesis-multi5", (4, 5), overrides=kw, step_limit=30)
+    assert alone.episodes == [
+        {"seed": r.seed, "steps": r.steps, "coverage": r.final_coverage,
+         "coverage_200": r.coverage_at_200, "mines_found": r.mines_found}
+        for r in runs
+    ]  # fmt: skip
+    assert [r.steps for r in runs] == [30, 30] and not any(r.terminated for r in runs)
+    assert np.bincount(alone.episode).tolist() == [30 * 2, 30 * 2]  # steps x robots per episode
