@@ -2,8 +2,10 @@
 annealed imitation term, a learning curve through the same harness as the scripted controllers,
 and the final learned-vs-scripted table with paired differences.
 
-``train.py`` is the command line over :func:`train`; everything it writes lands under
-``TrainConfig.out`` (listed in the returned ``files``).
+``train.py`` is the command line over :func:`train`; everything it writes lands in one run folder
+(``TrainConfig.out``, by default a fresh ``runs/<scenario>__<exp_name>__<seed>__<unix time>``;
+listed in the returned ``files``). The scenario is resolved once (:meth:`TrainConfig.validate`)
+and that frozen Scenario is what every env, DAgger and the tables run on.
 """
 
 from __future__ import annotations
@@ -27,7 +29,6 @@ from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools
 from agents.policy import LearnedPolicy
 from agents.ppo import RegularisedPPO, actor_parameters, make_ppo
 from agents.vec_env import make_vec_env
-from mrcov_cli.args import parse_assignment
 from mrcov_env.evaluation import (
     evaluate,
     paired_differences,
@@ -37,7 +38,7 @@ from mrcov_env.evaluation import (
     to_csv,
     to_markdown,
 )
-from mrcov_env.presets import get_scenario
+from mrcov_env.presets import DEFAULT_START_JITTER, SCENARIOS, get_scenario
 from mrcov_env.scenario import Scenario
 
 # Seeds apart from training's (seed + k): DAgger's rollouts, the learning curve and the final
@@ -47,17 +48,25 @@ EVAL_SEED_BASE = 10_000
 CURVE_SEED_BASE = 20_000
 LEARNED = "learned"
 FINETUNE_TARGET_KL = 0.02
+# What a run writes into its folder: a folder holding any of them is a previous run's.
+RUN_FILES = ("model.zip", "last_model.zip", "results.md", "results.csv", "paired.csv",
+             "learning_curve.csv", "learning_curve.png", "report.json", "tb/")  # fmt: skip
 
 
 def _field(default, help_text: str, **meta):
-    return dataclasses.field(default=default, metadata={"help": help_text, **meta})
+    metadata = {"help": help_text, **meta}
+    if isinstance(default, dict):  # a fresh mapping per config
+        return dataclasses.field(default_factory=dict, metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
 
 
 @dataclasses.dataclass
 class TrainConfig:
     """Options of a training run; each field's ``help`` is its ``--help`` text."""
 
-    scenario: str = _field("thesis-multi5", "preset name (mrcov_env.SCENARIOS) or a .toml file")
+    scenario: str | Scenario = _field(
+        "thesis-multi5", "preset name (mrcov_env.SCENARIOS) or a .toml file (or a Scenario)"
+    )
     teacher: str | None = _field(
         None,
         "scripted controller DAgger imitates (a baselines name), or 'none' for PPO from scratch; "
@@ -65,8 +74,8 @@ class TrainConfig:
         "with idle_mode=global for most)",
         flags=("--teacher", "--bc-from"),
     )
-    teacher_param: tuple[str, ...] = _field(
-        (), "KEY=VALUE parameters of the teacher (repeatable), e.g. idle_mode=global"
+    teacher_param: dict[str, Any] = _field(
+        {}, "KEY=VALUE parameters of the teacher (repeatable), e.g. idle_mode=global"
     )
     dagger_rounds: int = _field(6, "DAgger rounds after the demonstrations (beta 1 -> 0)")
     dagger_episodes: int = _field(8, "episodes per DAgger round (and of the demonstrations)")
@@ -108,41 +117,85 @@ class TrainConfig:
         ("discoverage", "vig", "lawnmower", "random"),
         "scripted controllers in the final table, on the same seeds",
     )
-    start_jitter: float = _field(5.0, "±metres of start jitter per seed, training and evaluation")
-    scenario_set: tuple[str, ...] = _field(
-        (),
+    start_jitter: float = _field(
+        DEFAULT_START_JITTER, "±metres of start jitter per seed, training and evaluation"
+    )
+    overrides: dict[str, Any] = _field(
+        {},
         "KEY=VALUE Scenario overrides (repeatable, they accumulate), e.g. --set n_robots=10 "
         "--set width=200; training and evaluation alike",
         flags=("--set",),
     )
-    out: str = _field("runs/default", "output folder")
+    out: str | None = _field(
+        None,
+        "run folder (default: a fresh runs/<scenario>__<exp_name>__<seed>__<unix time>); one "
+        "that holds a previous run is refused unless --overwrite",
+    )
+    exp_name: str = _field("mrcov_ppo", "experiment name, part of the default run folder's name")
+    overwrite: bool = _field(False, "write into an --out folder that holds a previous run")
     progress: bool = _field(True, "progress bars")
 
-    def overrides(self) -> dict[str, Any]:
-        """Scenario overrides of every env this run makes (checked by ``validate``)."""
-        return {"start_jitter": self.start_jitter,
-                **dict(parse_assignment(a) for a in self.scenario_set)}  # fmt: skip
+    @property
+    def scenario_name(self) -> str:
+        """The preset's name, a .toml file's stem, or (a Scenario) the preset it equals or
+        "custom": it names the run folder, the tables' scenario and the default teacher."""
+        if isinstance(self.scenario, Scenario):
+            return next((k for k, v in SCENARIOS.items() if v == self.scenario), "custom")
+        return Path(self.scenario).stem if self._scenario_file() else self.scenario
 
-    def resolve_scenario(self) -> str | Scenario:
-        """The preset name, or the Scenario read from a .toml file."""
-        path = Path(self.scenario)
-        if self.scenario.endswith(".toml") or path.is_file():
-            if not path.is_file():
-                raise ValueError(f"scenario file {self.scenario!r} not found")
-            return Scenario.from_toml(path)
-        return self.scenario
+    def _scenario_file(self) -> bool:
+        return self.scenario.endswith(".toml") or Path(self.scenario).is_file()
+
+    def _overrides(self) -> dict[str, Any]:
+        return {"start_jitter": self.start_jitter, **self.overrides}
+
+    def label(self) -> str:
+        """The tables' scenario column: the scenario's name with the overrides applied."""
+        settings = ",".join(f"{k}={v}" for k, v in self._overrides().items())
+        return f"{self.scenario_name}[{settings}]"
+
+    def resolve(self) -> Scenario:
+        """The run's Scenario: the preset, the .toml file or the given Scenario, with start_jitter
+        and the overrides applied (``ValueError`` / ``TypeError`` naming the field)."""
+        base = self.scenario
+        if not isinstance(base, (str, Scenario)):
+            raise TypeError(
+                f"scenario must be a preset name, a .toml path or a Scenario, got "
+                f"{type(base).__name__} {base!r}"
+            )
+        if isinstance(base, str) and self._scenario_file():
+            if not Path(base).is_file():
+                raise ValueError(f"scenario file {base!r} not found")
+            base = Scenario.from_toml(base)
+        return get_scenario(base, **self._overrides())
 
     def teacher_spec(self) -> tuple[str, dict[str, Any]] | None:
         """(name, parameters) of the teacher, or None for no imitation."""
         if self.teacher in ("none", ""):
             return None
-        params = dict(parse_assignment(a) for a in self.teacher_param)
         if self.teacher is None:
-            name, default = default_teacher(self.scenario)
-            return name, {**default, **params}
-        return self.teacher, params
+            name, default = default_teacher(self.scenario_name)
+            return name, {**default, **self.teacher_param}
+        return self.teacher, dict(self.teacher_param)
 
-    def validate(self) -> None:
+    def fresh_run_folder(self) -> Path:
+        """``runs/<scenario>__<exp_name>__<seed>__<unix time>``, as cleanrl names its runs."""
+        parts = (self.scenario_name, self.exp_name, str(self.seed), str(int(time.time())))
+        return Path("runs") / "__".join(parts)
+
+    def validate(self) -> Scenario:
+        """Check every option; returns the resolved Scenario (:meth:`resolve`)."""
+        for name in ("overrides", "teacher_param"):
+            value = getattr(self, name)
+            if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+                raise TypeError(
+                    f"{name} must be a dict of names to values, got {type(value).__name__} "
+                    f"{value!r}"
+                )
+        if not isinstance(self.exp_name, str) or not self.exp_name or "/" in self.exp_name:
+            raise ValueError(
+                f"exp_name = {self.exp_name!r} is invalid: expected a non-empty name without '/'"
+            )
         ints = ("total_timesteps", "n_envs", "eval_episodes", "eval_every", "curve_episodes",
                 "dagger_episodes", "dagger_epochs", "dagger_max_steps", "train_max_steps",
                 "torch_threads")  # fmt: skip
@@ -166,8 +219,7 @@ class TrainConfig:
             raise ValueError(f"imitation_coef = {self.imitation_coef!r} is invalid: expected >= 0")
         import baselines
 
-        scenario = self.resolve_scenario()
-        get_scenario(scenario, **self.overrides())  # ValueError / TypeError naming the field
+        scenario = self.resolve()
         spec = self.teacher_spec()
         controllers = [("--teacher", *spec)] if spec else []
         controllers += [("--baselines", name, {}) for name in self.baselines]
@@ -176,6 +228,14 @@ class TrainConfig:
                 baselines.make_policy(name, **params)
             except (ValueError, TypeError) as exc:
                 raise type(exc)(f"{flag}: {exc}") from None
+        if self.out is not None and not self.overwrite:
+            previous = [f for f in RUN_FILES if (Path(self.out) / f).exists()]
+            if previous:
+                raise ValueError(
+                    f"out = {self.out!r} holds a previous run ({', '.join(previous)}): pass "
+                    "--overwrite (overwrite=True) to replace it, or choose another folder"
+                )
+        return scenario
 
 
 class _TimedVecEnv(VecEnvWrapper):
@@ -198,11 +258,11 @@ class _TimedVecEnv(VecEnvWrapper):
         return out
 
 
-def _curve_point(model, config: TrainConfig, scenario, timesteps: int) -> dict[str, Any]:
+def _curve_point(model, config: TrainConfig, scenario: Scenario, timesteps: int) -> dict[str, Any]:
     """The learned policy on the curve's own seeds: mean and standard error of each metric."""
     seeds = [CURVE_SEED_BASE + i for i in range(config.curve_episodes)]
-    res = evaluate(LearnedPolicy(model), scenario, seeds, overrides=config.overrides(),
-                   policy_name=LEARNED)  # fmt: skip
+    res = evaluate(LearnedPolicy(model), scenario, seeds, policy_name=LEARNED,
+                   scenario_name=config.label())  # fmt: skip
     point: dict[str, Any] = {"timesteps": timesteps}
     for key, attr in (("coverage_200", "coverage_at_200"), ("T90", "t90"),
                       ("mines_100", "mines_at_100")):  # fmt: skip
@@ -306,31 +366,32 @@ def _fine_tuning(model: Any, config: TrainConfig) -> None:
     model.ent_coef = 0.0
 
 
-def train(config: TrainConfig) -> dict[str, Any]:
-    """Run the whole job; returns the paths written and the figures measured."""
+def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, Any]:
+    """Run the whole job; returns the paths written and the figures measured.
+
+    ``scenario``: ``config.validate()``'s value, when the caller has validated already (the CLI
+    does, to exit with status 2 before anything runs); otherwise ``train`` validates here.
+    """
     from tqdm.auto import tqdm
 
     import baselines
 
-    config.validate()
+    if scenario is None:
+        scenario = config.validate()
     th.set_num_threads(config.torch_threads)
-    scenario = config.resolve_scenario()
-    resolved = get_scenario(scenario, **config.overrides())
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = Path(config.out) if config.out is not None else config.fresh_run_folder()
+    out.mkdir(parents=True, exist_ok=config.out is not None)  # a fresh folder must be new
     say = print if config.progress else (lambda *a, **k: None)
-    inner = make_vec_env(scenario, config.n_envs, config.seed, config.overrides(),
-                         n_workers=config.n_workers, critic=True,
-                         max_episode_steps=config.train_max_steps)  # fmt: skip
-    turn_rate = resolved.max_turn_rate
+    inner = make_vec_env(scenario, config.n_envs, config.seed, n_workers=config.n_workers,
+                         critic=True, max_episode_steps=config.train_max_steps)  # fmt: skip
+    turn_rate = scenario.max_turn_rate
     vector = config.heading_vector and heading_vector.supports(inner.action_space)
     venv = PooledObservationVecEnv(inner, fit_pools(inner.observation_space, DEFAULT_POOLS))
     venv = heading_vector.HeadingVectorVecEnv(venv, turn_rate) if vector else venv
     venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
     model = make_ppo(venv, config.seed, tensorboard_log=str(out / "tb"))
     report: dict[str, Any] = {"config": dataclasses.asdict(config)}
-    files = ["model.zip", "last_model.zip", "results.md", "results.csv", "paired.csv",
-             "learning_curve.csv", "learning_curve.png", "report.json", "tb/"]  # fmt: skip
+    files = list(RUN_FILES)
 
     spec = config.teacher_spec()
     if spec:
@@ -345,8 +406,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
                                 f"coverage@200 {cov}, loss {r.loss:.3f}")  # fmt: skip
             bar.update(1)
 
-        data, rounds = dagger(model, baselines.make_policy(name, **params), scenario,
-                              config.overrides(), rounds=config.dagger_rounds,
+        data, rounds = dagger(model, baselines.make_policy(name, **params), scenario, None,
+                              rounds=config.dagger_rounds,
                               episodes=config.dagger_episodes, epochs=config.dagger_epochs,
                               seed_base=DAGGER_SEED_BASE, max_steps=config.dagger_max_steps,
                               turn_rate=turn_rate if vector else None, seed=config.seed,
@@ -398,14 +459,14 @@ def train(config: TrainConfig) -> dict[str, Any]:
     results = []
     for name, policy in tqdm(policies, desc=f"final table ({len(seeds)} seeds)", unit="policy",
                              disable=not config.progress):  # fmt: skip
-        results += evaluate(policy, scenario, seeds, overrides=config.overrides(),
-                            policy_name=name)  # fmt: skip
+        results += evaluate(policy, scenario, seeds, policy_name=name,
+                            scenario_name=config.label())  # fmt: skip
     rows = summarise(results)
     paired = paired_differences(results, LEARNED)
     table = to_markdown(rows)
     paired_table = paired_markdown(paired)
     (out / "results.md").write_text(
-        f"# {config.scenario}: learned vs scripted ({config.eval_episodes} seeds)\n\n"
+        f"# {config.scenario_name}: learned vs scripted ({config.eval_episodes} seeds)\n\n"
         f"`{LEARNED}`: the policy with the highest mean coverage after 200 steps on the learning "
         f"curve's own seeds, at PPO step {chosen} (0: right after DAgger).\n\n{table}\n"
         f"## Paired differences (mean ± standard error over the same seeds)\n\n{paired_table}"

@@ -9,11 +9,14 @@ drives more and more while the teacher labels every state it visits), then PPO w
 critic and an imitation term that fades out, then one table of the learned policy against the
 scripted controllers on the same seeds, with paired differences and their standard errors.
 
-Writes under --out: model.zip (the learning curve's best policy by coverage after 200 steps, the
-post-DAgger one included), last_model.zip (PPO's last), results.md/.csv (learned vs scripted),
-paired.csv (learned minus each controller, per metric), learning_curve.png/.csv (coverage after 200 steps with its standard
-error over the curve's own seeds), report.json (DAgger rounds, throughput, curve) and
-TensorBoard logs (tb/).
+Writes into one run folder (--out; by default a fresh
+runs/<scenario>__<exp_name>__<seed>__<unix time>, cleanrl's naming; a folder that holds a previous
+run is refused unless --overwrite): model.zip (the learning curve's best policy by coverage after
+200 steps, the post-DAgger one included), last_model.zip (PPO's last), results.md/.csv (learned vs
+scripted), paired.csv (learned minus each controller, per metric), learning_curve.png/.csv
+(coverage after 200 steps with its standard error over the curve's own seeds), report.json (DAgger
+rounds, throughput, curve) and TensorBoard logs (tb/). The closing line names the run folder and
+every file written.
 """
 
 import argparse
@@ -22,6 +25,9 @@ import sys
 import typing
 
 from agents.training import TrainConfig
+from mrcov_cli.args import parse_assignment
+
+KEY_VALUE_FIELDS = ("overrides", "teacher_param")  # repeatable KEY=VALUE, parsed into dicts here
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -32,23 +38,20 @@ def build_parser() -> argparse.ArgumentParser:
     hints = typing.get_type_hints(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
         flags = f.metadata.get("flags", ("--" + f.name.replace("_", "-"),))
-        help_text = f"{f.metadata['help']} (default: {f.default})"
+        shown = f.default not in (None, dataclasses.MISSING)
+        help_text = f.metadata["help"] + (f" (default: {f.default})" if shown else "")
         if hints[f.name] is bool:
             p.add_argument(*flags, action=argparse.BooleanOptionalAction, default=f.default,
                            help=help_text)  # fmt: skip
         elif hints[f.name] == tuple[str, ...]:
-            repeatable = f.name != "baselines"  # --set a=1 --set b=2: both count
-            p.add_argument(
-                *flags,
-                nargs="+",
-                action="extend" if repeatable else "store",
-                default=None if repeatable else list(f.default),
-                dest=f.name,
-                metavar="NAME" if f.name == "baselines" else "KEY=VALUE",
-                help=help_text,
-            )
-        elif f.name == "teacher":
-            p.add_argument(*flags, default=f.default, dest=f.name, metavar="NAME",
+            p.add_argument(*flags, nargs="+", default=list(f.default), dest=f.name,
+                           metavar="NAME", help=help_text)  # fmt: skip
+        elif f.name in KEY_VALUE_FIELDS:  # --set a=1 --set b=2: both count
+            p.add_argument(*flags, nargs="+", action="extend", default=[], dest=f.name,
+                           metavar="KEY=VALUE", help=help_text)  # fmt: skip
+        elif f.name in ("scenario", "teacher", "out"):  # strings (TrainConfig takes more)
+            metavar = {"scenario": "NAME_OR_TOML", "teacher": "NAME", "out": "DIR"}[f.name]
+            p.add_argument(*flags, default=f.default, dest=f.name, metavar=metavar,
                            help=help_text)  # fmt: skip
         else:
             p.add_argument(*flags, type=hints[f.name], default=f.default, dest=f.name,
@@ -57,23 +60,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Parse the command line, resolve and check the scenario and every option once (bad input
+    exits with status 2), then train on that Scenario."""
     parser = build_parser()
     args = vars(parser.parse_args(argv))
-    for name in ("baselines", "scenario_set", "teacher_param"):
-        args[name] = tuple(args[name] or ())
-    config = TrainConfig(**args)
+    args["baselines"] = tuple(args["baselines"])
     try:
-        config.validate()
+        for name in KEY_VALUE_FIELDS:
+            args[name] = dict(parse_assignment(a) for a in args[name])
+        config = TrainConfig(**args)
+        scenario = config.validate()
     except (ValueError, TypeError) as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
     from agents.training import train
 
-    result = train(config)
+    result = train(config, scenario)
     t = result["throughput"]
     print(f"\nPPO: {t['samples_per_s']:.0f} samples/s ({t['env_steps_per_s']:.0f} env steps/s), "
           f"{100 * t['env_share']:.0f} % of the time in the env")  # fmt: skip
     print(f"\n{result['table']}\n{result['paired_table']}")
-    print("wrote " + ", ".join(result["files"]))
+    print(f"run folder {result['out']}: wrote " + ", ".join(result["files"]))
     return 0
 
 

@@ -2,16 +2,25 @@
 
 import csv
 import json
+import re
 
 import pytest
 
 from mrcov_cli import train
+from mrcov_env.presets import DEFAULT_START_JITTER
 
 TINY = ["width=40", "height=40", "n_robots=2", "n_mines=5", "obs_local_size=16",
         "obs_global_size=8", "max_steps=30"]  # fmt: skip
 
 
-def test_train_end_to_end(tmp_path, capsys):
+def test_train_end_to_end(tmp_path, capsys, monkeypatch):
+    from mrcov_env.scenario import Scenario
+
+    replaced = []  # every (preset, overrides) -> Scenario resolution goes through replace
+    original = Scenario.replace
+    monkeypatch.setattr(
+        Scenario, "replace", lambda s, **kw: replaced.append(kw) or original(s, **kw)
+    )
     out = tmp_path / "run"
     argv = ["--set", *TINY[:3], "--set", *TINY[3:], "--total-timesteps", "1024", "--n-envs", "1",
             "--dagger-rounds", "1", "--dagger-episodes", "1", "--dagger-epochs", "1",
@@ -24,6 +33,9 @@ def test_train_end_to_end(tmp_path, capsys):
     for name in names:
         assert (out / name).stat().st_size > 0, name
         assert str(out / name) in closing  # the closing line lists every file written
+    assert closing.startswith(f"run folder {out}: wrote ")
+    # resolved once, at the edge: the envs, DAgger, the curve and the table got that Scenario
+    assert len(replaced) == 1 and replaced[0]["start_jitter"] == 5.0
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))
     report = json.loads((out / "report.json").read_text())
@@ -71,13 +83,51 @@ def test_repeated_set_accumulates_and_toml_scenarios_load(tmp_path):
     import mrcov_env
 
     args = vars(train.build_parser().parse_args(["--set", "n_robots=3", "--set", "width=100"]))
-    assert args["scenario_set"] == ["n_robots=3", "width=100"]
+    assert args["overrides"] == ["n_robots=3", "width=100"]
     path = tmp_path / "mine.toml"
     mrcov_env.Scenario(n_robots=3, width=80, height=80).to_toml(path)
-    config = train.TrainConfig(scenario=str(path), scenario_set=("n_mines=7",))
-    config.validate()
-    scenario = config.resolve_scenario()
-    assert scenario.n_robots == 3 and scenario.width == 80
+    config = train.TrainConfig(scenario=str(path), overrides={"n_mines": 7})
+    scenario = config.validate()
+    assert (scenario.n_robots, scenario.width, scenario.n_mines) == (3, 80, 7)
+    assert scenario.start_jitter == DEFAULT_START_JITTER  # the evaluation protocol's ±5 m
+    assert config.scenario_name == "mine"
+
+
+def test_config_from_python_resolves_to_one_scenario():
+    from agents.training import TrainConfig
+    from mrcov_env.presets import SCENARIOS
+
+    s = TrainConfig(scenario="clustered-5").validate()
+    assert s == SCENARIOS["clustered-5"].replace(start_jitter=DEFAULT_START_JITTER)
+    mine = SCENARIOS["thesis-vig4"].replace(n_mines=10)
+    config = TrainConfig(scenario=mine, start_jitter=0.0, overrides={"n_robots": 3})
+    assert config.validate() == mine.replace(n_robots=3)
+    assert (
+        config.scenario_name == "custom" and config.label() == "custom[start_jitter=0.0,n_robots=3]"
+    )
+    assert TrainConfig(scenario=SCENARIOS["clustered-5"]).teacher_spec()[0] == "vig"
+    with pytest.raises(TypeError, match="overrides must be a dict"):
+        TrainConfig(overrides=["n_robots=3"]).validate()
+    with pytest.raises(TypeError, match="Scenario.n_robots"):
+        TrainConfig(overrides={"n_robots": "3"}).validate()
+    with pytest.raises(TypeError, match="scenario must be"):
+        TrainConfig(scenario=3).validate()
+
+
+def test_run_folders_are_fresh_and_never_silently_overwritten(tmp_path, capsys):
+    from agents.training import TrainConfig
+
+    folder = TrainConfig(scenario="clustered-5", exp_name="probe", seed=3).fresh_run_folder()
+    assert re.fullmatch(r"clustered-5__probe__3__\d+", folder.name) and folder.parent.name == "runs"
+    previous = tmp_path / "old"
+    previous.mkdir()
+    (previous / "report.json").write_text("{}")
+    with pytest.raises(SystemExit) as exc:
+        train.main(["--out", str(previous)])
+    assert exc.value.code == 2
+    assert "previous run (report.json)" in capsys.readouterr().err
+    TrainConfig(out=str(previous), overwrite=True).validate()
+    TrainConfig(out=str(tmp_path / "empty")).validate()
 
 
 def test_critic_warmup_freezes_the_actor_then_releases_it():
