@@ -83,20 +83,35 @@ def evaluate(
     cfg = env.unwrapped.scenario
     limit = cfg.max_steps if step_limit is None else min(step_limit, cfg.max_steps)
     bar = tqdm(
-        total=len(seeds), desc=f"{pname} on {sname}", unit="ep", position=0, leave=True,
+        total=len(seeds),
+        desc=f"{pname} on {sname}",
+        unit="ep",
+        position=0,
+        leave=True,
         disable=not progress,
-    )  # fmt: skip
+    )
     results = []
     try:
         for seed in seeds:
             with tqdm(
-                total=limit, desc=f"seed {seed}", unit="step", position=1, leave=False,
+                total=limit,
+                desc=f"seed {seed}",
+                unit="step",
+                position=1,
+                leave=False,
                 disable=not progress,
-            ) as steps:  # fmt: skip
+            ) as steps:
                 result = _episode(
-                    env, policy, seed, pname, sname, seed in video_seeds, video_every,
-                    step_limit, steps.update,
-                )  # fmt: skip
+                    env,
+                    policy,
+                    seed,
+                    pname,
+                    sname,
+                    seed in video_seeds,
+                    video_every,
+                    step_limit,
+                    steps.update,
+                )
             results.append(result)
             bar.set_postfix(coverage=f"{result.final_coverage:.3f}")
             bar.update()
