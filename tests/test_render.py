@@ -215,7 +215,6 @@ def test_sample_png(tmp_path):
 
 
 def test_human_window_headless(monkeypatch):
-    pytest.importorskip("matplotlib")
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     window = HumanWindow()
@@ -231,7 +230,6 @@ def test_human_window_headless(monkeypatch):
 
 
 def test_human_window_agg_backend_subprocess():
-    pytest.importorskip("matplotlib")
     code = (
         "import numpy as np\n"
         "from mrcov_env.render import HumanWindow\n"
