@@ -17,6 +17,7 @@ import torch as th
 from gymnasium import spaces
 
 from agents import heading_vector
+from agents.checkpoint import load_checkpoint
 from agents.critic_obs import CRITIC_KEY
 from agents.obs_pool import pool_observations, pooled_space
 from mrcov_env.actions import vector_to_turn
@@ -114,22 +115,22 @@ def load_policy(
     device: str = "cpu",
     torch_threads: int | None = 1,
 ) -> LearnedPolicy:
-    """Load a saved SB3 model (``algorithm.load(path, device=device)``) as a ``Policy``.
+    """Load a checkpoint saved by mrcov (``model.save`` / ``agents.checkpoint.save_checkpoint``)
+    as a ``Policy``.
 
-    ``algorithm``: the SB3 class or its name in ``stable_baselines3`` (default ``"PPO"``).
+    A checkpoint is SB3's zip (network weights, optimiser state, hyper-parameters as JSON) plus
+    ``mrcov.json``, a plain-JSON description of what SB3 would otherwise unpickle: the spaces,
+    the policy and extractor classes by name, the policy kwargs (net_arch, observation pools...)
+    and the schedules. Loading executes nothing from the file (``agents.checkpoint``): a file
+    without the description, or one that names a class mrcov does not build, is refused with a
+    ``ValueError``.
+
+    ``algorithm``: the class to build, ``"PPO"`` or ``"RegularisedPPO"`` (they act the same).
     ``torch_threads``: sets torch's process-wide thread count (None: leave it). One thread is
     right for one env's handful of robots: on a 2-core machine torch's default threads spin-wait
     against the env and evaluation ran ~18x slower (measured: 162 s vs 8.8 s an episode).
     """
-    if isinstance(algorithm, str):
-        import stable_baselines3
-
-        try:
-            algorithm = getattr(stable_baselines3, algorithm)
-        except AttributeError:
-            raise ValueError(
-                f"algorithm {algorithm!r} is not in stable_baselines3 (e.g. 'PPO', 'SAC', 'A2C')"
-            ) from None
     if torch_threads is not None:
         th.set_num_threads(int(torch_threads))
-    return LearnedPolicy(algorithm.load(path, device=device), deterministic=deterministic)
+    model = load_checkpoint(path, device=device, algorithm=algorithm)
+    return LearnedPolicy(model, deterministic=deterministic)

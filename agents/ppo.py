@@ -135,6 +135,13 @@ class RegularisedPPO(PPO):
         self.bc_anneal = max(1, int(anneal))
         self._bc_rng = np.random.default_rng(self.seed)
 
+    def save(self, path, exclude=None, include=None) -> None:
+        """SB3's zip plus the plain-JSON description ``agents.checkpoint`` loads it from
+        without unpickling anything (``agents.load_policy`` refuses files without it)."""
+        from agents.checkpoint import save_checkpoint  # it imports this module
+
+        save_checkpoint(self, path, exclude, include)
+
     def _excluded_save_params(self) -> list[str]:
         # the imitation data is training input (hundreds of MB), not part of the model
         return [*super()._excluded_save_params(), "bc_observations", "bc_targets", "_bc_rng"]
