@@ -24,10 +24,11 @@ from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
 from agents import heading_vector
 from agents.callbacks import TeamMetricsCallback
+from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.dagger import dagger, default_teacher
 from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools
 from agents.policy import LearnedPolicy
-from agents.ppo import RegularisedPPO, actor_parameters, make_ppo
+from agents.ppo import actor_parameters, make_ppo
 from agents.vec_env import make_vec_env
 from mrcov_env.evaluation import (
     evaluate,
@@ -311,7 +312,7 @@ class _Curve(BaseCallback):
         self.points.append(point)
         if self.best is None or (point["coverage_200"] or 0.0) > (self.best["coverage_200"] or 0.0):
             self.best = point
-            self.model.save(self.best_path)
+            save_checkpoint(self.model, self.best_path)
 
     def _on_rollout_start(self) -> None:  # after an update: the points are policies PPO made
         if self.num_timesteps >= self._next:
@@ -435,7 +436,7 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     bar.close()
     if curve.points[-1]["timesteps"] != model.num_timesteps:
         curve.evaluate_now(model.num_timesteps)
-    model.save(out / "last_model.zip")
+    save_checkpoint(model, out / "last_model.zip")
     venv.close()
 
     # Throughput: slots are robots; an env step moves every robot of one copy.
@@ -451,7 +452,7 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
 
     seeds = [EVAL_SEED_BASE + i for i in range(config.eval_episodes)]
     chosen = curve.best["timesteps"]
-    policies = [(LEARNED, LearnedPolicy(RegularisedPPO.load(out / "model.zip", device="cpu")))]
+    policies = [(LEARNED, LearnedPolicy(load_checkpoint(out / "model.zip", device="cpu")))]
     if chosen != model.num_timesteps:
         policies.append((f"{LEARNED} (PPO last, step {model.num_timesteps})", LearnedPolicy(model)))
     report["selected"] = curve.best
