@@ -2,7 +2,7 @@
 
 Random actions, resets included, every env stepped through its ParallelEnv API for the same wall
 time. Prints a markdown table (and writes it with --out): steps/s, agent-steps/s, the ratio to
-mpe2's simple_spread_v3 with the same number of agents, reset time and memory per env.
+mpe2's simple_spread (v4) with the same number of agents, reset time and memory per env.
 
     python benchmarks/bench_env.py --seconds 10
 """
@@ -13,6 +13,30 @@ import time
 import tracemalloc
 
 import numpy as np
+
+# PettingZoo's registry ids of the peers, pinned to a version so that a renamed or changed env is
+# reported instead of silently compared (the `bench` extra installs versions that have them).
+SPREAD_ID = "mpe/simple_spread-v4"
+PURSUIT_ID = "sisl/pursuit-v6"
+
+
+def registered(env_id: str, **kwargs):
+    """A factory for the registered parallel env ``env_id``, or None after printing why not (not
+    registered, another version only, or its dependencies missing)."""
+    import pettingzoo
+
+    try:
+        from pettingzoo.env_registry.exceptions import PettingZooRegistryError
+    except ImportError:
+        print(f"{env_id} skipped: PettingZoo {pettingzoo.__version__} has no env registry; "
+              "this script needs `pip install mrcov[bench]`")  # fmt: skip
+        return None
+    try:
+        pettingzoo.make("parallel", env_id, **kwargs).close()
+    except PettingZooRegistryError as exc:
+        print(f"{env_id} skipped with PettingZoo {pettingzoo.__version__}: {str(exc)[:160]}")
+        return None
+    return lambda: pettingzoo.make("parallel", env_id, **kwargs)
 
 
 def make_envs(n_robots: int):
@@ -28,25 +52,16 @@ def make_envs(n_robots: int):
         )
     ]
     try:
-        from mpe2 import simple_spread_v3
-
-        out.append(
-            (
-                f"mpe2 simple_spread_v3 N={n_robots}",
-                n_robots,
-                lambda: simple_spread_v3.parallel_env(
-                    N=n_robots, max_cycles=25, continuous_actions=True
-                ),
-            )
-        )
+        import mpe2  # noqa: F401  (registers the mpe/ envs)
     except ImportError:
         print("mpe2 not installed: pip install mrcov[bench]")
-    try:
-        from pettingzoo.sisl import pursuit_v5
-
-        out.append(("pettingzoo pursuit_v5 (8 pursuers)", 8, lambda: pursuit_v5.parallel_env()))
-    except ImportError:
-        print("pursuit_v5 needs pettingzoo[sisl]: pip install mrcov[bench]")
+    else:
+        spread = registered(SPREAD_ID, N=n_robots, max_cycles=25, continuous_actions=True)
+        if spread is not None:
+            out.append((f"mpe2 {SPREAD_ID} N={n_robots}", n_robots, spread))
+    pursuit = registered(PURSUIT_ID)
+    if pursuit is not None:
+        out.append((f"pettingzoo {PURSUIT_ID} (8 pursuers)", 8, pursuit))
     return out
 
 
