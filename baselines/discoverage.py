@@ -68,7 +68,7 @@ def candidate_headings(n: int) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- numba kernels
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _gather(px, py, qx, qy, logphi, labels, lab, inv2rho2, beta, lw):
     """Bearing and log weight of the cells labelled ``lab`` (all if lab < 0); returns (n, max)."""
     n = 0
@@ -90,7 +90,7 @@ def _gather(px, py, qx, qy, logphi, labels, lab, inv2rho2, beta, lw):
     return n, m
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _exact_score(beta, lw, n, m, theta, c):
     """``H(theta) / e^m`` evaluated cell by cell."""
     s = 0.0
@@ -100,7 +100,7 @@ def _exact_score(beta, lw, n, m, theta, c):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _select(scores, valid, thetas, cur, tol):
     """Best valid score; ties (within ``tol`` relative) to the heading closest to ``cur``, then
     the lowest index."""
@@ -127,7 +127,7 @@ def _select(scores, valid, thetas, cur, tol):
     return NO_CANDIDATE  # unreachable
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _histogram_bounds(beta, lw, n, m, G0, G1, G2, Gerr, A, E):
     """Fill ``A[k]`` (estimate) and ``E[k]`` (error bound) with ``|H_k / e^m - A[k]| <= E[k]``:
     bearing histogram of the weights with first and second moments of the in-bin offsets, then
@@ -166,7 +166,7 @@ def _histogram_bounds(beta, lw, n, m, G0, G1, G2, Gerr, A, E):
         E[k] += _SLACK * (abs(A[k]) + E[k])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _decide_one(
     px, py, cur, beta, lw, n, m, allowed, thetas, c, fast, G0, G1, G2, Gerr, tol, scores, valid
 ):
@@ -205,7 +205,7 @@ def _decide_one(
     return _select(scores, valid, thetas, cur, tol), n_exact
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def decide_all(
     P,
     cur,

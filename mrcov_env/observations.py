@@ -40,7 +40,7 @@ def crop_origins(positions: np.ndarray, width: int, height: int, size: int) -> n
     return cells - size // 2
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _robots_and_own_cells(positions, origins, width, height, out):
     """Fill the ``robots`` and ``own_cell`` channels of every robot's crop."""
     n, _, size, _ = out.shape
@@ -55,7 +55,7 @@ def _robots_and_own_cells(positions, origins, width, height, out):
         K.own_cell_crop(positions, i, x0, y0, out[i, OWN_CELL])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _global(positions, gplanes, factor, out):
     n, _, size, _ = out.shape
     labels = K.voronoi_labels(positions, size, size, float(factor))

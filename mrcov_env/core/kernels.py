@@ -23,7 +23,7 @@ SENSOR_DISK, SENSOR_SECTOR = 0, 1
 UNICYCLE, HOLONOMIC = 0, 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _segment_hit(x0, y0, dx, dy, ox, oy, r):
     """Smallest t in [0, 1] at which x0 + t*dx enters the circle (ox, oy, r); 2.0 if it never does."""
     fx, fy = x0 - ox, y0 - oy
@@ -43,7 +43,7 @@ def _segment_hit(x0, y0, dx, dy, ox, oy, r):
     return 2.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def move(positions, headings, controls, kinematics, width, height, obstacles, distance, blocked):
     """Move every robot in place by its control; returns nothing, fills ``distance`` and ``blocked``.
 
@@ -84,7 +84,7 @@ def move(positions, headings, controls, kinematics, width, height, obstacles, di
         blocked[i] = hit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _mark_explored(
     ix,
     iy,
@@ -143,7 +143,7 @@ def _mark_explored(
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def sense(
     positions,
     headings,
@@ -217,7 +217,7 @@ def sense(
     return found
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def pair_collisions(positions, collision_distance, counts):
     """Count, per robot, the other robots closer than ``collision_distance``; return the pair count
     and the minimum pairwise distance (inf for a single robot)."""
@@ -240,7 +240,7 @@ def pair_collisions(positions, collision_distance, counts):
     return pairs, dmin
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _nearest(positions, cx, cy):
     """Index of the robot nearest to (cx, cy), ties to the lowest index (``argmin`` exactly)."""
     best = 0
@@ -257,7 +257,7 @@ def _nearest(positions, cx, cy):
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def voronoi_labels(positions, width, height, spacing):
     """Label of every point ``((ix + .5) * spacing, (iy + .5) * spacing)``: index of the nearest
     robot, ties to the lowest index (exactly ``argmin`` of the squared distances)."""
@@ -269,7 +269,7 @@ def voronoi_labels(positions, width, height, spacing):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def voronoi_labels_of_cells(positions, cells):
     """Voronoi label of each cell ``cells[k] = (ix, iy)`` (same rule as ``voronoi_labels``)."""
     out = np.empty(cells.shape[0], np.int32)
@@ -278,7 +278,7 @@ def voronoi_labels_of_cells(positions, cells):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _owns(positions, i, near, k, cx, cy):
     """Exact test: robot i is the nearest robot to (cx, cy) among ``near[:k]``, ties to lower index."""
     dx = cx - positions[i, 0]
@@ -294,7 +294,7 @@ def _owns(positions, i, near, k, cx, cy):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def own_cell_crop(positions, i, x0, y0, out):
     """Fill ``out[a, b] = 255`` where map cell ``(x0 + a, y0 + b)`` belongs to robot i's Voronoi cell.
 
