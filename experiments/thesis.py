@@ -2,9 +2,10 @@
 
 Each experiment names what the thesis reports and what the calibration prototype of
 ``docs/controllers.md`` §8b gave, runs every configuration over the same seeds through the env API,
-and writes one section of ``EXPERIMENTS.md`` with a table and the figures. Reproduction settings
-(docs/controllers.md §0): v = 4.5 m, instant turns, 72 headings, static Φ for DisCoverage, idle robots
-stop — which needs ``speed_control`` (a constant-speed unicycle cannot stand still).
+and writes one section of the report (the tracked ``EXPERIMENTS.md``) with a table and the
+figures. Reproduction settings (docs/controllers.md §0): v = 4.5 m, instant turns, 72 headings,
+static Φ for DisCoverage, idle robots stop — which needs ``speed_control`` (a constant-speed
+unicycle cannot stand still).
 """
 
 from __future__ import annotations
@@ -187,20 +188,24 @@ EXPERIMENTS: tuple[Experiment, ...] = (
 )
 
 
-def run_experiments(
-    seeds: Sequence[int],
-    out_dir: str | Path,
-    only: Sequence[str] | None = None,
-    progress: Callable[[str], None] | None = None,
-) -> dict[str, list[EpisodeResult]]:
-    """Run every experiment (or those keyed in ``only``) and return their results by key."""
+def select(only: Sequence[str] | None = None) -> list[Experiment]:
+    """The experiments keyed in ``only`` (all if empty); ``ValueError`` naming an unknown key."""
     keys = {e.key for e in EXPERIMENTS}
     unknown = sorted(set(only or ()) - keys)
     if unknown:
         raise ValueError(f"unknown experiment(s) {unknown}: expected some of {sorted(keys)}")
+    return [e for e in EXPERIMENTS if not only or e.key in only]
+
+
+def run_experiments(
+    seeds: Sequence[int],
+    only: Sequence[str] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, list[EpisodeResult]]:
+    """Run every experiment (or those keyed in ``only``) and return their results by key."""
+    chosen = select(only)
     from tqdm.auto import tqdm
 
-    chosen = [e for e in EXPERIMENTS if not only or e.key in only]
     bar = tqdm(total=sum(len(e.runs) for e in chosen) * len(seeds), unit="episode",
                disable=progress is None)  # fmt: skip
     results = {}
@@ -276,8 +281,10 @@ def write_report(
     command: str,
     seeds: Sequence[int],
 ) -> Path:
-    """Figures for each experiment under ``out_dir`` and the report ``EXPERIMENTS.md`` at ``path``."""
+    """Figures for each experiment under ``out_dir`` and the report at ``path`` (``evaluate.py
+    --thesis`` puts it in ``out_dir`` unless ``--report`` names a path)."""
     out, path = Path(out_dir), Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     parts = [
         "# The thesis's experiments, reproduced\n",
         f"Made by `{command}` ({len(seeds)} seeds: {seeds[0]}..{seeds[-1]}). Every episode runs "

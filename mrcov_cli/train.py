@@ -25,6 +25,7 @@ import sys
 import typing
 
 from agents.training import TrainConfig
+from mrcov_cli import run_folder
 from mrcov_cli.args import parse_assignment
 
 KEY_VALUE_FIELDS = ("overrides", "teacher_param")  # repeatable KEY=VALUE, parsed into dicts here
@@ -60,8 +61,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Parse the command line, resolve and check the scenario and every option once (bad input
-    exits with status 2), then train on that Scenario."""
+    """Parse the command line, resolve and check the scenario, every option and that --out can be
+    written, once (bad input exits with status 2), then train on that Scenario."""
     parser = build_parser()
     args = vars(parser.parse_args(argv))
     args["baselines"] = tuple(args["baselines"])
@@ -69,6 +70,8 @@ def main(argv=None) -> int:
         for name in KEY_VALUE_FIELDS:
             args[name] = dict(parse_assignment(a) for a in args[name])
         config = TrainConfig(**args)
+        # the default run folder is made inside runs/
+        run_folder.check_writable(config.out if config.out is not None else "runs")
         scenario = config.validate()
     except (ValueError, TypeError) as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")

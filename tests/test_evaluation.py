@@ -535,3 +535,88 @@ def test_cli_evaluates_a_checkpoint_like_a_controller(tmp_path, capsys):
         with pytest.raises(SystemExit):
             cli.main(bad + ["--out", str(tmp_path / "x"), "--quiet"])
         assert message in capsys.readouterr().err
+
+
+TINY_RUN = ["--policies", "turn", "--set", "width=40", "--set", "height=40", "--set", "n_robots=2",
+            "--set", "max_steps=20", "--seeds", "1", "--quiet", "--no-plots"]  # fmt: skip
+
+
+def test_cli_default_out_is_a_fresh_run_folder(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    cli = _load_cli()
+    assert cli.main(TINY_RUN, make_policy=_factory) == 0
+    (run,) = (tmp_path / "runs").iterdir()
+    label, stamp = run.name.rsplit("__", 1)
+    assert label == "eval__thesis-multi5" and stamp.isdigit()
+    assert (run / "results.md").is_file() and not (tmp_path / "results").exists()
+
+
+def test_cli_refuses_a_non_empty_out_unless_overwrite(tmp_path, capsys):
+    cli = _load_cli()
+    stale = tmp_path / "coverage.png"
+    stale.write_bytes(b"an earlier run's figure")
+    with pytest.raises(SystemExit) as exc:
+        cli.main(TINY_RUN + ["--out", str(tmp_path)], make_policy=_factory)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "--overwrite" in err and len(err.strip().splitlines()) == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["coverage.png"]  # nothing written
+    assert cli.main(TINY_RUN + ["--out", str(tmp_path), "--overwrite"], make_policy=_factory) == 0
+    assert (tmp_path / "results.md").is_file() and stale.read_bytes() == b"an earlier run's figure"
+
+
+def _unwritable_outs(tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    return [("", "empty"), (str(a_file), "is a file"), (str(a_file / "sub"), "on the way"),
+            ("/proc/mrcov-out", "cannot be written"), ("/sys/mrcov-out", "cannot be written")]  # fmt: skip
+
+
+def test_cli_unwritable_out_exits_2_before_any_work(tmp_path, capsys):
+    cli = _load_cli()
+
+    def no_policy(name, **params):
+        raise AssertionError("a policy was built before --out was checked")
+
+    for out, message in _unwritable_outs(tmp_path):
+        for extra in (TINY_RUN, ["--thesis", "--experiments", "single"]):
+            with pytest.raises(SystemExit) as exc:
+                cli.main(extra + ["--out", out], make_policy=no_policy)
+            err = capsys.readouterr().err
+            assert exc.value.code == 2 and message in err, (out, err)
+            assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+def test_thesis_report_goes_inside_out_unless_report(tmp_path, monkeypatch, capsys):
+    from experiments import thesis
+
+    tiny = dict(width=40, height=40, n_robots=2, n_mines=5, max_steps=20)
+    run = thesis.Run(label="random", policy="random", scenario="thesis-multi5", overrides=tiny)
+    experiment = thesis.Experiment(key="single", title="Tiny", runs=(run,),
+                                   thesis="-", account="-")  # fmt: skip
+    monkeypatch.setattr(thesis, "EXPERIMENTS", (experiment,))
+
+    def figures(e, results, fig_dir):
+        fig_dir.mkdir(parents=True)
+        (fig_dir / "coverage.png").write_bytes(PNG_MAGIC)
+        return [fig_dir / "coverage.png"]
+
+    monkeypatch.setattr(thesis, "_figures", figures)
+    monkeypatch.chdir(tmp_path)
+    tracked = tmp_path / "EXPERIMENTS.md"
+    tracked.write_text("the tracked report")
+    cli = _load_cli()
+    assert cli.main(["--thesis", "--seeds", "1", "--quiet"]) == 0
+    (out,) = (tmp_path / "runs").iterdir()
+    assert out.name.startswith("thesis__")
+    assert "(single/coverage.png)" in (out / "EXPERIMENTS.md").read_text()
+    assert tracked.read_text() == "the tracked report"
+    argv = ["--thesis", "--seeds", "1", "--quiet", "--out", "figs", "--report", "EXPERIMENTS.md"]
+    assert cli.main(argv) == 0
+    report = tracked.read_text()
+    assert report.startswith("# The thesis's experiments")
+    assert "(figs/single/coverage.png)" in report
+    assert f"`python evaluate.py {' '.join(argv)}`" in report
+    with pytest.raises(SystemExit) as exc:  # figs/ holds the previous run now
+        cli.main(argv)
+    assert exc.value.code == 2 and "--overwrite" in capsys.readouterr().err
