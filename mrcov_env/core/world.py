@@ -9,6 +9,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from mrcov_env.core import kernels as K
 from mrcov_env.core.gain import InformationGain
@@ -177,19 +178,37 @@ class World:
         )
 
     def _detect_mines_sector(self) -> int:
-        """Each unfound mine is found with probability 1 - prod_i(1 - p_i) (one draw per mine);
-        returns how many were found."""
+        """Each unfound mine is found with probability 1 - prod_i(1 - p_i) (one draw per unfound
+        mine, in mine order); returns how many were found.
+
+        Only (robot, mine) pairs within the sensing radius are evaluated (``_sector_pairs``, the
+        disk sensor's cell lookup); every other pair has p = 0, a factor of exactly 1 in the
+        product, so the outcome and the draws are those of the dense robots x mines formula.
+        """
         s = self.scenario
         idx = np.flatnonzero(self.mine_finder < 0)
         if len(idx) == 0:
             return 0
-        d = self.mine_cells[idx][None, :, :] + 0.5 - self.positions[:, None, :]
-        ch, sh = np.cos(self.headings)[:, None], np.sin(self.headings)[:, None]
-        p = sector_qualities(d[..., 0], d[..., 1], ch, sh, s.vision_radius, s.sensor_half_angle)
-        p_found = 1.0 - np.prod(1.0 - p, axis=0)
-        hit = self.rng.random(len(idx)) < p_found
-        for m, finder in zip(idx[hit], np.argmax(p[:, hit], axis=0), strict=True):
-            self.mine_finder[m] = finder
+        local = np.full(len(self.mine_finder), -1, np.int64)
+        local[idx] = np.arange(len(idx))
+        args = (self.positions, s.vision_radius, self.mine_grid, local, self.mine_cells[idx])
+        counts = _sector_pairs(*args, 0, self.n, None, None)
+        miss = np.ones(len(idx))  # prod_i (1 - p_i)
+        best = np.zeros(len(idx))  # the largest p_i and the first robot that has it
+        finder = np.zeros(len(idx), np.int64)
+        ch, sh = np.cos(self.headings), np.sin(self.headings)
+        for lo, hi in _chunks(counts, _PAIR_CHUNK):
+            robots = np.empty(int(counts[lo:hi].sum()), np.int64)
+            mines = np.empty_like(robots)
+            _sector_pairs(*args, lo, hi, robots, mines)
+            d = self.mine_cells[idx[mines]] + 0.5 - self.positions[robots]
+            p = sector_qualities(
+                d[:, 0], d[:, 1], ch[robots], sh[robots], s.vision_radius, s.sensor_half_angle
+            )
+            _accumulate(robots, mines, p, miss, best, finder)
+        hit = self.rng.random(len(idx)) < 1.0 - miss
+        for m, f in zip(idx[hit], finder[hit], strict=True):
+            self.mine_finder[m] = f
             ix, iy = self.mine_cells[m]
             self.planes[K.MINES, ix + self.pad, iy + self.pad] = 255
             self.gplanes[K.MINES, ix // self.factor, iy // self.factor] = 255
@@ -223,3 +242,77 @@ class World:
         """The map part of a padded plane (a view)."""
         p = self.pad
         return self.planes[plane, p : p + self.width, p : p + self.height]
+
+
+# ---------------------------------------------------------------------- sector mine detection
+_PAIR_CHUNK = 1 << 22  # (robot, mine) pairs evaluated at once: bounds the temporary arrays
+
+
+@njit(cache=True)
+def _sector_pairs(positions, radius, mine_grid, local, cells, lo, hi, robots, mines):
+    """(robot, unfound mine) pairs of robots ``lo .. hi - 1`` with the mine's centre within about
+    ``radius`` (a slightly larger disk: the exact test is the quality's own), robot by robot.
+
+    With ``robots`` None, returns each robot's pair count; otherwise fills ``robots`` and
+    ``mines`` (indices into ``cells``, the unfound mines). A robot scans the cells of its box
+    through ``mine_grid`` (``local`` maps a mine to its index in ``cells``, -1 when found), or
+    the unfound mines when there are fewer of those than cells in the box.
+    """
+    width, height = mine_grid.shape
+    r2 = radius * radius * (1.0 + 1e-9)
+    counts = np.zeros(hi - lo, np.int64)
+    k = 0
+    for i in range(lo, hi):
+        x, y = positions[i, 0], positions[i, 1]
+        ix0 = max(0, int(math.floor(x - radius - 0.5)))
+        ix1 = min(width - 1, int(math.ceil(x + radius - 0.5)))
+        iy0 = max(0, int(math.floor(y - radius - 0.5)))
+        iy1 = min(height - 1, int(math.ceil(y + radius - 0.5)))
+        if ix0 > ix1 or iy0 > iy1:
+            continue
+        if (ix1 - ix0 + 1) * (iy1 - iy0 + 1) <= len(cells):
+            for ix in range(ix0, ix1 + 1):
+                dx = ix + 0.5 - x
+                for iy in range(iy0, iy1 + 1):
+                    dy = iy + 0.5 - y
+                    m = mine_grid[ix, iy]
+                    if m < 0 or local[m] < 0 or dx * dx + dy * dy > r2:
+                        continue
+                    if robots is not None:
+                        robots[k], mines[k] = i, local[m]
+                    k += 1
+                    counts[i - lo] += 1
+        else:
+            for j in range(len(cells)):
+                dx = cells[j, 0] + 0.5 - x
+                dy = cells[j, 1] + 0.5 - y
+                if dx * dx + dy * dy > r2:
+                    continue
+                if robots is not None:
+                    robots[k], mines[k] = i, j
+                k += 1
+                counts[i - lo] += 1
+    return counts
+
+
+def _chunks(counts: np.ndarray, size: int):
+    """Consecutive robot ranges [lo, hi) with about ``size`` pairs each (at least one robot)."""
+    lo, total = 0, 0
+    for i, c in enumerate(counts):
+        if total and total + c > size:
+            yield lo, i
+            lo, total = i, 0
+        total += c
+    if total:
+        yield lo, len(counts)
+
+
+@njit(cache=True)
+def _accumulate(robots, mines, p, miss, best, finder):
+    """Per mine, in robot order: ``miss *= 1 - p`` and the first robot with the largest p."""
+    for k in range(len(p)):
+        j = mines[k]
+        miss[j] *= 1.0 - p[k]
+        if p[k] > best[j]:
+            best[j] = p[k]
+            finder[j] = robots[k]
