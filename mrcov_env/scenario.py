@@ -48,7 +48,9 @@ MAX_MAP_SIDE = 4096  # cells; the world holds a few float64 grids of width x hei
 MAX_ROBOTS = 1024
 MAX_CLUSTERS = 10_000
 MAX_OBS_SIZE = 512
-MIN_LENGTH, MAX_LENGTH = 1e-3, 1e6  # metres, for radii, speeds and Gaussian widths
+MAX_DISCRETE_TURNS = 1024  # turn rates in Discrete(k): 1024 already steps by 2 pi / 1023 rad
+MAX_STEPS = 2**31 - 1  # fits every int32 step counter (and TOML's 64-bit integers)
+MIN_LENGTH, MAX_LENGTH = 1e-3, 1e6  # metres, for radii, speeds, Gaussian widths and obstacles
 MIN_ANGLE = 1e-3  # radians: the sector sensor's quality divides by its half-angle
 MAX_REWARD_WEIGHT = 1e6
 _REWARD_FIELDS = ("reward_explore", "reward_mine", "penalty_collision", "penalty_obstacle",
@@ -86,6 +88,11 @@ class Scenario:
     :data:`START_LAYOUTS`; the actual poses come from :func:`mrcov_env.core.generation.start_poses`.
     Lists given for tuple
     fields are stored as tuples of floats, so equal inputs give equal, hashable scenarios.
+
+    Cost: a step senses every cell within ``vision_radius`` of each robot, ``n_robots x min(pi
+    vision_radius^2, width x height)`` cells (about 4 ns each: 1024 robots that each see all of a
+    4096 x 4096 map take about a minute a step); the sector sensor's mine draws cost the same per
+    unfound mine in range.
     """
 
     width: int = 300
@@ -187,7 +194,7 @@ class Scenario:
         _int_in("n_robots", self.n_robots, 1, MAX_ROBOTS)
         _at_least("n_mines", self.n_mines, 0)
         _int_in("mine_clusters", self.mine_clusters, 1, MAX_CLUSTERS)
-        _at_least("max_steps", self.max_steps, 1)
+        _int_in("max_steps", self.max_steps, 1, MAX_STEPS)
         _int_in("obs_global_size", self.obs_global_size, 4, MAX_OBS_SIZE)
         if not 8 <= self.obs_local_size <= MAX_OBS_SIZE or self.obs_local_size % 2:
             raise ValueError(
@@ -195,12 +202,13 @@ class Scenario:
                     "obs_local_size", self.obs_local_size, f"an even integer in [8, {MAX_OBS_SIZE}]"
                 )
             )
-        if self.discrete_turns < 0 or self.discrete_turns == 1:
+        if not 0 <= self.discrete_turns <= MAX_DISCRETE_TURNS or self.discrete_turns == 1:
             raise ValueError(
                 _bad(
                     "discrete_turns",
                     self.discrete_turns,
-                    "0 (continuous Box actions) or an integer >= 2 (Discrete turn rates)",
+                    "0 (continuous Box actions) or an integer in "
+                    f"[2, {MAX_DISCRETE_TURNS}] (Discrete turn rates)",
                 )
             )
 
@@ -232,13 +240,20 @@ class Scenario:
                 "continuous Box actions"
             )
 
-        for i, (x, y, r) in enumerate(self.obstacles):
-            if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(r)) or r <= 0:
+        for i, (x, y, r) in enumerate(self.obstacles):  # squared in the mask and the kernels
+            if not (abs(x) <= MAX_LENGTH and abs(y) <= MAX_LENGTH and 0 < r <= MAX_LENGTH):
                 raise ValueError(
-                    _bad(f"obstacles[{i}]", (x, y, r), "finite (x, y, radius) with radius > 0")
+                    _bad(
+                        f"obstacles[{i}]",
+                        (x, y, r),
+                        f"(x, y, radius) with |x|, |y| <= {MAX_LENGTH:g} and 0 < radius <= "
+                        f"{MAX_LENGTH:g} metres",
+                    )
                 )
-        if self.gain_mu is not None and not all(math.isfinite(v) for v in self.gain_mu):
-            raise ValueError(_bad("gain_mu", self.gain_mu, "None or a finite (x, y)"))
+        if self.gain_mu is not None and not all(abs(v) <= MAX_LENGTH for v in self.gain_mu):
+            raise ValueError(
+                _bad("gain_mu", self.gain_mu, f"None or (x, y) with |x|, |y| <= {MAX_LENGTH:g}")
+            )
 
         if isinstance(self.start_headings, tuple):
             if len(self.start_headings) != self.n_robots:
@@ -352,7 +367,10 @@ class Scenario:
 
 
 def load_toml(path: str | PathLike[str]) -> dict[str, Any]:
-    """The top-level table of a TOML file, for callers that need to know which keys it sets."""
+    """The top-level table of a TOML file, for callers that need to know which keys it sets.
+
+    A UTF-8 byte-order mark is skipped (editors on Windows write one); every error names the file.
+    """
     try:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10: the same parser, packaged as tomli
@@ -362,8 +380,25 @@ def load_toml(path: str | PathLike[str]) -> dict[str, Any]:
             raise ImportError(
                 "reading a scenario file needs Python >= 3.11 (tomllib) or `pip install tomli`"
             ) from exc
-    with open(path, "rb") as fh:
-        return tomllib.load(fh)
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise FileNotFoundError(f"scenario file {str(path)!r} not found") from None
+    except IsADirectoryError:
+        raise IsADirectoryError(
+            f"scenario file {str(path)!r} is a directory, expected a TOML file"
+        ) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(
+            f"scenario file {str(path)!r} is not UTF-8 text (byte {raw[exc.start]:#04x} at offset "
+            f"{exc.start}): expected a UTF-8 TOML file"
+        ) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"scenario file {str(path)!r} is not valid TOML: {exc}") from None
 
 
 # ---------------------------------------------------------------------- keyword checking
