@@ -107,13 +107,13 @@ class ActionCodec:
     def _continuous(self, agent, action) -> np.ndarray:
         shape = self.space.shape
         if isinstance(action, (bool, np.bool_)) or not (
-            isinstance(action, (np.ndarray, list, tuple, Real))
+            isinstance(action, (np.ndarray, list, tuple, Real)) or hasattr(action, "__array__")
         ):
             raise TypeError(
                 f"action for {agent} must be a float array of shape {shape}, got "
                 f"{type(action).__name__}"
             )
-        a = np.asarray(action)
+        a = as_action_array(action, f"action for {agent}", f"a float array of shape {shape}")
         if a.dtype.kind not in "fiu":
             raise TypeError(
                 f"action for {agent} must be numeric with shape {shape}, got dtype {a.dtype}"
@@ -130,7 +130,10 @@ class ActionCodec:
 
     def _discrete(self, agent, action) -> int:
         k = self.scenario.discrete_turns
-        a = action.item() if isinstance(action, np.ndarray) and action.shape == () else action
+        a = action
+        if not isinstance(action, Integral) and hasattr(action, "__array__"):
+            arr = as_action_array(action, f"action for {agent}", f"an integer in [0, {k - 1}]")
+            a = arr.item() if arr.shape == () else action
         if isinstance(a, (bool, np.bool_)) or not isinstance(a, Integral):
             raise TypeError(
                 f"action for {agent} must be an integer in [0, {k - 1}], got {action!r}"
@@ -180,6 +183,22 @@ class ActionCodec:
         if self.speed_control:
             return np.array([0.0, -1.0], np.float32)
         return np.array([1.0], np.float32)
+
+
+def as_action_array(action: Any, what: str, expected: str) -> np.ndarray:
+    """``np.asarray(action)`` for any array-like (a CPU torch tensor too), with errors that name
+    ``what``; a masked array is refused: its mask would be silently ignored."""
+    if isinstance(action, np.ma.MaskedArray):
+        raise TypeError(f"{what} is a masked array: expected {expected} (masks are not applied)")
+    try:
+        return np.asarray(action)
+    except (ValueError, TypeError, RuntimeError) as exc:  # ragged lists, GPU tensors
+        raise ValueError(f"{what} is {_short(action)}: expected {expected} ({exc})") from None
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 # ---------------------------------------------------------------------------- direction vectors

@@ -17,6 +17,19 @@ from mrcov_env.rewards import step_rewards
 from mrcov_env.scenario import Scenario
 
 
+def _check_seed(seed) -> None:
+    """Gymnasium's and PettingZoo's seeds: None or a non-negative integer (numpy would also take
+    sequences and say nothing of ``seed`` when refusing the rest)."""
+    if seed is None:
+        return
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(
+            f"seed must be None or a non-negative int, got {type(seed).__name__} {seed!r}"
+        )
+    if seed < 0:
+        raise ValueError(f"seed = {seed} is invalid: expected None or a non-negative int")
+
+
 def _resolve(scenario: str | Scenario, overrides: dict) -> Scenario:
     if "max_cycles" in overrides:  # PettingZoo's name for the episode limit (max_cycles_test)
         overrides = dict(overrides)
@@ -94,6 +107,7 @@ class MrcovParallelEnv(ParallelEnv):
         return self._view
 
     def reset(self, seed: int | None = None, options: dict | None = None):
+        _check_seed(seed)
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         self._world.reset(self._rng)
@@ -134,6 +148,8 @@ class MrcovParallelEnv(ParallelEnv):
 
     def state(self) -> np.ndarray:
         w = self._world
+        if w.rng is None:
+            raise RuntimeError("state() called before reset(): call reset() first")
         shared = w.gplanes.astype(np.float32).ravel() / np.float32(255.0)
         poses = np.column_stack(
             [

@@ -49,6 +49,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from mrcov_env.actions import as_action_array
 from mrcov_env.mrcov_v0 import parallel_env
 from mrcov_env.observations import CHANNELS, ROBOTS, STATE_FIELDS
 
@@ -147,10 +148,7 @@ class CentralisedCoverageEnv(gym.Env):
                 f"action must be a float array of shape {shape} (N = {self.n_robots} robots x "
                 f"{self.robot_action_size}), got {type(action).__name__}"
             )
-        try:
-            a = np.asarray(action)
-        except (ValueError, TypeError) as e:  # ragged nested lists, unconvertible objects
-            raise ValueError(f"action must be a float array of shape {shape}: {e}") from e
+        a = as_action_array(action, "action", f"a float array of shape {shape}")
         if a.dtype.kind not in "fiu":
             raise TypeError(f"action must be numeric with shape {shape}, got dtype {a.dtype}")
         if a.shape != shape:
