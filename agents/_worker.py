@@ -12,8 +12,15 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
-__all__ = ["EnvCopies", "EnvFactory", "shared_views", "worker"]
+__all__ = ["EnvCopies", "EnvFactory", "obs_keys", "shared_views", "worker"]
+
+
+def obs_keys(space) -> dict:
+    """``{key: space}`` of a ``Dict`` space, ``{None: space}`` of any other (obs_mode "flat" or
+    "image"), as SB3's ``obs_space_info`` keys them."""
+    return dict(space.spaces) if isinstance(space, spaces.Dict) else {None: space}
 
 
 class EnvFactory:
@@ -35,6 +42,11 @@ class EnvFactory:
         import mrcov_env
 
         env = mrcov_env.parallel_env(self.scenario, render_mode=self.render_mode, **self.overrides)
+        if self.critic and env.scenario.obs_mode != "dict":
+            raise ValueError(
+                f"critic=True needs obs_mode='dict' (the critic's key joins the Dict), got "
+                f"obs_mode={env.scenario.obs_mode!r}"
+            )
         if self.critic:
             from agents.critic_obs import CriticObservation
 
@@ -88,7 +100,7 @@ class EnvCopies:
                         f"env copy {k}, {a}: spaces differ from copy 0's robot_0; parameter "
                         "sharing needs one observation and one action space for every slot"
                     )
-        self.keys = list(self.observation_space.spaces)
+        self.keys = obs_keys(self.observation_space)
         self.t_start = time.time()
         m = len(self.envs)
         self._returns = np.zeros((m, self.n))
@@ -100,15 +112,14 @@ class EnvCopies:
         """The copies' observations as ``{key: (slots, *shape)}``: new arrays, or None once written
         into the shared buffers."""
         out = {}
-        for key in self.keys:
-            space = self.observation_space[key]
+        for key, space in self.keys.items():
             if self.out is not None:
                 arr = self.out[key]
             else:
                 arr = np.empty((len(per_copy) * self.n, *space.shape), space.dtype)
             for k, obs in enumerate(per_copy):
                 for i, a in enumerate(self.agents):
-                    arr[k * self.n + i] = obs[a][key]
+                    arr[k * self.n + i] = obs[a] if key is None else obs[a][key]
             out[key] = arr
         return None if self.out is not None else out
 

@@ -9,8 +9,8 @@ allows (the map shrinks towards 4x4), an adaptive average pool to 4x4, flatten a
 Any image side >= 4 works. 1-D keys (``state``) go through a two-layer MLP.
 
 The training pipeline pools the images before they reach the network (``agents.obs_pool``: the
-crop 4x to 16x16, the map 2x to 16x16), so by default no pooling happens here; channels default to
-(16, 16, 32). ``python benchmarks/bench_training.py`` measures the options (BENCHMARKS.md §5).
+crop 4x to 16x16, the 36x36 map 2x to 18x18), so by default no pooling happens here; channels
+default to (16, 16, 32). ``python benchmarks/bench_training.py`` measures the options (BENCHMARKS.md §5).
 
 Inputs arrive preprocessed by SB3 (``preprocess_obs``). With the policy's ``normalize_images=True``
 (SB3's default) uint8 images are cast to float and divided by 255 there and this module does not

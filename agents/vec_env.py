@@ -3,7 +3,9 @@
 Every robot of every env copy is one slot of the ``VecEnv``: ``num_envs = n_envs * n_robots``, slot
 ``k * n_robots + i`` is ``robot_i`` of copy ``k``. One policy acts for all of them (parameter sharing).
 ``observation_space`` / ``action_space`` are one robot's; ``reset()`` and ``step()`` return the SB3
-``Dict`` layout ``{key: array (num_envs, *shape)}``.
+``Dict`` layout ``{key: array (num_envs, *shape)}``, or one array ``(num_envs, *shape)`` with
+``obs_mode="flat"`` / ``"image"`` (for SB3's ``MlpPolicy`` / ``CnnPolicy``; ``critic=True`` and
+mrcov's own policy need ``"dict"``).
 
 Why not SuperSuit (``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``)? Checked with
 supersuit 3.11 and SB3 2.9: its SB3 wrapper merges truncation into
@@ -49,7 +51,7 @@ import cloudpickle
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from agents._worker import EnvCopies, EnvFactory, shared_views, worker
+from agents._worker import EnvCopies, EnvFactory, obs_keys, shared_views, worker
 
 __all__ = ["EnvFactory", "MultiAgentVecEnv", "make_vec_env"]
 
@@ -112,7 +114,7 @@ class MultiAgentVecEnv(VecEnv):
             payloads = [cloudpickle.dumps([env_fns[k] for k in g]) for g in self._groups]
             for group, payload in zip(self._groups, payloads, strict=True):
                 buffers = {}
-                for key, space in info["observation_space"].spaces.items():
+                for key, space in obs_keys(info["observation_space"]).items():
                     shape = (len(group) * n_robots, *space.shape)
                     nbytes = int(np.prod(shape)) * np.dtype(space.dtype).itemsize
                     buffers[key] = (ctx.RawArray("B", nbytes), shape, np.dtype(space.dtype).str)
@@ -209,15 +211,17 @@ class MultiAgentVecEnv(VecEnv):
         copies = [s // self.n_robots for s in slots]
         return slots, list(dict.fromkeys(copies))
 
-    def _concat(self, parts: list[dict[str, np.ndarray] | None]) -> dict[str, np.ndarray]:
-        """One observation dict from the groups' parts (None: read the worker's shared buffers,
-        copied, since the worker overwrites them at the next step)."""
-        if self._local is not None:
-            return parts[0]
-        parts = [self._shared[w] if p is None else p for w, p in enumerate(parts)]
-        if len(parts) == 1:
-            return {key: arr.copy() for key, arr in parts[0].items()}
-        return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    def _concat(self, parts: list[dict | None]) -> dict[str, np.ndarray] | np.ndarray:
+        """One observation from the groups' parts (None: read the worker's shared buffers,
+        copied, since the worker overwrites them at the next step): a dict, or the array of a
+        non-Dict space (stored under the key None)."""
+        if self._local is None:
+            parts = [self._shared[w] if p is None else p for w, p in enumerate(parts)]
+            if len(parts) == 1:
+                parts = [{key: arr.copy() for key, arr in parts[0].items()}]
+            else:
+                parts = [{key: np.concatenate([p[key] for p in parts]) for key in parts[0]}]
+        return parts[0][None] if None in parts[0] else parts[0]
 
     def _group_slices(self, arrays: Iterable) -> list:
         n, out, start = self.n_robots, [], 0

@@ -11,7 +11,7 @@ from pettingzoo import ParallelEnv
 
 from mrcov_env.actions import ActionCodec
 from mrcov_env.core import World, WorldView
-from mrcov_env.observations import ObservationBuilder, observation_space
+from mrcov_env.observations import ObservationBuilder, robot_encoder
 from mrcov_env.presets import get_scenario
 from mrcov_env.rewards import step_rewards
 from mrcov_env.scenario import Scenario
@@ -65,6 +65,7 @@ class MrcovParallelEnv(ParallelEnv):
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._world = World(s, pad=s.obs_local_size // 2, global_size=s.obs_global_size)
         self._obs = ObservationBuilder(self._world)
+        self._encoder = robot_encoder(s.obs_local_size, s.obs_global_size, s.obs_mode)
         self._view = WorldView(self._world)
         self._rng: np.random.Generator | None = None
         self._codec = ActionCodec(s)
@@ -74,17 +75,13 @@ class MrcovParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ spaces
     # Every robot gets the same space object on every call, as PettingZoo expects.
-    def observation_space(self, agent: str) -> spaces.Dict:
+    def observation_space(self, agent: str) -> spaces.Space:
         self._check_agent(agent)
-        return self._observation_space
+        return self._encoder.space
 
     def action_space(self, agent: str) -> spaces.Space:
         self._check_agent(agent)
         return self._codec.space
-
-    @functools.cached_property
-    def _observation_space(self) -> spaces.Dict:
-        return observation_space(self.scenario.obs_local_size, self.scenario.obs_global_size)
 
     @functools.cached_property
     def state_space(self) -> spaces.Box:
@@ -101,6 +98,14 @@ class MrcovParallelEnv(ParallelEnv):
             )
 
     # ------------------------------------------------------------------ API
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The generator the world draws from (Gymnasium's name; SuperSuit's and PettingZoo's
+        frame-skip wrappers draw from it): seeded by ``reset(seed=...)``, unseeded before."""
+        if self._rng is None:
+            self._rng = np.random.default_rng()
+        return self._rng
+
     @property
     def world(self) -> WorldView:
         """Read-only view of the world, for scripted controllers and metrics."""
@@ -183,15 +188,10 @@ class MrcovParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ helpers
     def _observations(self) -> dict:
-        local, glob, state = self._obs.build()
-        return {
-            a: {
-                "local": local[self._index[a]],
-                "global": glob[self._index[a]],
-                "state": state[self._index[a]],
-            }
-            for a in self.agents
-        }
+        obs = self._encoder.encode(*self._obs.build())
+        if isinstance(obs, dict):
+            return {a: {k: v[self._index[a]] for k, v in obs.items()} for a in self.agents}
+        return {a: obs[self._index[a]] for a in self.agents}
 
     def _infos(self) -> dict:
         w = self._world

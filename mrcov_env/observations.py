@@ -1,11 +1,28 @@
 """Per-robot observations: an egocentric crop, the whole map downsampled, and a state vector.
 
-Image channels (uint8, channel-first), the same for ``local`` and ``global``:
+The parts, for crop size S = ``obs_local_size`` and map size G = ``obs_global_size``: ``local``
+uint8 (7, S, S), ``global`` uint8 (7, G, G), ``state`` float32 (7,). Image channels (uint8, channel-first), the same for ``local`` and ``global``:
 ``explored, frontier, gain, obstacles, mines_found, robots, own_cell``. In ``robots`` the other
 robots are 255 and the robot itself 128; ``own_cell`` is 255 on the robot's own Voronoi cell.
 The crop is axis-aligned and centred on the robot's cell (the heading is in ``state``); outside the
 map reads as obstacle. The first five channels are copied straight from the world's padded planes,
 which sensing keeps up to date, so building observations allocates one array per step and per key.
+``state`` is ``STATE_FIELDS``: x / width, y / height, cos and sin of the heading, team coverage,
+time left, fraction of mines found; each in [``STATE_LOW``, 1] (0 or -1 to 1).
+
+``Scenario.obs_mode`` chooses how the parts reach the robot (:class:`ObservationEncoder`), all of
+them without loss except the image mode's 8-bit state:
+
+- ``"dict"`` (default): ``Dict(local, global, state)`` as above, for SB3's ``MultiInputPolicy``
+  (whose ``NatureCNN`` needs S, G >= 36) and mrcov's own agents.
+- ``"flat"``: one float32 ``Box`` of ``7 S^2 + 7 G^2 + 7`` values: ``local / 255`` and
+  ``global / 255`` flattened in C order (channel, row, column), then ``state``; bounds 0 to 1 for
+  the images and -1 to 1 for the state. For every Box-only wrapper and MLP.
+- ``"image"``: one uint8 channel-first ``Box`` (21, S, S) for stock CNNs (SB3's ``CnnPolicy``
+  with S >= 36): channels 0-6 are ``local``; 7-13 are ``global`` in the top-left G x G corner,
+  zero elsewhere (so G <= S is required); 14-20 are constant planes, one per state field, holding
+  ``round((v - low) * 255 / (1 - low))`` with ``low`` its ``STATE_LOW`` (decode:
+  ``low + q * (1 - low) / 255``, within (1 - low) / 510 of the true value).
 """
 
 import math
@@ -20,17 +37,58 @@ from mrcov_env.core import kernels as K
 CHANNELS = ("explored", "frontier", "gain", "obstacles", "mines_found", "robots", "own_cell")
 ROBOTS, OWN_CELL = 5, 6
 STATE_FIELDS = ("x", "y", "cos_heading", "sin_heading", "coverage", "time_left", "mines_found")
+STATE_LOW = np.array((0, 0, -1, -1, 0, 0, 0), np.float32)  # each field's lower bound; upper: 1
 
 
-def observation_space(local_size: int, global_size: int) -> spaces.Dict:
+class ObservationEncoder:
+    """Lays out batches of the three parts as one ``obs_mode`` gives them; also used by the
+    centralised env on the team's stacked parts (``state_low``: each state value's lower bound)."""
+
+    def __init__(self, mode: str, local: spaces.Box, glob: spaces.Box, state_low: np.ndarray):
+        self.mode = mode
+        (c, s, _), (cg, g, _), f = local.shape, glob.shape, len(state_low)
+        self._split = (c * s * s, c * s * s + cg * g * g)
+        self._corner = (c, c + cg, g)
+        self._low = np.asarray(state_low, np.float32)
+        self._scale = np.float32(255.0) / (np.float32(1.0) - self._low)
+        if mode == "dict":
+            self.space = spaces.Dict(
+                {"local": local, "global": glob, "state": spaces.Box(-1.0, 1.0, (f,), np.float32)}
+            )
+        elif mode == "flat":
+            low = np.zeros(self._split[1] + f, np.float32)
+            low[self._split[1] :] = -1.0
+            self.space = spaces.Box(low, np.float32(1.0), dtype=np.float32)
+        else:  # "image"; Scenario.validate checks the mode and G <= S
+            self.space = spaces.Box(0, 255, (c + cg + f, s, s), np.uint8)
+
+    def encode(self, local: np.ndarray, glob: np.ndarray, state: np.ndarray):
+        """Batches (K, ...) of the parts -> ``{key: (K, ...)}`` or one (K, ...) array (fresh)."""
+        if self.mode == "dict":
+            return {"local": local, "global": glob, "state": state}
+        k = len(local)
+        if self.mode == "flat":
+            a, b = self._split
+            out = np.empty((k, *self.space.shape), np.float32)
+            np.divide(local.reshape(k, -1), np.float32(255.0), out=out[:, :a])
+            np.divide(glob.reshape(k, -1), np.float32(255.0), out=out[:, a:b])
+            out[:, b:] = state
+            return out
+        c, cs, g = self._corner
+        out = np.zeros((k, *self.space.shape), np.uint8)
+        out[:, :c] = local
+        out[:, c:cs, :g, :g] = glob
+        q = np.clip(np.rint((state - self._low) * self._scale), 0, 255).astype(np.uint8)
+        out[:, cs:] = q[:, :, None, None]
+        return out
+
+
+def robot_encoder(local_size: int, global_size: int, mode: str = "dict") -> ObservationEncoder:
+    """One robot's encoder; its ``space`` is the robot's observation space in ``mode``."""
     n_ch = len(CHANNELS)
-    return spaces.Dict(
-        {
-            "local": spaces.Box(0, 255, (n_ch, local_size, local_size), np.uint8),
-            "global": spaces.Box(0, 255, (n_ch, global_size, global_size), np.uint8),
-            "state": spaces.Box(-1.0, 1.0, (len(STATE_FIELDS),), np.float32),
-        }
-    )
+    local = spaces.Box(0, 255, (n_ch, local_size, local_size), np.uint8)
+    glob = spaces.Box(0, 255, (n_ch, global_size, global_size), np.uint8)
+    return ObservationEncoder(mode, local, glob, STATE_LOW)
 
 
 def crop_origins(positions: np.ndarray, width: int, height: int, size: int) -> np.ndarray:

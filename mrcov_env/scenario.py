@@ -30,6 +30,7 @@ import numpy as np
 __all__ = [
     "KINEMATICS",
     "MINE_LAYOUTS",
+    "OBS_MODES",
     "REWARD_MODES",
     "SENSORS",
     "START_LAYOUTS",
@@ -43,6 +44,7 @@ SENSORS = ("disk", "sector")
 KINEMATICS = ("unicycle", "holonomic")
 VIG_MODES = ("density", "unit")
 REWARD_MODES = ("team", "individual")
+OBS_MODES = ("dict", "flat", "image")  # mrcov_env.observations documents each layout
 
 MAX_MAP_SIDE = 4096  # cells; the world holds a few float64 grids of width x height
 MAX_ROBOTS = 1024
@@ -76,6 +78,7 @@ _CHOICE_FIELDS = {
     "kinematics": KINEMATICS,
     "vig_mode": VIG_MODES,
     "reward_mode": REWARD_MODES,
+    "obs_mode": OBS_MODES,
 }
 
 
@@ -131,7 +134,8 @@ class Scenario:
     goal_all_mines: bool = False
     max_steps: int = 1000
     obs_local_size: int = 64
-    obs_global_size: int = 32
+    obs_global_size: int = 36  # the smallest image SB3's NatureCNN (MultiInputPolicy) takes
+    obs_mode: str = "dict"
 
     # ------------------------------------------------------------------ construction
 
@@ -201,6 +205,12 @@ class Scenario:
                 _bad(
                     "obs_local_size", self.obs_local_size, f"an even integer in [8, {MAX_OBS_SIZE}]"
                 )
+            )
+        if self.obs_mode == "image" and self.obs_global_size > self.obs_local_size:
+            raise ValueError(
+                f"Scenario.obs_global_size = {self.obs_global_size} is invalid with "
+                f"obs_mode='image': expected at most obs_local_size = {self.obs_local_size} (the "
+                "map is padded into the crop's channels, not shrunk)"
             )
         if not 0 <= self.discrete_turns <= MAX_DISCRETE_TURNS or self.discrete_turns == 1:
             raise ValueError(

@@ -1,5 +1,7 @@
-"""Real clients on mrcov: TorchRL's PettingZoo wrapper, Gymnasium's registry and checker, and
-Stable-Baselines3 (checker and a few PPO updates) on the centralised Gymnasium env."""
+"""Real clients on mrcov: TorchRL's PettingZoo wrapper (and its stock MLP on ``obs_mode="flat"``),
+Gymnasium's registry and checker, and Stable-Baselines3 (checker and a few PPO updates) on the
+centralised Gymnasium env, and SB3's stock ``MultiInputPolicy`` on the default sizes by every
+route (``tests/test_obs_modes.py`` has the other modes' wrappers and networks)."""
 
 import warnings
 
@@ -59,6 +61,42 @@ def test_torchrl_pettingzoo_wrapper_specs_and_rollout(torchrl_envs, kw):
     env.close()
 
 
+def test_torchrl_stock_multi_agent_mlp_on_flat(torchrl_envs):
+    from tensordict.nn import TensorDictModule
+    from torchrl.envs.utils import check_env_specs
+    from torchrl.modules import MLP, MultiAgentMLP
+
+    env = torchrl_envs(n_robots=3, obs_mode="flat")
+    check_env_specs(env, seed=0)
+    n_obs = env.observation_spec["robot", "observation"].shape[-1]
+    assert n_obs == 7 * 16 * 16 + 7 * 8 * 8 + 7
+    critic = TensorDictModule(
+        MultiAgentMLP(n_obs, 1, 3, centralized=True, share_params=True, depth=1, num_cells=16),
+        in_keys=[("robot", "observation")],
+        out_keys=[("robot", "value")],
+    )
+    td = critic(env.rollout(4))
+    assert td["robot", "value"].shape == (4, 3, 1)
+    mlp = MLP(in_features=n_obs, out_features=2, depth=1)
+    assert mlp(td["robot", "observation"]).shape == (4, 3, 2)
+    env.close()
+
+
+def test_torchrl_aec_env_with_use_mask():
+    pytest.importorskip("torchrl")
+    from torchrl.envs import PettingZooWrapper
+    from torchrl.envs.utils import check_env_specs
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "PettingZoo in TorchRL is tested", UserWarning)
+        env = PettingZooWrapper(
+            env=mrcov_env.env("thesis-multi5", n_robots=2, width=60, height=60, **TINY),
+            use_mask=True,
+        )
+    check_env_specs(env, seed=0)
+    env.close()
+
+
 def test_torchrl_rollout_is_seeded(torchrl_envs):
     import torch
 
@@ -74,7 +112,6 @@ def test_torchrl_rollout_is_seeded(torchrl_envs):
 # ---------------------------------------------------------------------- Gymnasium
 
 GYM_KW = dict(n_robots=2, width=60, height=60, n_mines=10, max_steps=30)
-CNN_KW = dict(obs_local_size=40, obs_global_size=40)  # SB3's NatureCNN wants >= 36 x 36 images
 
 
 def test_register_is_idempotent_and_the_id_is_known():
@@ -90,7 +127,7 @@ def test_register_is_idempotent_and_the_id_is_known():
 def test_gymnasium_make_passes_gymnasium_check_env(kw):
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make(ENV_ID, **GYM_KW, **CNN_KW, **kw)
+    env = gym.make(ENV_ID, **GYM_KW, **kw)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no warning either
         check_env(env.unwrapped)  # with a spec: both render modes are made and rendered too
@@ -102,9 +139,9 @@ def test_gymnasium_make_passes_sb3_check_env():
     from stable_baselines3.common.env_checker import check_env
 
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        check_env(gym.make(ENV_ID, **GYM_KW, **CNN_KW), warn=True)
-    check_env(CentralisedCoverageEnv(**GYM_KW), warn=False)  # smaller images: warns, still valid
+        warnings.simplefilter("error")  # the default image sizes draw no warning
+        check_env(gym.make(ENV_ID, **GYM_KW), warn=True)
+    check_env(CentralisedCoverageEnv(**{**GYM_KW, **TINY}), warn=False)  # small images: valid
 
 
 def test_sb3_ppo_multi_input_policy_learns_a_few_updates():
@@ -112,7 +149,7 @@ def test_sb3_ppo_multi_input_policy_learns_a_few_updates():
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
-    venv = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs={**GYM_KW, **CNN_KW})
+    venv = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs=GYM_KW)  # default image sizes
     model = PPO("MultiInputPolicy", venv, n_steps=16, batch_size=16, n_epochs=1, device="cpu")
     model.learn(32)
     extractor = model.policy.features_extractor
@@ -126,7 +163,7 @@ def test_sb3_ppo_multi_input_policy_learns_a_few_updates():
 def test_gymnasium_sync_vector_env():
     venv = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", **GYM_KW)
     obs, infos = venv.reset(seed=0)
-    assert obs["local"].shape == (2, 14, 64, 64) and obs["global"].shape == (2, 9, 32, 32)
+    assert obs["local"].shape == (2, 14, 64, 64) and obs["global"].shape == (2, 9, 36, 36)
     for _ in range(3):
         obs, rew, term, trunc, infos = venv.step(venv.action_space.sample())
     assert rew.shape == (2,) and np.isfinite(rew).all() and "coverage" in infos
@@ -189,3 +226,28 @@ def test_discrete_scenario_refused_and_render():
     assert CentralisedCoverageEnv(**GYM_KW).render() is None
     env.close()
     env.close()
+
+
+@pytest.mark.parametrize("route", ["supersuit", "make_vec_env"])
+def test_sb3_multi_input_policy_on_the_default_sizes(route):
+    """SB3's NatureCNN needs 36 x 36 images: the default obs_global_size (36) is the smallest."""
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    kw = dict(n_robots=2, width=60, height=60, n_mines=10, max_steps=20)
+    if route == "supersuit":
+        ss = pytest.importorskip("supersuit")
+        venv = ss.concat_vec_envs_v1(
+            ss.pettingzoo_env_to_vec_env_v1(mrcov_env.parallel_env("thesis-multi5", **kw)),
+            1,
+            num_cpus=0,
+            base_class="stable_baselines3",
+        )
+    else:
+        from agents import make_vec_env
+
+        venv = make_vec_env("thesis-multi5", 1, 0, kw)
+    model = PPO("MultiInputPolicy", venv, n_steps=16, batch_size=16, n_epochs=1, device="cpu")
+    model.learn(32)
+    assert type(model.policy.features_extractor.extractors["global"]).__name__ == "NatureCNN"
+    venv.close()

@@ -41,7 +41,7 @@ def test_block_max_equals_the_reference_on_random_images(seed):
 def test_spaces_and_fitted_pools():
     space = mrcov_env.parallel_env("thesis-multi5").observation_space("robot_0")
     pooled = pooled_space(space, {"local": 4, "global": 2})
-    assert pooled["local"].shape == (7, 16, 16) and pooled["global"].shape == (7, 16, 16)
+    assert pooled["local"].shape == (7, 16, 16) and pooled["global"].shape == (7, 18, 18)
     assert pooled["state"] == space["state"]
     assert fit_pools(space) == {"local": 4, "global": 2}
     small = mrcov_env.parallel_env("thesis-multi5", **SMALL).observation_space("robot_0")

@@ -41,8 +41,8 @@ def test_field_order_and_names():
         "start_headings",
         "start_jitter",
     ]
-    assert names[-3:] == ["max_steps", "obs_local_size", "obs_global_size"]
-    assert len(names) == 37
+    assert names[-4:] == ["max_steps", "obs_local_size", "obs_global_size", "obs_mode"]
+    assert len(names) == 38
 
 
 def test_frozen_hashable_picklable():

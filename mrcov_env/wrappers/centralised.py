@@ -27,9 +27,13 @@ Spaces, for N robots, per-robot action size A (1 on the unicycle, 2 with ``speed
   - ``state``: float32 ``(7 N,)``: robot i's state vector in ``7 i ... 7 i + 6``.
 
   SB3's default ``CombinedExtractor`` runs its CNN on 3-D uint8 boxes: it needs images of at
-  least 36 x 36 (``obs_local_size``, ``obs_global_size`` >= 36) with fewer channels than pixels
-  per side, so with SB3's default extractor pass e.g. ``obs_global_size=40`` (or give it a custom
-  ``features_extractor_class``).
+  least 36 x 36 (``obs_local_size``, ``obs_global_size`` >= 36, as by default) with fewer
+  channels than pixels per side (here 7 N < S and 5 + 2 N < G).
+- ``obs_mode="flat"`` / ``"image"``: the same three parts laid out as ``mrcov_env.observations``
+  describes for one robot: ``flat`` is ``local / 255``, ``global / 255`` and ``state`` above in
+  one float32 ``Box``; ``image`` one uint8 ``Box`` (16 N + 5, S, S): ``local``, ``global`` in the
+  top-left G x G corner, then one constant plane per state value (8-bit). SB3's ``CnnPolicy``
+  reads it channel-first only while 16 N + 5 < S.
 - reward: the mean of the robots' rewards: the team reward for ``reward_mode="team"`` (where every
   robot already gets the mean) and the same mean for ``"individual"``.
 - terminated / truncated: the robots' flags (all robots end together).
@@ -51,7 +55,7 @@ from gymnasium import spaces
 
 from mrcov_env.actions import as_action_array
 from mrcov_env.mrcov_v0 import parallel_env
-from mrcov_env.observations import CHANNELS, ROBOTS, STATE_FIELDS
+from mrcov_env.observations import CHANNELS, ROBOTS, STATE_LOW, ObservationEncoder
 
 __all__ = [
     "ENV_ID",
@@ -74,6 +78,8 @@ class CentralisedCoverageEnv(gym.Env):
     ):
         self._env = parallel_env(scenario, render_mode=render_mode, **overrides)
         s = self.scenario = self._env.scenario
+        if s.obs_mode != "dict":  # the joint layout is built from the robots' dict parts
+            self._env = parallel_env(s.replace(obs_mode="dict"), render_mode=render_mode)
         if s.discrete_turns:
             raise ValueError(
                 f"CentralisedCoverageEnv supports continuous actions only, but the scenario has "
@@ -91,13 +97,13 @@ class CentralisedCoverageEnv(gym.Env):
         self.global_channels = tuple(CHANNELS[:ROBOTS]) + tuple(
             f"{name}[{i}]" for i in range(n) for name in CHANNELS[ROBOTS:]
         )
-        self.observation_space = spaces.Dict(
-            {
-                "local": spaces.Box(0, 255, (n * n_ch, size, size), np.uint8),
-                "global": spaces.Box(0, 255, (len(self.global_channels), g, g), np.uint8),
-                "state": spaces.Box(-1.0, 1.0, (n * len(STATE_FIELDS),), np.float32),
-            }
+        self._encoder = ObservationEncoder(
+            s.obs_mode,
+            spaces.Box(0, 255, (n * n_ch, size, size), np.uint8),
+            spaces.Box(0, 255, (len(self.global_channels), g, g), np.uint8),
+            np.tile(STATE_LOW, n),
         )
+        self.observation_space = self._encoder.space
 
     # ------------------------------------------------------------------ API
     @property
@@ -115,9 +121,7 @@ class CentralisedCoverageEnv(gym.Env):
         obs, infos = self._env.reset(seed=seed, options=options)
         # One generator: the one the world draws from is the env's np_random (Gymnasium's checker
         # and users who inspect env.np_random see the real state).
-        rng = getattr(self._env, "_rng", None)
-        if isinstance(rng, np.random.Generator):
-            self._np_random = rng
+        self._np_random = self._env.np_random
         return self._joint_obs(obs), self._team_info(infos)
 
     def step(self, action):
@@ -167,15 +171,16 @@ class CentralisedCoverageEnv(gym.Env):
         np.clip(a, -1.0, 1.0, out=a)
         return a.reshape(self.n_robots, self.robot_action_size)
 
-    def _joint_obs(self, obs: dict) -> dict:
+    def _joint_obs(self, obs: dict):
         per = [obs[r] for r in self.robots]
-        return {
-            "local": np.concatenate([o["local"] for o in per], axis=0),
-            "global": np.concatenate(
-                [per[0]["global"][:ROBOTS]] + [o["global"][ROBOTS:] for o in per], axis=0
-            ),
-            "state": np.concatenate([o["state"] for o in per]),
-        }
+        local = np.concatenate([o["local"] for o in per], axis=0)
+        glob = np.concatenate(
+            [per[0]["global"][:ROBOTS]] + [o["global"][ROBOTS:] for o in per], axis=0
+        )
+        state = np.concatenate([o["state"] for o in per])
+        if self._encoder.mode == "dict":
+            return {"local": local, "global": glob, "state": state}
+        return self._encoder.encode(local[None], glob[None], state[None])[0]
 
     def _team_info(self, infos: dict) -> dict:
         if not infos:
