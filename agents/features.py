@@ -125,8 +125,9 @@ class MrcovExtractor(BaseFeaturesExtractor):
         scale_images: bool = False,
     ):
         if not isinstance(observation_space, spaces.Dict):
-            raise TypeError(
-                f"MrcovExtractor needs a Dict observation space, got {observation_space}"
+            raise ValueError(
+                f"MrcovExtractor needs the Dict observation of obs_mode='dict', got "
+                f"{observation_space}: for obs_mode='flat' / 'image' use SB3's MlpPolicy / CnnPolicy"
             )
         if keys is None:
             keys = [k for k in observation_space.spaces if k != CRITIC_KEY]

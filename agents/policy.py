@@ -45,6 +45,12 @@ class LearnedPolicy:
         if agents:
             mine = spaces.Dict({k: self.model.observation_space[k] for k in self.keys})
             theirs = env.observation_space(agents[0])
+            if not isinstance(theirs, spaces.Dict):
+                mode = getattr(getattr(env, "scenario", None), "obs_mode", None)
+                raise ValueError(
+                    f"mrcov's learned policies act on obs_mode='dict' observations, the env has "
+                    f"obs_mode={mode!r} ({theirs})"
+                )
             theirs = spaces.Dict({k: v for k, v in theirs.spaces.items() if k != CRITIC_KEY})
             try:
                 theirs = pooled_space(theirs, self.pools)

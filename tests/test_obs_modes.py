@@ -140,12 +140,15 @@ def test_box_only_wrappers_take_flat_and_image(name, mode):
 @pytest.mark.parametrize("mode", ["flat", "image"])
 def test_supersuit_black_death_v3_takes_the_box(mode):
     """SuperSuit 3.11's black_death_v3 accepts the Box space; it never reports the episode's end
-    (it ANDs termination and truncation), so only steps within the episode are run."""
+    (it ANDs termination and truncation), so the loop watches the wrapped env's robots."""
     env = ss.black_death_v3(_env(mode))
     env.reset(seed=0)
-    for _ in range(TINY["max_steps"] - 1):
+    steps = 0
+    while env.env.agents:
         obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
         assert all(env.observation_space(a).contains(o) for a, o in obs.items())
+        steps += 1
+    assert 0 < steps <= TINY["max_steps"] and env.agents  # still "alive" to the wrapper
 
 
 # ---------------------------------------------------------------------- np_random
@@ -223,11 +226,23 @@ def test_sb3_mlp_policy_on_the_supersuit_recipe():
     venv.close()
 
 
-def test_mrcov_training_refuses_other_modes_by_name():
-    from agents import make_vec_env
+def test_mrcov_agents_refuse_other_modes_by_name():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from agents import LearnedPolicy, MrcovExtractor, make_vec_env
 
     with pytest.raises(ValueError, match="critic=True needs obs_mode='dict'.*'flat'"):
         make_vec_env("thesis-multi5", 1, 0, dict(TINY, obs_mode="flat"), critic=True)
+    flat = _env("flat")
+    with pytest.raises(ValueError, match="obs_mode='dict'.*MlpPolicy"):
+        MrcovExtractor(flat.observation_space("robot_0"))
+    venv = make_vec_env("thesis-multi5", 1, 0, TINY)
+    kwargs = dict(features_extractor_class=MrcovExtractor)
+    policy = LearnedPolicy(PPO("MultiInputPolicy", venv, policy_kwargs=kwargs, device="cpu"))
+    with pytest.raises(ValueError, match="obs_mode='image'"):
+        policy.reset(_env("image"), 0)
+    venv.close()
 
 
 def test_tianshou_default_net_and_critic_on_flat():
