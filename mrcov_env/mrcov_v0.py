@@ -10,7 +10,7 @@ mines in it, after the thesis *Multi Robot Coverage Methods* (Turanli, 2011) and
 | Actions | continuous ``Box(-1, 1, (1,))`` heading rate (x ``max_turn_rate``); ``(2,)`` with ``speed_control``; ``(3,)`` (vx, vy, yaw) when ``kinematics="holonomic"``; ``Discrete(k)`` with ``discrete_turns=k`` |
 | Parallel API | yes |
 | Agents | ``robot_0 ... robot_{N-1}`` (``n_robots``) |
-| Observation | ``Dict(local=uint8 (7, S, S), global=uint8 (7, G, G), state=float32 (7,))`` |
+| Observation | ``Dict(local=uint8 (7, S, S), global=uint8 (7, G, G), state=float32 (7,))``; one ``Box`` with ``obs_mode="flat"`` or ``"image"`` |
 | State | ``float32 (5 G^2 + 4 N,)`` |
 
 ## Arguments
@@ -24,7 +24,9 @@ Image channels: explored, frontier, gain (Phi), obstacles (outside the map inclu
 robots (others 255, self 128), own Voronoi cell. ``local`` is an axis-aligned crop of
 ``obs_local_size`` cells centred on the robot; ``global`` the whole map in ``obs_global_size`` blocks.
 ``state``: x / width, y / height, cos and sin of the heading, team coverage, time left, fraction of
-mines found.
+mines found. ``obs_mode="flat"`` gives all of it as one float32 ``Box`` (images / 255, then the
+state) and ``"image"`` as one uint8 channel-first ``Box`` (``mrcov_env.observations`` documents
+the encoding), for wrappers and networks that take a single ``Box``.
 
 ## Rewards
 ``reward_explore`` per newly explored cell + ``reward_mine`` per mine found - ``penalty_collision``
@@ -36,7 +38,9 @@ Terminated when the explored free fraction reaches ``goal_coverage`` (and, with 
 when every mine is found); truncated at ``max_steps``. All robots end together.
 
 ## Version history
-- v0: first release.
+- v0: first release; since then, without changing any default: ``obs_mode`` (``"flat"``,
+  ``"image"``), ``obs_global_size`` 36 by default (32 before: SB3's stock CNN needs 36), the
+  env's ``np_random``, bounds on ``discrete_turns`` and ``max_steps``.
 """
 
 from mrcov_env.env import MrcovParallelEnv
