@@ -38,9 +38,9 @@ Terminated when the explored free fraction reaches ``goal_coverage`` (and, with 
 when every mine is found); truncated at ``max_steps``. All robots end together.
 
 ## Version history
-- v0: first release; since then, without changing any default: ``obs_mode`` (``"flat"``,
-  ``"image"``), ``obs_global_size`` 36 by default (32 before: SB3's stock CNN needs 36), the
-  env's ``np_random``, bounds on ``discrete_turns`` and ``max_steps``.
+- v0: first release. Since then: ``obs_mode`` (``"flat"``, ``"image"``; ``"dict"`` stays the
+  default), ``obs_global_size`` defaults to 36 (32 before: SB3's stock CNN needs 36), the env's
+  ``np_random``, bounds on ``discrete_turns`` and ``max_steps``.
 """
 
 from mrcov_env.env import MrcovParallelEnv
