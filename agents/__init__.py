@@ -8,6 +8,8 @@
   actor and centralised critic and an annealed imitation term (``agents.ppo``);
 * ``PooledObservationVecEnv`` -- images block-max-pooled once for the network (``agents.obs_pool``);
 * ``LearnedPolicy`` / ``load_policy`` -- a saved model as an ``mrcov_env.evaluation.Policy``;
+* ``save_checkpoint`` / ``load_checkpoint`` -- SB3's zip plus a JSON description, loaded without
+  unpickling anything from the file (``agents.checkpoint``);
 * ``collect_demonstrations`` / ``collect_labelled`` / ``pretrain_bc`` -- imitation data from any
   ``Policy`` (alone, or mixed with a learner and relabelled) and the fit (``agents.imitation``);
 * ``dagger`` / ``default_teacher`` -- DAgger from a scripted teacher (``agents.dagger``);
@@ -36,6 +38,8 @@ _EXPORTS = {
     "collect_labelled": "agents.imitation",
     "LearnedPolicy": "agents.policy",
     "load_policy": "agents.policy",
+    "save_checkpoint": "agents.checkpoint",
+    "load_checkpoint": "agents.checkpoint",
     "Demonstrations": "agents.imitation",
     "collect_demonstrations": "agents.imitation",
     "pretrain_bc": "agents.imitation",
