@@ -40,6 +40,7 @@ import math
 import numpy as np
 from numba import njit
 
+from baselines import geodesic as geo
 from baselines._common import (
     ScriptedPolicy,
     check_bool,
@@ -348,6 +349,10 @@ class DisCoverage(ScriptedPolicy):
         evaluation: "fast" (histogram bounds + exact refinement; same choice) or "exact".
         n_bins: bearing bins of the fast evaluation (720).
         tie_tol: relative difference of ``H`` below which two candidates tie (1e-9).
+        geodesic: obstacle-aware variant (docs/controllers.md §4a): the Voronoi cell, the distance
+            term and the bearings are geodesic (``baselines.geodesic``), and the robot follows the
+            path to the frontier cell that weighs most at the best heading. Not with
+            ``collision_avoidance``; ``obstacle_avoidance`` is moot (the paths avoid obstacles).
     """
 
     name = "discoverage"
@@ -368,6 +373,7 @@ class DisCoverage(ScriptedPolicy):
         evaluation: str = "fast",
         n_bins: int = 720,
         tie_tol: float = 1e-9,
+        geodesic: bool = False,
     ):
         gain = self.default_gain if gain is None else gain
         check_choice("idle_mode", idle_mode, IDLE_MODES)
@@ -375,6 +381,12 @@ class DisCoverage(ScriptedPolicy):
         check_choice("evaluation", evaluation, EVALUATIONS)
         check_bool("collision_avoidance", collision_avoidance)
         check_bool("obstacle_avoidance", obstacle_avoidance, allow_none=True)
+        check_bool("geodesic", geodesic)
+        if geodesic and collision_avoidance:
+            raise ValueError(
+                "geodesic = True with collision_avoidance = True is not supported: the geodesic "
+                "variant follows paths, which the straight-line collision filter would break"
+            )
         if collision_radius is not None:
             check_positive("collision_radius", collision_radius)
         check_positive("n_headings", n_headings, integer=True)
@@ -400,6 +412,7 @@ class DisCoverage(ScriptedPolicy):
         self.evaluation = evaluation
         self.n_bins = int(n_bins)
         self.tie_tol = float(tie_tol)
+        self.geodesic = bool(geodesic)
         self.thetas = candidate_headings(self.n_headings)
         self.kernels = bin_kernels(self.n_headings, self.n_bins, self.sigma_theta)
         self.last_exact = np.zeros(0, np.int64)  # candidates evaluated exactly, per robot
@@ -427,8 +440,12 @@ class DisCoverage(ScriptedPolicy):
         self.out_k = np.zeros(n, np.int64)
         self.last_exact = np.zeros(n, np.int64)
         self.centre = np.array([s.width / 2.0, s.height / 2.0])
+        if self.geodesic:
+            self.field = geo.GeodesicField(base.world.free, s.obstacles)
 
     def act(self, observations, world):
+        if self.geodesic:
+            return self._geodesic_actions(observations, world)
         snap = self.snapshot(world)
         self.run_kernel(snap, self.evaluation == "fast")
         return self._actions(observations, world, snap["P"], snap["th"], snap["n_cells"])
@@ -538,6 +555,78 @@ class DisCoverage(ScriptedPolicy):
                 out[agent] = codec.encode_stay(float(th[i]))
                 self.stopped[i] = True
         return out
+
+    # ------------------------------------------------------------------ geodesic variant
+    def _geodesic_actions(self, observations, world):
+        """§4a: per robot, DisCoverage over its geodesic cell's frontier with geodesic distances
+        and path bearings; then the next waypoint towards the frontier cell that weighs most at
+        the chosen heading."""
+        P, th = world.positions, world.headings
+        cells, flat = frontier_cells(world)
+        if self.gain == "static":
+            logphi = self.log_static[flat]
+        else:
+            with np.errstate(divide="ignore"):
+                logphi = np.log(world.gain.ravel()[flat])
+        field = self.field
+        agents = self.live_agents(observations)
+        need_all = self.idle_mode == "lloyd"  # centroids need every cell's owner
+        field.compute(P, targets=None if need_all else cells)
+        owner = field.owner(cells)
+        self.last_exact = np.zeros(len(P), np.int64)
+        out, idle = {}, []
+        for agent in agents:
+            i = self.index[agent]
+            own = np.flatnonzero(owner == i)
+            if len(own):
+                out[agent] = self._geodesic_step(i, own, cells, logphi, P, th)
+            else:
+                idle.append(agent)
+        if idle and need_all and len(cells):
+            _, labels = field.grids()
+            free = self.field.free
+        for agent in idle:
+            i = self.index[agent]
+            self.stopped[i] = False
+            if self.idle_mode == "lloyd" and len(cells):
+                region = np.argwhere(free & (labels == i))
+                c = region.mean(axis=0) + 0.5 if len(region) else None
+                if c is not None and math.hypot(*(c - P[i])) > self.scenario.speed:
+                    cell = region[np.argmin(((region + 0.5 - c) ** 2).sum(axis=1))]
+                    out[agent] = geo.follow(field, i, cell, P, th, self.codec, self.scenario.speed)
+                    continue
+            elif self.idle_mode == "global" and len(cells):
+                field.compute(P, sources=np.arange(len(P)) == i, targets=cells)
+                reach = np.flatnonzero(field.owner(cells) == i)
+                if len(reach):
+                    out[agent] = self._geodesic_step(i, reach, cells, logphi, P, th)
+                    continue
+            out[agent] = self.codec.encode_stay(float(th[i]))
+            self.stopped[i] = True
+        return out
+
+    def _geodesic_step(self, i, sel, cells, logphi, P, th):
+        """Robot i's action over the frontier cells ``sel`` (indices into ``cells``) of the field."""
+        self.stopped[i] = False
+        field = self.field
+        d = field.distance(cells[sel])
+        lw = logphi[sel] - d * d / (2.0 * self.rho**2)
+        ok = np.isfinite(lw)
+        if not ok.any():  # every cell has Phi = 0: as with no cells, the robot stays
+            self.stopped[i] = True
+            return self.codec.encode_stay(float(th[i]))
+        sel, lw = sel[ok], np.ascontiguousarray(lw[ok])
+        beta = np.ascontiguousarray(field.bearings(cells[sel]))
+        nk = self.n_headings
+        scores, valid = np.empty(nk), np.empty(nk, np.bool_)
+        k, self.last_exact[i] = _decide_one(
+            P[i, 0], P[i, 1], th[i], beta, lw, len(sel), lw.max(), np.ones(nk, np.bool_),
+            self.thetas, 1.0 / (2.0 * self.sigma_theta**2), self.evaluation == "fast",
+            *self.kernels, self.tie_tol, scores, valid,
+        )  # fmt: skip
+        delta = wrap_differences(beta - self.thetas[k])
+        j = sel[np.argmax(lw - delta * delta / (2.0 * self.sigma_theta**2))]
+        return geo.follow(field, i, cells[j], P, th, self.codec, self.scenario.speed)
 
 
 def voronoi_centroids(world) -> np.ndarray:

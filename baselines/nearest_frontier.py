@@ -11,6 +11,10 @@ step ends with the target behind it, where a forward-facing sector sensor never 
 oscillates about the cell for ever); so at constant speed frontier cells closer than ``speed`` are
 passed over while farther ones remain. With the disk sensor frontier cells are at least ~R > speed
 away, so this never changes a disk run.
+
+``geodesic=True`` (docs/controllers.md §4a): the nearest cell by geodesic distance in the robot's
+geodesic Voronoi cell (or in its own field when the cell has none), reached by following the
+path's waypoints instead of heading straight at it.
 """
 
 from __future__ import annotations
@@ -19,7 +23,8 @@ import math
 
 import numpy as np
 
-from baselines._common import ScriptedPolicy, frontier_cells
+from baselines import geodesic as geo
+from baselines._common import ScriptedPolicy, check_bool, frontier_cells
 
 
 def nearest_frontier(
@@ -51,18 +56,27 @@ def nearest_frontier(
 
 
 class NearestFrontier(ScriptedPolicy):
-    """Greedy nearest-frontier explorer (no parameters)."""
+    """Greedy nearest-frontier explorer; ``geodesic``: by path length, following the path."""
 
     name = "nearest-frontier"
 
-    def __init__(self):
-        pass
+    def __init__(self, *, geodesic: bool = False):
+        check_bool("geodesic", geodesic)
+        self.geodesic = bool(geodesic)
+
+    def reset(self, env, seed):
+        super().reset(env, seed)
+        if self.geodesic:
+            base = getattr(env, "unwrapped", env)
+            self.field = geo.GeodesicField(base.world.free, self.scenario.obstacles)
 
     def act(self, observations, world):
         P, th = world.positions, world.headings
         cells, _ = frontier_cells(world)
         v = self.scenario.speed
         stops = self.codec.can_stop
+        if self.geodesic:
+            return self._geodesic_actions(observations, P, th, cells, 0.0 if stops else v)
         targets = nearest_frontier(world, P, cells, min_distance=0.0 if stops else v)
         out = {}
         for agent in self.live_agents(observations):
@@ -76,3 +90,33 @@ class NearestFrontier(ScriptedPolicy):
                     math.atan2(dy, dx), float(th[i]), min(1.0, math.hypot(dx, dy) / v)
                 )
         return out
+
+    def _geodesic_actions(self, observations, P, th, cells, min_distance):
+        field = self.field
+        out, idle = {}, []
+        field.compute(P, targets=cells)
+        owner = field.owner(cells)
+        for agent in self.live_agents(observations):
+            i = self.index[agent]
+            if (owner == i).any():
+                out[agent] = self._towards(i, owner == i, cells, P, th, min_distance)
+            else:
+                idle.append(agent)
+        for agent in idle:  # the nearest cell anywhere: the robot's own field
+            i = self.index[agent]
+            if len(cells):
+                field.compute(P, sources=np.arange(len(P)) == i, targets=cells)
+            reach = field.owner(cells) == i
+            out[agent] = (self._towards(i, reach, cells, P, th, min_distance) if reach.any()
+                          else self.codec.encode_stay(float(th[i])))  # fmt: skip
+        return out
+
+    def _towards(self, i, sel, cells, P, th, min_distance):
+        """Follow the path to the nearest of ``cells[sel]`` (those within ``min_distance`` passed
+        over while others are left; ties to the first in row-major order)."""
+        d = np.where(sel, self.field.distance(cells), np.inf)
+        near = d <= min_distance
+        if min_distance > 0 and (sel & ~near).any():
+            d = np.where(near, np.inf, d)
+        return geo.follow(self.field, i, cells[np.argmin(d)], P, th, self.codec,
+                          self.scenario.speed)  # fmt: skip

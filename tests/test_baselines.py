@@ -88,7 +88,7 @@ def test_unknown_parameter_lists_valid_ones():
     assert "collision_avoidance" in str(info.value)
     with pytest.raises(TypeError, match="mode"):
         make_policy("random", speed=3)
-    with pytest.raises(TypeError, match="none"):
+    with pytest.raises(TypeError, match="valid parameters are geodesic"):
         make_policy("nearest-frontier", foo=1)
 
 
