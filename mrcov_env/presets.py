@@ -10,6 +10,7 @@ from __future__ import annotations
 import difflib
 from typing import Any
 
+from mrcov_env.maps import example_map
 from mrcov_env.scenario import Scenario
 
 __all__ = ["DEFAULT_START_JITTER", "PRESET_SOURCES", "SCENARIOS", "get_scenario"]
@@ -29,6 +30,8 @@ _OBSTACLES_5 = (
     (155.0, 250.0, 12.0),
     (235.0, 225.0, 22.0),
 )
+
+MAP_MAX_STEPS = 2000
 
 SCENARIOS: dict[str, Scenario] = {
     "thesis-single": Scenario(n_robots=1, start_positions="line", n_mines=100, max_steps=3000),
@@ -63,6 +66,29 @@ SCENARIOS: dict[str, Scenario] = {
     "sector-5": Scenario(
         n_robots=5, start_positions="line", sensor="sector", n_mines=150, max_steps=1500
     ),
+    # Occupancy maps (mrcov_env/maps, made by make_examples.py): the thesis's mine density,
+    # 1 per 600 m^2 of free space, and the line start in the corridor, the field, the chamber.
+    "office-5": Scenario(
+        map_file=example_map("office-5"),
+        n_robots=5,
+        start_positions="line",
+        n_mines=60,
+        max_steps=MAP_MAX_STEPS,
+    ),
+    "field-5": Scenario(
+        map_file=example_map("field-5"),
+        n_robots=5,
+        start_positions="line",
+        n_mines=136,
+        max_steps=MAP_MAX_STEPS,
+    ),
+    "cave-5": Scenario(
+        map_file=example_map("cave-5"),
+        n_robots=5,
+        start_positions="line",
+        n_mines=40,
+        max_steps=MAP_MAX_STEPS,
+    ),
 }
 
 PRESET_SOURCES: dict[str, str] = {
@@ -77,6 +103,9 @@ PRESET_SOURCES: dict[str, str] = {
     "swarm-20": "harder: many robots (thesis §5.5 mentions 20-robot runs)",
     "large-10": "harder: 600 x 600 map, 10 robots, Φ centred with sigma 100 m",
     "sector-5": "thesis ch. 4: anisotropic (sector) sensor, Θ = pi/4",
+    "office-5": "map file: 240 x 160 m office, rooms off a 10 m corridor, 4 m doors (this project's)",
+    "field-5": "map file: 300 x 300 m field, no-go zones, a river with two bridges (this project's)",
+    "cave-5": "map file: 240 x 240 m cave, cellular-automaton passages (this project's)",
 }
 
 

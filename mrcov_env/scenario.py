@@ -20,12 +20,15 @@ import dataclasses
 import difflib
 import functools
 import math
+import os
 from collections.abc import Mapping
 from os import PathLike
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from mrcov_env.maps import load_map
 
 __all__ = [
     "KINEMATICS",
@@ -98,8 +101,8 @@ class Scenario:
     unfound mine in range.
     """
 
-    width: int = 300
-    height: int = 300
+    width: int | None = None  # None: 300 m, or the map file's width
+    height: int | None = None  # None: 300 m, or the map file's height
     n_robots: int = 5
     start_positions: str | tuple[tuple[float, float], ...] = "line"
     start_headings: float | tuple[float, ...] = 0.0
@@ -118,6 +121,7 @@ class Scenario:
     speed_control: bool = False
     discrete_turns: int = 0
     collision_distance: float = 1.0
+    map_file: str | None = None  # an occupancy map (mrcov_env.maps); obstacles add on top
     obstacles: tuple[tuple[float, float, float], ...] = ()
     gain_mu: tuple[float, float] | None = None
     gain_sigma: float = 50.0
@@ -148,6 +152,7 @@ class Scenario:
         def put(name: str, value: Any) -> None:
             object.__setattr__(self, name, value)
 
+        self._normalise_map(put)
         for name in _INT_FIELDS:
             put(name, _as_int(name, getattr(self, name)))
         for name in _FLOAT_FIELDS:
@@ -279,13 +284,21 @@ class Scenario:
                 _bad("start_headings", self.start_headings, "a finite number (radians)")
             )
 
+        grid = self._map_grid()
         free = self.width * self.height
-        if self.obstacles:
-            free -= int(np.count_nonzero(blocked_cells(self.width, self.height, self.obstacles)))
-        if free < 1:
+        if self.obstacles or grid is not None:
+            blocked = blocked_cells(self.width, self.height, self.obstacles, grid)
+            free -= int(np.count_nonzero(blocked))
+        if free < 1:  # a map file alone always has a free cell (mrcov_env.maps refuses it)
+            size = f"{self.width} x {self.height}"
+            of = (
+                f"free cell of map_file {self.map_file!r} ({size})"
+                if grid is not None
+                else f"cell of the {size} map"
+            )
             raise ValueError(
-                f"Scenario.obstacles = {self.obstacles!r} is invalid: they cover every cell of the "
-                f"{self.width} x {self.height} map; expected at least one free cell"
+                f"Scenario.obstacles = {self.obstacles!r} is invalid: they cover every {of}; "
+                "expected at least one free cell"
             )
         if self.n_mines > free:
             raise ValueError(
@@ -333,9 +346,53 @@ class Scenario:
                 f"({x:g}, {y:g}), inside obstacles[{j}] = {self.obstacles[j]}: expected every "
                 f"start at distance >= radius from each obstacle centre{fix}"
             )
+        grid = self._map_grid()
+        if grid is not None:
+            walled = in_walls(pos, grid)
+            if walled.any():
+                i = int(np.flatnonzero(walled)[0])
+                x, y = pos[i]
+                ix, iy = cell_of(pos[i : i + 1], grid.shape)[0]
+                raise ValueError(
+                    f"Scenario.start_positions = {_short(sp)} is invalid: {where} robot {i} at "
+                    f"({x:g}, {y:g}), inside a wall of map_file {self.map_file!r} (cell "
+                    f"({ix}, {iy}) is occupied or unknown): expected every start on a free "
+                    f"cell{fix}"
+                )
+
+    def _map_grid(self) -> np.ndarray | None:
+        """The map file's blocked cells (read-only, cached by mrcov_env.maps), or None."""
+        return None if self.map_file is None else load_map(self.map_file, MAX_MAP_SIDE)
+
+    def _normalise_map(self, put: Any) -> None:
+        """Store ``map_file`` as an absolute path; None width/height: the map's size, else 300."""
+        if self.map_file is None:
+            grid_size = (300, 300)
+        else:
+            if not isinstance(self.map_file, (str, PathLike)):
+                raise TypeError(_type_msg("map_file", self.map_file, "None or a file path"))
+            if not os.fspath(self.map_file):
+                raise ValueError(_bad("map_file", self.map_file, "None or a file path"))
+            put("map_file", str(Path(self.map_file).expanduser().resolve()))
+            grid_size = load_map(self.map_file, MAX_MAP_SIDE).shape
+        for name, size in zip(("width", "height"), grid_size, strict=True):
+            value = getattr(self, name)
+            if value is None:
+                put(name, int(size))
+            elif self.map_file is not None and _as_int(name, value) != size:
+                raise ValueError(
+                    f"Scenario.{name} = {value!r} is invalid with map_file = {self.map_file!r}: "
+                    f"expected the map's {name}, {size} cells of 1 m (width and height follow "
+                    "the map file: leave them out)"
+                )
 
     def replace(self, **overrides: Any) -> Scenario:
-        """A validated copy with some fields changed; an unknown key raises ``TypeError``."""
+        """A validated copy with some fields changed; an unknown key raises ``TypeError``.
+
+        Changing ``map_file`` without giving width or height makes them follow the new map.
+        """
+        if "map_file" in overrides:
+            overrides = {"width": None, "height": None, **overrides}
         return dataclasses.replace(self, **overrides)
 
     # ------------------------------------------------------------------ derived geometry
@@ -361,10 +418,13 @@ class Scenario:
         return cls(**dict(d))
 
     def to_toml(self, path: str | PathLike[str] | None = None) -> str:
-        """TOML text of the fields (None omitted: TOML has no null); written to ``path`` too."""
+        """TOML text of the fields (None omitted: TOML has no null); written to ``path`` too,
+        with ``map_file`` then relative to ``path``'s folder."""
         import tomli_w
 
         data = {k: v for k, v in self.to_dict().items() if v is not None}
+        if path is not None and self.map_file is not None:  # relative to the file written
+            data["map_file"] = _relative_to(self.map_file, Path(path).resolve().parent)
         text = tomli_w.dumps(data)
         if path is not None:
             Path(path).write_text(text, encoding="utf-8")
@@ -372,7 +432,8 @@ class Scenario:
 
     @classmethod
     def from_toml(cls, path: str | PathLike[str]) -> Scenario:
-        """Load a scenario file: top-level keys are fields, omitted ones take their defaults."""
+        """Load a scenario file: top-level keys are fields, omitted ones take their defaults; a
+        relative ``map_file`` is relative to the TOML file's folder."""
         return cls.from_dict(load_toml(path))
 
 
@@ -380,6 +441,7 @@ def load_toml(path: str | PathLike[str]) -> dict[str, Any]:
     """The top-level table of a TOML file, for callers that need to know which keys it sets.
 
     A UTF-8 byte-order mark is skipped (editors on Windows write one); every error names the file.
+    A relative ``map_file`` string is made absolute against the TOML file's folder.
     """
     try:
         import tomllib
@@ -406,9 +468,12 @@ def load_toml(path: str | PathLike[str]) -> dict[str, Any]:
             f"{exc.start}): expected a UTF-8 TOML file"
         ) from None
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"scenario file {str(path)!r} is not valid TOML: {exc}") from None
+    if isinstance(data.get("map_file"), str) and data["map_file"]:
+        data["map_file"] = str(Path(path).resolve().parent / Path(data["map_file"]).expanduser())
+    return data
 
 
 # ---------------------------------------------------------------------- keyword checking
@@ -523,6 +588,14 @@ def _check_choice(name: str, value: str, choices: tuple[str, ...], what: str = "
     raise ValueError(_bad(name, value, f"{what} {', '.join(map(repr, choices))}{hint}"))
 
 
+def _relative_to(path: str, folder: Path) -> str:
+    """``path`` relative to ``folder`` (POSIX separators), or absolute on another drive."""
+    try:
+        return Path(os.path.relpath(path, folder)).as_posix()
+    except ValueError:  # Windows: no relative path between drives
+        return path
+
+
 def _plain(value: Any) -> Any:
     if isinstance(value, tuple):
         return [_plain(v) for v in value]
@@ -574,12 +647,28 @@ def inside_obstacles(
     return inside[0] if each else inside.any(axis=1)
 
 
+def cell_of(pos: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """int64 ``(n, 2)`` cell ``(ix, iy)`` holding each point of the map (the far edges belong to
+    the last cells)."""
+    cells = np.floor(pos).astype(np.int64)
+    return np.clip(cells, 0, np.array(shape, np.int64) - 1)
+
+
+def in_walls(pos: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Points whose cell ``grid`` (a map file's blocked cells) blocks."""
+    cells = cell_of(pos, grid.shape)
+    return grid[cells[:, 0], cells[:, 1]]
+
+
 def blocked_cells(
-    width: int, height: int, obstacles: tuple[tuple[float, float, float], ...]
+    width: int,
+    height: int,
+    obstacles: tuple[tuple[float, float, float], ...],
+    walls: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Fresh bool ``(width, height)`` array: True where a cell's centre lies within distance
-    <= radius of an obstacle's centre."""
-    mask = np.zeros((width, height), dtype=bool)
+    """Fresh bool ``(width, height)`` array: True where ``walls`` (a map file's blocked cells)
+    blocks a cell or its centre lies within distance <= radius of an obstacle's centre."""
+    mask = np.zeros((width, height), dtype=bool) if walls is None else walls.copy()
     for x, y, r in obstacles:
         # Only the obstacle's bounding box can contain blocked cell centres.
         x0, x1 = max(0, math.floor(x - r - 0.5)), min(width, math.ceil(x + r + 0.5))

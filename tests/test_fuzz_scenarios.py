@@ -142,6 +142,9 @@ def test_fuzz_scenario_names(name):
     if rollout_or_reject(SMALL, scenario=name, steps=3) == "rejected":
         assert not (isinstance(name, str) and name in mrcov_env.SCENARIOS) or name in (
             "large-10",  # its 10-robot grid does not fit SMALL's 32 x 32 map
+            "office-5",  # a map preset's width and height follow its map file, not SMALL's
+            "field-5",
+            "cave-5",
         )
 
 

@@ -16,6 +16,7 @@ HEAVY = ("matplotlib", "torch", "stable_baselines3")
 # Bottom to top; a module may import its own room and the rooms below (longest prefix wins).
 LAYERS = {
     "mrcov_env.scenario": 0,
+    "mrcov_env.maps": 0,  # scenario.py validates map files with it
     "mrcov_env.presets": 1,
     "mrcov_env.core": 2,
     "mrcov_env.actions": 3,

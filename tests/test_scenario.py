@@ -42,7 +42,7 @@ def test_field_order_and_names():
         "start_jitter",
     ]
     assert names[-4:] == ["max_steps", "obs_local_size", "obs_global_size", "obs_mode"]
-    assert len(names) == 38
+    assert len(names) == 39
 
 
 def test_frozen_hashable_picklable():
@@ -418,7 +418,7 @@ def test_every_preset_has_a_source_and_thesis_turn_rate():
     assert set(SCENARIOS) == set(PRESET_SOURCES)
     expected = {
         "thesis-single", "thesis-multi5", "thesis-collision6", "thesis-vig4", "clustered-5",
-        "obstacles-5", "swarm-20", "large-10", "sector-5",
+        "obstacles-5", "swarm-20", "large-10", "sector-5", "office-5", "field-5", "cave-5",
     }  # fmt: skip
     assert set(SCENARIOS) == expected
     for name, s in SCENARIOS.items():

@@ -1,5 +1,8 @@
 """What the world makes of a Scenario: start poses drawn from an rng and the obstacle mask.
 
+The mask is the map file's blocked cells (if any) plus the cells the circular obstacles cover; no
+start is placed in either.
+
 The scenario is a schema; this module turns it into arrays. Random draws happen in a fixed order
 ("random" starts, then jitter), so a given rng state always gives the same starts.
 """
@@ -10,9 +13,17 @@ import functools
 
 import numpy as np
 
-from mrcov_env.scenario import Scenario, blocked_cells, inside_obstacles, layout_positions
+from mrcov_env.maps import load_map
+from mrcov_env.scenario import (
+    MAX_MAP_SIDE,
+    Scenario,
+    blocked_cells,
+    in_walls,
+    inside_obstacles,
+    layout_positions,
+)
 
-__all__ = ["free_cell_count", "obstacle_mask", "start_poses"]
+__all__ = ["free_cell_count", "map_walls", "obstacle_mask", "start_poses"]
 
 _RANDOM_START_ROUNDS = 10_000  # rejection-sampling rounds before "random" starts give up
 
@@ -25,7 +36,7 @@ def start_poses(
     Deterministic for a given ``rng`` state. ``rng`` is drawn from only for the "random"
     layout and for ``start_jitter > 0`` (it may be None otherwise). Jitter moves each start
     uniformly within ±start_jitter per axis, clamped to the map; a jittered start that lands
-    strictly inside an obstacle keeps its unjittered position.
+    strictly inside an obstacle or in a map wall keeps its unjittered position.
     """
     s = scenario
     n, w, h = s.n_robots, s.width, s.height
@@ -48,7 +59,7 @@ def start_poses(
         moved = pos + rng.uniform(-j, j, size=(n, 2))
         np.clip(moved[:, 0], 0.0, float(w), out=moved[:, 0])
         np.clip(moved[:, 1], 0.0, float(h), out=moved[:, 1])
-        blocked = inside_obstacles(moved, s.obstacles)
+        blocked = _not_free(moved, s)
         moved[blocked] = pos[blocked]
         pos = moved
 
@@ -65,7 +76,7 @@ def _random_positions(scenario: Scenario, rng: np.random.Generator) -> np.ndarra
     missing = scenario.n_robots
     for _ in range(_RANDOM_START_ROUNDS):
         cand = rng.uniform(0.0, 1.0, size=(missing, 2)) * high
-        ok = cand[~inside_obstacles(cand, scenario.obstacles)]
+        ok = cand[~_not_free(cand, scenario)]
         found.append(ok)
         missing -= len(ok)
         if missing == 0:
@@ -76,17 +87,37 @@ def _random_positions(scenario: Scenario, rng: np.random.Generator) -> np.ndarra
     )
 
 
+def _not_free(pos: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """Points strictly inside a circular obstacle or in a cell the map file blocks."""
+    blocked = inside_obstacles(pos, scenario.obstacles)
+    walls = map_walls(scenario)
+    return blocked if walls is None else blocked | in_walls(pos, walls)
+
+
+def map_walls(scenario: Scenario) -> np.ndarray | None:
+    """The map file's blocked cells, read-only bool ``(width, height)``, or None without one."""
+    return None if scenario.map_file is None else load_map(scenario.map_file, MAX_MAP_SIDE)
+
+
 def obstacle_mask(scenario: Scenario) -> np.ndarray:
     """Read-only bool ``(width, height)`` array ``[ix, iy]``: True where a cell is blocked.
 
-    Cached per (width, height, obstacles) and shared between worlds, hence read-only.
+    Shared between worlds, hence read-only: cached per (width, height, obstacles), or the map
+    file's own cached grid when there are no circular obstacles (a fresh array with both).
     """
-    return _obstacle_mask(scenario.width, scenario.height, scenario.obstacles)
+    walls = map_walls(scenario)
+    if walls is None:
+        return _obstacle_mask(scenario.width, scenario.height, scenario.obstacles)
+    if not scenario.obstacles:
+        return walls
+    mask = blocked_cells(scenario.width, scenario.height, scenario.obstacles, walls)
+    mask.flags.writeable = False
+    return mask
 
 
 def free_cell_count(scenario: Scenario) -> int:
-    """Number of cells not blocked by obstacles: the coverage denominator."""
-    if not scenario.obstacles:
+    """Number of cells not blocked by obstacles or walls: the coverage denominator."""
+    if not scenario.obstacles and scenario.map_file is None:
         return scenario.width * scenario.height
     return scenario.width * scenario.height - int(np.count_nonzero(obstacle_mask(scenario)))
 

@@ -13,9 +13,10 @@ from numba import njit
 
 from mrcov_env.core import kernels as K
 from mrcov_env.core.gain import InformationGain
-from mrcov_env.core.generation import free_cell_count, obstacle_mask, start_poses
+from mrcov_env.core.generation import free_cell_count, map_walls, obstacle_mask, start_poses
 from mrcov_env.core.geometry import sector_qualities
 from mrcov_env.core.mines import place_mines
+from mrcov_env.core.walls import stop_at_walls
 from mrcov_env.scenario import Scenario
 
 
@@ -43,6 +44,8 @@ class World:
         self.free.flags.writeable = False
         self.n_free = free_cell_count(scenario)
         self.obstacles = np.array(scenario.obstacles, np.float64).reshape(-1, 3)
+        self.walls = map_walls(scenario)  # the map file's blocked cells, or None
+        self._start = np.zeros((self.n, 2))  # positions before a step, for the walls
         self.sensor = K.SENSOR_SECTOR if scenario.sensor == "sector" else K.SENSOR_DISK
         self.kinematics = K.HOLONOMIC if scenario.kinematics == "holonomic" else K.UNICYCLE
 
@@ -116,6 +119,7 @@ class World:
     def step(self, controls: np.ndarray) -> StepRecord:
         """Move all robots (``controls``: (N, 2) turn [rad], speed [m], or holonomic (N, 3)
         vx, vy [m], yaw [rad]), then sense from all new poses: the thesis's synchronous step."""
+        self._start[:] = self.positions
         K.move(
             self.positions,
             self.headings,
@@ -127,6 +131,8 @@ class World:
             self._dist,
             self._blocked,
         )
+        if self.walls is not None:
+            stop_at_walls(self._start, self.positions, self.walls, self._dist, self._blocked)
         self.distance += self._dist
         self.step_count += 1
         return self._sense()
