@@ -165,6 +165,8 @@ class TrainConfig:
                 f"{type(base).__name__} {base!r}"
             )
         if isinstance(base, str) and self._scenario_file():
+            if Path(base).is_dir():
+                raise ValueError(f"scenario file {base!r} is a directory, not a TOML file")
             if not Path(base).is_file():
                 raise ValueError(f"scenario file {base!r} not found")
             base = Scenario.from_toml(base)

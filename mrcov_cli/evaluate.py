@@ -243,6 +243,8 @@ def _load_scenarios(
         path = Path(spec)
         own_jitter = False
         if spec.endswith(".toml") or (spec not in SCENARIOS and path.is_file()):
+            if path.is_dir():
+                raise ValueError(f"scenario file {spec!r} is a directory, not a TOML file")
             if not path.is_file():
                 raise ValueError(f"scenario file {spec!r} not found")
             data = load_toml(path)

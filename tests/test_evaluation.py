@@ -620,3 +620,12 @@ def test_thesis_report_goes_inside_out_unless_report(tmp_path, monkeypatch, caps
     with pytest.raises(SystemExit) as exc:  # figs/ holds the previous run now
         cli.main(argv)
     assert exc.value.code == 2 and "--overwrite" in capsys.readouterr().err
+
+
+def test_cli_a_directory_named_like_a_scenario_file_is_named_as_such(tmp_path, capsys):
+    folder = tmp_path / "x.toml"
+    folder.mkdir()
+    with pytest.raises(SystemExit) as exc:
+        _load_cli().main(["--policies", "random", "--scenario", str(folder), "--quiet"])
+    assert exc.value.code == 2
+    assert "is a directory" in capsys.readouterr().err

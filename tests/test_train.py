@@ -79,6 +79,15 @@ def test_bad_options_exit_with_a_message(capsys):
     assert "missing.toml" in capsys.readouterr().err
 
 
+def test_a_directory_named_like_a_scenario_file_is_named_as_such(tmp_path, capsys):
+    folder = tmp_path / "x.toml"
+    folder.mkdir()
+    with pytest.raises(SystemExit) as exc:
+        train.main(["--scenario", str(folder)])
+    assert exc.value.code == 2
+    assert "is a directory" in capsys.readouterr().err
+
+
 def test_repeated_set_accumulates_and_toml_scenarios_load(tmp_path):
     import mrcov_env
 
