@@ -9,7 +9,10 @@ Actions per scenario (every component in [-1, 1]; finite values outside are clip
 - holonomic ``Box(3,)``: velocity ``a[:2] * speed`` (scaled back to ``speed`` when longer) and yaw
   ``a[2] * max_turn_rate``;
 - ``Discrete(k)`` (``discrete_turns=k``): turn ``TURNS[a]`` with ``TURNS = linspace(-1, 1, k) *
-  max_turn_rate``, then move ``speed`` metres.
+  max_turn_rate``, then move ``speed`` metres;
+- diffdrive (``kinematics="diffdrive"``): the unicycle's actions, as a heading rate and speed that
+  ``mrcov_env.core.dynamics``'s wheel-torque controller tracks over the step; with
+  ``action_mode="torque"`` ``Box(2,)``: wheel torques ``(tau_R, tau_L) = a * max_torque`` [N m].
 """
 
 from __future__ import annotations
@@ -39,13 +42,14 @@ class ActionCodec:
         self.holonomic = s.kinematics == "holonomic"
         self.speed_control = bool(s.speed_control) and not self.holonomic
         self.discrete = bool(s.discrete_turns)
+        self.torque = s.action_mode == "torque"
         self.turns = (
             np.linspace(-1.0, 1.0, s.discrete_turns) * self.max_turn if self.discrete else None
         )
         if self.discrete:
             self.space: spaces.Space = spaces.Discrete(s.discrete_turns)
         else:
-            dim = 3 if self.holonomic else 2 if self.speed_control else 1
+            dim = 3 if self.holonomic else 2 if self.speed_control or self.torque else 1
             self.space = spaces.Box(-1.0, 1.0, (dim,), np.float32)
 
     @property
@@ -56,9 +60,10 @@ class ActionCodec:
     # ------------------------------------------------------------------ decode
     def decode(self, actions: Mapping[str, Any], index: Mapping[str, int]) -> np.ndarray:
         """Physical controls for ``World.step``: (N, 2) turn [rad], speed [m], or holonomic (N, 3)
-        vx, vy [m], yaw [rad]. ``actions`` maps agent names to actions, ``index`` every agent
-        (in robot order) to its robot; robots without an action drive straight on. Raises with
-        the agent and value on the first invalid action, before anything is returned."""
+        vx, vy [m], yaw [rad], or (N, 2) wheel torques [N m]. ``actions`` maps agent names to
+        actions, ``index`` every agent (in robot order) to its robot; robots without an action
+        drive straight on (zero torque). Raises with the agent and value on the first invalid
+        action, before anything is returned."""
         fast = self._decode_fast(actions, index)
         if fast is not None:
             return fast
@@ -67,14 +72,16 @@ class ActionCodec:
             controls = np.zeros((s.n_robots, 3))
         else:
             controls = np.zeros((s.n_robots, 2))
-            controls[:, 1] = s.speed
+            controls[:, 1] = 0.0 if self.torque else s.speed
         for agent, action in actions.items():
             i = index[agent]
             if self.discrete:
                 controls[i, 0] = self.turns[self._discrete(agent, action)]
                 continue
             a = self._continuous(agent, action)
-            if self.holonomic:
+            if self.torque:
+                controls[i] = a * s.max_torque
+            elif self.holonomic:
                 v = a[:2] * s.speed
                 norm = float(np.hypot(v[0], v[1]))
                 if norm > s.speed:  # the speed is the largest step in any direction
@@ -90,7 +97,9 @@ class ActionCodec:
         """The common case, vectorised: every robot acting with a finite float array of shape (1,)
         on the 1-D unicycle. None means: take the checked per-robot path."""
         s = self.scenario
-        if self.discrete or s.speed_control or self.holonomic or len(actions) != s.n_robots:
+        if self.discrete or s.speed_control or self.holonomic or self.torque:
+            return None
+        if len(actions) != s.n_robots:
             return None
         acts = [actions[a] for a in index]
         if not all(type(a) is np.ndarray and a.shape == (1,) and a.dtype.kind == "f" for a in acts):
@@ -143,6 +152,14 @@ class ActionCodec:
         return int(a)
 
     # ------------------------------------------------------------------ encode
+    def _check_encodable(self, what: str) -> None:
+        if self.torque:
+            raise ValueError(
+                f"ActionCodec.{what}: action_mode='torque' takes wheel torques, not a heading; "
+                "scripted controllers need action_mode='heading' (the default), whose "
+                "low-level controller tracks their heading rate and speed on the diffdrive"
+            )
+
     def encode_heading(self, target: float, heading: float, fraction: float = 1.0):
         """Action for: turn towards ``target`` [rad], then move ``fraction`` of full speed.
 
@@ -150,6 +167,7 @@ class ActionCodec:
         nearest available turn); holonomic: ``(fraction cos target, fraction sin target, turn)``,
         the sensor yaw following the direction of travel.
         """
+        self._check_encodable("encode_heading")
         fraction = min(max(float(fraction), 0.0), 1.0)
         if self.discrete:
             return np.int64(np.argmin(np.abs(self.turns - wrap_angle(target - heading))))
@@ -165,6 +183,7 @@ class ActionCodec:
     def encode_velocity(self, vx: float, vy: float, yaw: float, heading: float):
         """Holonomic action for a velocity [m/step] and a yaw change [rad]; on a unicycle the
         nearest equivalent: head along (vx, vy) at speed min(|v|, speed)."""
+        self._check_encodable("encode_velocity")
         s = self.scenario
         if self.holonomic:
             return np.array(
@@ -176,6 +195,7 @@ class ActionCodec:
 
     def encode_stay(self, heading: float):
         """Action that keeps the robot where it is (as closely as the kinematics allow)."""
+        self._check_encodable("encode_stay")
         if self.discrete:
             return np.int64(self.space.n - 1)
         if self.holonomic:

@@ -42,7 +42,7 @@ def test_field_order_and_names():
         "start_jitter",
     ]
     assert names[-4:] == ["max_steps", "obs_local_size", "obs_global_size", "obs_mode"]
-    assert len(names) == 39
+    assert len(names) == 50
 
 
 def test_frozen_hashable_picklable():
@@ -116,7 +116,7 @@ def _names(field: str) -> str:
         ({"goal_coverage": 1.01}, "goal_coverage"),
         ({"mine_layout": "gaussian"}, "mine_layout"),
         ({"sensor": "cone"}, "sensor"),
-        ({"kinematics": "diffdrive"}, "kinematics"),
+        ({"kinematics": "ackermann"}, "kinematics"),
         ({"vig_mode": "dens"}, "vig_mode"),
         ({"reward_mode": "shared"}, "reward_mode"),
         ({"start_positions": "circle"}, "start_positions"),

@@ -49,8 +49,7 @@ def move(positions, headings, controls, kinematics, width, height, obstacles, di
 
     unicycle controls are (turn [rad], speed [m]): turn first, then drive along the new heading
     (thesis eq. 2.6, one Euler step). holonomic controls are (vx [m], vy [m], yaw [rad]) (eq. 4.1-4.3).
-    The map edge clamps the target; an obstacle stops the robot where the segment first touches it,
-    so no step can pass through one.
+    Map edges and obstacles as in ``advance``. The differential drive moves in ``dynamics.py``.
     """
     n = positions.shape[0]
     for i in range(n):
@@ -63,25 +62,33 @@ def move(positions, headings, controls, kinematics, width, height, obstacles, di
             headings[i] = wrap_angle(headings[i] + controls[i, 2])
             dx = controls[i, 0]
             dy = controls[i, 1]
-        x0, y0 = positions[i, 0], positions[i, 1]
-        tx = min(max(x0 + dx, 0.0), float(width))
-        ty = min(max(y0 + dy, 0.0), float(height))
-        dx, dy = tx - x0, ty - y0
-        t = 1.0
-        hit = False
-        for k in range(obstacles.shape[0]):
-            tk = _segment_hit(x0, y0, dx, dy, obstacles[k, 0], obstacles[k, 1], obstacles[k, 2])
-            if tk < t or (tk <= 1.0 and tk == t):
-                t = tk
-                hit = True
-        if hit:
-            # stop just short of the contact point so the robot stays outside the obstacle
-            seg = math.sqrt(dx * dx + dy * dy)
-            t = max(0.0, t - 1e-6 / seg) if seg > 0.0 else 0.0
-        positions[i, 0] = x0 + t * dx
-        positions[i, 1] = y0 + t * dy
-        distance[i] = t * math.sqrt(dx * dx + dy * dy)
-        blocked[i] = hit
+        distance[i], blocked[i], _ = advance(positions, i, dx, dy, width, height, obstacles)
+
+
+@njit(cache=True, nogil=True)
+def advance(positions, i, dx, dy, width, height, obstacles):
+    """Move robot i by (dx, dy) in place; returns (distance moved, stopped by an obstacle, clamped
+    by the map edge). The map edge clamps the target; an obstacle stops the robot where the segment
+    first touches it, so no move can pass through one."""
+    x0, y0 = positions[i, 0], positions[i, 1]
+    tx = min(max(x0 + dx, 0.0), float(width))
+    ty = min(max(y0 + dy, 0.0), float(height))
+    clamped = tx != x0 + dx or ty != y0 + dy
+    dx, dy = tx - x0, ty - y0
+    t = 1.0
+    hit = False
+    for k in range(obstacles.shape[0]):
+        tk = _segment_hit(x0, y0, dx, dy, obstacles[k, 0], obstacles[k, 1], obstacles[k, 2])
+        if tk < t or (tk <= 1.0 and tk == t):
+            t = tk
+            hit = True
+    if hit:
+        # stop just short of the contact point so the robot stays outside the obstacle
+        seg = math.sqrt(dx * dx + dy * dy)
+        t = max(0.0, t - 1e-6 / seg) if seg > 0.0 else 0.0
+    positions[i, 0] = x0 + t * dx
+    positions[i, 1] = y0 + t * dy
+    return t * math.sqrt(dx * dx + dy * dy), hit, clamped
 
 
 @njit(cache=True, nogil=True)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from mrcov_env.core import dynamics as D
 from mrcov_env.core import kernels as K
 from mrcov_env.core.gain import InformationGain
 from mrcov_env.core.generation import free_cell_count, map_walls, obstacle_mask, start_poses
@@ -48,6 +49,9 @@ class World:
         self._start = np.zeros((self.n, 2))  # positions before a step, for the walls
         self.sensor = K.SENSOR_SECTOR if scenario.sensor == "sector" else K.SENSOR_DISK
         self.kinematics = K.HOLONOMIC if scenario.kinematics == "holonomic" else K.UNICYCLE
+        self.diffdrive = scenario.kinematics == "diffdrive"
+        self.torque_mode = scenario.action_mode == "torque"
+        self.model = D.model_array(scenario)
 
         self.planes = np.zeros((K.N_SHARED_PLANES, w + 2 * pad, h + 2 * pad), np.uint8)
         self.planes[K.OBSTACLE] = 255  # outside the map reads as a wall
@@ -73,6 +77,7 @@ class World:
         self._static_gain_planes = (self.interior(K.GAIN).copy(), self.gplanes[K.GAIN].copy())
         self.positions = np.zeros((self.n, 2))
         self.headings = np.zeros(self.n)
+        self.wheel_speeds = np.zeros((self.n, 2))  # (q'_R, q'_L) [rad/s], diffdrive only
         self.distance = np.zeros(self.n)
         self.collisions = np.zeros(self.n, np.int64)  # cumulative robot-steps in collision
         self.mine_cells = np.zeros((0, 2), np.int64)
@@ -109,6 +114,7 @@ class World:
         self.interior(K.GAIN)[:] = self._static_gain_planes[0]
         self.gplanes[K.GAIN] = self._static_gain_planes[1]
         self.distance[:] = 0.0
+        self.wheel_speeds[:] = 0.0
         self.collisions[:] = 0
         self.explored_count = 0
         self.step_count = 0
@@ -118,20 +124,38 @@ class World:
 
     def step(self, controls: np.ndarray) -> StepRecord:
         """Move all robots (``controls``: (N, 2) turn [rad], speed [m], or holonomic (N, 3)
-        vx, vy [m], yaw [rad]), then sense from all new poses: the thesis's synchronous step."""
+        vx, vy [m], yaw [rad], or diffdrive's wheel torques (N, 2) [N m] with
+        ``action_mode="torque"``), then sense from all new poses: the thesis's synchronous step."""
         self._start[:] = self.positions
-        K.move(
-            self.positions,
-            self.headings,
-            controls,
-            self.kinematics,
-            self.width,
-            self.height,
-            self.obstacles,
-            self._dist,
-            self._blocked,
-        )
-        if self.walls is not None:
+        if self.diffdrive:
+            D.move_diffdrive(
+                self.positions,
+                self.headings,
+                self.wheel_speeds,
+                controls,
+                self.torque_mode,
+                self.model,
+                D.SUBSTEPS,
+                self.width,
+                self.height,
+                self.obstacles,
+                self.walls,
+                self._dist,
+                self._blocked,
+            )
+        else:
+            K.move(
+                self.positions,
+                self.headings,
+                controls,
+                self.kinematics,
+                self.width,
+                self.height,
+                self.obstacles,
+                self._dist,
+                self._blocked,
+            )
+        if self.walls is not None and not self.diffdrive:  # diffdrive: in every sub-step
             stop_at_walls(self._start, self.positions, self.walls, self._dist, self._blocked)
         self.distance += self._dist
         self.step_count += 1
