@@ -7,7 +7,7 @@ mines in it, after the thesis *Multi Robot Coverage Methods* (Turanli, 2011) and
 | | |
 |---|---|
 | Import | ``from mrcov_env import mrcov_v0`` |
-| Actions | continuous ``Box(-1, 1, (1,))`` heading rate (x ``max_turn_rate``); ``(2,)`` with ``speed_control``; ``(3,)`` (vx, vy, yaw) when ``kinematics="holonomic"``; ``Discrete(k)`` with ``discrete_turns=k`` |
+| Actions | continuous ``Box(-1, 1, (1,))`` heading rate (x ``max_turn_rate``); ``(2,)`` with ``speed_control``; ``(3,)`` (vx, vy, yaw) when ``kinematics="holonomic"``; ``Discrete(k)`` with ``discrete_turns=k``; ``kinematics="diffdrive"``: the same heading rate (and speed), tracked through the wheel dynamics, or ``(2,)`` wheel torques (x ``max_torque``) with ``action_mode="torque"`` |
 | Parallel API | yes |
 | Agents | ``robot_0 ... robot_{N-1}`` (``n_robots``) |
 | Observation | ``Dict(local=uint8 (7, S, S), global=uint8 (7, G, G), state=float32 (7,))``; one ``Box`` with ``obs_mode="flat"`` or ``"image"`` |
@@ -22,6 +22,16 @@ PettingZoo's name for ``max_steps``. An unknown keyword is a ``TypeError`` namin
 ``.npy`` boolean array; ``mrcov_env.maps`` documents the rules): its occupied and unknown cells are
 walls, ``width`` and ``height`` follow it, and starts, mines and moves keep to its free space. The
 presets ``office-5``, ``field-5`` and ``cave-5`` use the example maps shipped in ``mrcov_env/maps``.
+
+## Dynamics
+``kinematics="unicycle"`` (the default) turns and moves at once (thesis eq. 2.6);
+``"diffdrive"`` integrates the thesis's differential-drive model (§2, eq. 2.7-2.17: wheel torques,
+mass matrix, Coriolis terms, viscous and static friction) over 1 s per step in 10 sub-steps, with
+the ``Scenario``'s ``wheel_radius``, ``axle_half_length``, ``mass``, ``wheel_mass``, ``inertia``,
+``wheel_inertia``, ``cog_offset``, ``viscous_friction``, ``static_friction`` and ``max_torque``
+(defaults: a small field robot; other kinematics ignore them). The heading-rate action is tracked
+by a computed-torque controller on the wheel speeds; ``mrcov_env.core.dynamics`` documents both.
+The wheel speeds are not in the observation.
 
 ## Observation
 Image channels: explored, frontier, gain (Phi), obstacles (outside the map included), mines found,
@@ -46,7 +56,8 @@ when every mine is found); truncated at ``max_steps``. All robots end together.
   default), ``obs_global_size`` defaults to 36 (32 before: SB3's stock CNN needs 36), the env's
   ``np_random``, bounds on ``discrete_turns`` and ``max_steps``, ``map_file`` (occupancy maps;
   ``None``, the default, keeps the open rectangle) with the presets ``office-5``, ``field-5`` and
-  ``cave-5``.
+  ``cave-5``, ``kinematics="diffdrive"`` with
+  ``action_mode`` (``"heading"``, the default, or ``"torque"``) and the model's parameters.
 """
 
 from mrcov_env.env import MrcovParallelEnv

@@ -31,6 +31,7 @@ import numpy as np
 from mrcov_env.maps import load_map
 
 __all__ = [
+    "ACTION_MODES",
     "KINEMATICS",
     "MINE_LAYOUTS",
     "OBS_MODES",
@@ -44,7 +45,8 @@ __all__ = [
 START_LAYOUTS = ("line", "grid", "spread", "random")
 MINE_LAYOUTS = ("uniform", "clustered")
 SENSORS = ("disk", "sector")
-KINEMATICS = ("unicycle", "holonomic")
+KINEMATICS = ("unicycle", "holonomic", "diffdrive")
+ACTION_MODES = ("heading", "torque")  # torque: the two wheel torques (diffdrive only)
 VIG_MODES = ("density", "unit")
 REWARD_MODES = ("team", "individual")
 OBS_MODES = ("dict", "flat", "image")  # mrcov_env.observations documents each layout
@@ -58,6 +60,7 @@ MAX_STEPS = 2**31 - 1  # fits every int32 step counter (and TOML's 64-bit intege
 MIN_LENGTH, MAX_LENGTH = 1e-3, 1e6  # metres, for radii, speeds, Gaussian widths and obstacles
 MIN_ANGLE = 1e-3  # radians: the sector sensor's quality divides by its half-angle
 MAX_REWARD_WEIGHT = 1e6
+MAX_PHYSICAL = 1e6  # bound on masses [kg], inertias [kg m^2], frictions and torques [N m]
 _REWARD_FIELDS = ("reward_explore", "reward_mine", "penalty_collision", "penalty_obstacle",
                   "penalty_time")  # fmt: skip
 
@@ -74,6 +77,14 @@ _FLOAT_FIELDS = (
     "vig_radius", "vig_max_amplitude", "reward_explore", "reward_mine", "penalty_collision",
     "penalty_obstacle", "penalty_time", "goal_coverage",
 )  # fmt: skip
+# The differential-drive model's parameters (thesis §2, eq. 2.7-2.17): read only with
+# kinematics="diffdrive" and ignored otherwise (as sensor_half_angle is with the disk sensor), but
+# always validated, so that switching the kinematics keeps a scenario valid.
+_DYNAMICS_FIELDS = (
+    "wheel_radius", "axle_half_length", "mass", "wheel_mass", "inertia", "wheel_inertia",
+    "cog_offset", "viscous_friction", "static_friction", "max_torque",
+)  # fmt: skip
+_FLOAT_FIELDS += _DYNAMICS_FIELDS
 _BOOL_FIELDS = ("speed_control", "goal_all_mines")
 _CHOICE_FIELDS = {
     "mine_layout": MINE_LAYOUTS,
@@ -82,6 +93,7 @@ _CHOICE_FIELDS = {
     "vig_mode": VIG_MODES,
     "reward_mode": REWARD_MODES,
     "obs_mode": OBS_MODES,
+    "action_mode": ACTION_MODES,
 }
 
 
@@ -124,6 +136,20 @@ class Scenario:
     kinematics: str = "unicycle"
     speed_control: bool = False
     discrete_turns: int = 0
+    # kinematics="diffdrive" (mrcov_env.core.dynamics): the env's action as a heading rate and
+    # speed tracked by a wheel-torque controller ("heading"), or the two wheel torques ("torque").
+    # The defaults are a small field robot (about 44 kg, wheels 0.3 m across, 0.56 m apart).
+    action_mode: str = "heading"
+    wheel_radius: float = 0.15  # R [m]
+    axle_half_length: float = 0.28  # L [m]: half the distance between the wheels
+    mass: float = 40.0  # m [kg]: the body, without its wheels
+    wheel_mass: float = 2.0  # m_w [kg]: each wheel
+    inertia: float = 2.5  # I_0 [kg m^2]: the body about its centre of gravity
+    wheel_inertia: float = 0.0225  # I_w [kg m^2]: each wheel about its axle (m_w R^2 / 2)
+    cog_offset: float = 0.0  # y_c [m] of eq. 2.9-2.14 (x_c = 0): towards the left wheel
+    viscous_friction: float = 0.1  # F_v [N m s / rad]: per wheel
+    static_friction: float = 0.3  # F_s [N m]: per wheel
+    max_torque: float = 20.0  # [N m]: per wheel, in both action modes
     collision_distance: float = 1.0
     map_file: str | None = None  # an occupancy map (mrcov_env.maps); obstacles add on top
     obstacles: tuple[tuple[float, float, float], ...] = ()
@@ -250,6 +276,7 @@ class Scenario:
         _in_half_open("sector_coverage_threshold", self.sector_coverage_threshold, 1.0, "(0, 1]")
         _in_half_open("goal_coverage", self.goal_coverage, 1.0, "(0, 1]")
 
+        self._validate_dynamics()
         if self.discrete_turns > 0 and (self.speed_control or self.kinematics != "unicycle"):
             raise ValueError(
                 f"Scenario.discrete_turns = {self.discrete_turns} is invalid with "
@@ -310,6 +337,53 @@ class Scenario:
             )
 
         self._validate_starts()
+
+    def _validate_dynamics(self) -> None:
+        for name in ("wheel_radius", "axle_half_length"):
+            _length(name, getattr(self, name), MIN_LENGTH)
+        for name in ("mass", "max_torque"):
+            if not 0.0 < getattr(self, name) <= MAX_PHYSICAL:
+                raise ValueError(
+                    _bad(name, getattr(self, name), f"a number in (0, {MAX_PHYSICAL:g}]")
+                )
+        for name in ("wheel_mass", "inertia", "wheel_inertia", "viscous_friction",
+                     "static_friction"):  # fmt: skip
+            if not 0.0 <= getattr(self, name) <= MAX_PHYSICAL:
+                raise ValueError(
+                    _bad(name, getattr(self, name), f"a number in [0, {MAX_PHYSICAL:g}]")
+                )
+        if not abs(self.cog_offset) < self.axle_half_length:
+            raise ValueError(
+                _bad(
+                    "cog_offset",
+                    self.cog_offset,
+                    f"|cog_offset| < axle_half_length = {self.axle_half_length:g} m (the centre "
+                    "of gravity between the wheels)",
+                )
+            )
+        if not self.static_friction < self.max_torque:
+            raise ValueError(
+                _bad(
+                    "static_friction",
+                    self.static_friction,
+                    f"less than max_torque = {self.max_torque:g} N m (or the wheels never turn)",
+                )
+            )
+        m11, m12, m22 = diffdrive_mass_matrix(self)
+        if not (m11 > 0.0 and m11 * m22 - m12 * m12 > 0.0):
+            raise ValueError(
+                f"Scenario.inertia = {self.inertia:g}, wheel_mass = {self.wheel_mass:g}, "
+                f"wheel_inertia = {self.wheel_inertia:g}, cog_offset = {self.cog_offset:g} are "
+                f"invalid: the mass matrix of thesis eq. 2.10-2.12 (M11 = {m11:g}, M12 = {m12:g}, "
+                f"M22 = {m22:g}) is not positive definite; expected a larger inertia, wheel_mass "
+                "or wheel_inertia, or a smaller |cog_offset|"
+            )
+        if self.action_mode == "torque" and (self.kinematics != "diffdrive" or self.speed_control):
+            raise ValueError(
+                f"Scenario.action_mode = 'torque' is invalid with kinematics={self.kinematics!r}, "
+                f"speed_control={self.speed_control}: wheel torques need kinematics='diffdrive' "
+                "(speed_control applies to action_mode='heading' only)"
+            )
 
     def _validate_starts(self) -> None:
         sp = self.start_positions
@@ -637,6 +711,18 @@ def layout_positions(layout: str, n: int, width: int, height: int) -> np.ndarray
     else:  # pragma: no cover - guarded by validation
         raise ValueError(f"no deterministic positions for layout {layout!r}")
     return pos
+
+
+def diffdrive_mass_matrix(s: Scenario) -> tuple[float, float, float]:
+    """(M11, M12, M22) of thesis eq. 2.9-2.12 with x_c = 0 and y_c = ``cog_offset``, as written
+    there: validation checks it is positive definite, ``mrcov_env.core.dynamics`` integrates it."""
+    r2, two_l = s.wheel_radius**2, 2.0 * s.axle_half_length
+    inertia = s.inertia + 2.0 * s.wheel_mass * s.axle_half_length**2 + s.mass * s.cog_offset**2
+    common = r2 / 4.0 * s.mass + r2 / (two_l * two_l) * inertia + r2 * s.wheel_mass
+    diag = common + s.wheel_inertia
+    tilt = r2 / two_l * s.mass * s.cog_offset
+    m12 = r2 / 4.0 * s.mass - r2 / (two_l * two_l) * inertia + r2 / 2.0 * s.wheel_mass
+    return diag - tilt, m12, diag + tilt
 
 
 def inside_obstacles(
