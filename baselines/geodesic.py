@@ -13,9 +13,9 @@ bearing is the direction the geodesic path starts in.
 
 **Why this algorithm.** All step weights are >= 1, so a bucket queue of width 1 (Dinitz's
 refinement of Dial's algorithm) settles every cell exactly in Dijkstra order with O(1) queue
-operations: the whole field for a 300 x 300 map costs about a millisecond, with no dependency
-beyond numba (scikit-fmm solves the eikonal equation with a heap, costs more per call and is not
-exact even on an empty map). Visibility is found by propagation from the robot outwards in
+operations, with no dependency beyond numba (scikit-fmm solves the eikonal equation with a heap,
+and its first-order front is not exactly Euclidean even on an empty map). Stopping once the
+frontier cells are settled keeps a decision on office-5 near 2 ms (BENCHMARKS.md §2). Visibility is found by propagation from the robot outwards in
 Manhattan rings: a cell is seen when it is clear and each of its neighbours towards the robot is
 seen, so its cost is the seen area, not area x distance.
 """

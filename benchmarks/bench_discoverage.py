@@ -6,8 +6,13 @@ between steps), the two action sets are checked to be identical, and both times 
 On a sample of steps the plain numpy reference (``exact_log_scores``, scipy logsumexp) is timed
 too. Prints a markdown table; ``--out`` also writes it.
 
+``--geodesic`` times the obstacle-aware variant instead (``geodesic=True``, docs/controllers.md
+§4a) on a map (default office-5), with ``speed_control`` as in ``experiments.maps``: the whole
+decision (fast and exact, again the same actions) and the distance field alone.
+
     python benchmarks/bench_discoverage.py            # thesis-multi5, seed 0
     python benchmarks/bench_discoverage.py --scenario swarm-20 --steps 200
+    python benchmarks/bench_discoverage.py --geodesic  # office-5, seed 0
 """
 
 from __future__ import annotations
@@ -16,6 +21,66 @@ import argparse
 import time
 
 import numpy as np
+
+
+def _row(label, t, n, note=""):
+    t = np.asarray(t) * 1e3
+    return (
+        f"| {label} | {np.median(t):.3f} | {t.mean():.3f} | {np.percentile(t, 90):.3f} "
+        f"| {1e3 * t.mean() / n:.0f} | {note} |"
+    )
+
+
+def run_geodesic(scenario: str, seed: int, steps: int) -> str:
+    """The geodesic variant's decision time over one episode (fast, checked against exact)."""
+    import mrcov_env
+    from baselines import make_policy
+    from baselines._common import frontier_cells
+
+    env = mrcov_env.parallel_env(scenario, max_steps=max(steps, 1), speed_control=True)
+    obs, _ = env.reset(seed=seed)
+    fast = make_policy("discoverage", evaluation="fast", geodesic=True)
+    exact = make_policy("discoverage", evaluation="exact", geodesic=True)
+    for p in (fast, exact):
+        p.reset(env, seed)
+        p.act(obs, env.world)  # numba compilation / cache load is not a decision
+        p.reset(env, seed)
+    world = env.world
+    n = world.n_robots
+    t_fast, t_exact, t_field, n_cells = [], [], [], []
+    step = 0
+    while env.agents and step < steps:
+        pair = [(fast, t_fast), (exact, t_exact)]
+        if step % 2:
+            pair.reverse()
+        acts = {}
+        for pol, times in pair:
+            t0 = time.perf_counter()
+            acts[pol.evaluation] = pol.act(obs, world)
+            times.append(time.perf_counter() - t0)
+        for agent in acts["fast"]:
+            if not np.array_equal(acts["fast"][agent], acts["exact"][agent]):
+                raise AssertionError(f"step {step} {agent}: fast and exact differ")
+        cells, _ = frontier_cells(world)
+        n_cells.append(len(cells))
+        t0 = time.perf_counter()
+        fast.field.compute(world.positions, targets=cells)
+        t_field.append(time.perf_counter() - t0)
+        obs, *_ = env.step(acts["fast"])
+        step += 1
+    free = int(world.free.sum())
+    ratio = np.mean(t_exact) / np.mean(t_fast)
+    return "\n".join([
+        f"Geodesic DisCoverage decision for {n} robots, {scenario} ({free} free cells), seed "
+        f"{seed}, speed_control: {step} steps, {np.mean(n_cells):.0f} frontier cells on average; "
+        "fast and exact chose the same action at every step.",
+        "",
+        "| evaluation | median ms | mean ms | p90 ms | mean us / robot | note |",
+        "|---|---|---|---|---|---|",
+        _row("geodesic fast: whole decision (act)", t_fast, n),
+        _row("geodesic exact: whole decision (act)", t_exact, n, f"{ratio:.1f}x the fast time"),
+        _row("  distance field alone (up to the last frontier cell)", t_field, n),
+    ])  # fmt: skip
 
 
 def run(scenario: str, seed: int, steps: int, numpy_every: int) -> str:
@@ -79,11 +144,7 @@ def run(scenario: str, seed: int, steps: int, numpy_every: int) -> str:
         step += 1
 
     def row(label, t, note=""):
-        t = np.asarray(t) * 1e3
-        return (
-            f"| {label} | {np.median(t):.3f} | {t.mean():.3f} | {np.percentile(t, 90):.3f} "
-            f"| {1e3 * t.mean() / n:.0f} | {note} |"
-        )
+        return _row(label, t, n, note)
 
     ratio = np.mean(t_exact) / np.mean(t_fast)
     kratio = np.mean(k_exact) / np.mean(k_fast)
@@ -121,7 +182,12 @@ def run(scenario: str, seed: int, steps: int, numpy_every: int) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="thesis-multi5")
+    ap.add_argument("--scenario", help="default: thesis-multi5 (--geodesic: office-5)")
+    ap.add_argument(
+        "--geodesic",
+        action="store_true",
+        help="time the geodesic variant (docs/controllers.md §4a)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--steps", type=int, default=1000, help="at most this many steps")
     ap.add_argument(
@@ -132,7 +198,10 @@ def main() -> None:
     )
     ap.add_argument("--out", help="also write the table to this file")
     args = ap.parse_args()
-    table = run(args.scenario, args.seed, args.steps, args.numpy_every)
+    if args.geodesic:
+        table = run_geodesic(args.scenario or "office-5", args.seed, args.steps)
+    else:
+        table = run(args.scenario or "thesis-multi5", args.seed, args.steps, args.numpy_every)
     print(table)
     if args.out:
         with open(args.out, "w") as fh:
