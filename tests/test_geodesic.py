@@ -291,3 +291,22 @@ def test_geodesic_parameter_checks_and_cli_spec():
             make_policy(name, geodesic="yes")
     with pytest.raises(ValueError, match="collision_avoidance"):
         make_policy("discoverage", geodesic=True, collision_avoidance=True)
+
+
+def test_maps_experiment_counts_pressing_and_replaces_only_its_section(tmp_path):
+    from experiments.maps import HEADING, PressCounter, write_section
+
+    straight = PressCounter(make_policy("nearest-frontier"))
+    run(straight, wall_with_gap())
+    geodesic = PressCounter(make_policy("nearest-frontier", geodesic=True))
+    run(geodesic, wall_with_gap())
+    assert straight.pressed[0] > 100 and geodesic.pressed == [0]
+
+    report = tmp_path / "report.md"
+    report.write_text("# Title\n\n## Other\n\ntext\n")
+    write_section(report, f"{HEADING}\n\nfirst\n")
+    write_section(report, f"{HEADING}\n\nsecond\n")
+    assert report.read_text() == f"# Title\n\n## Other\n\ntext\n\n{HEADING}\n\nsecond\n"
+    report.write_text(f"# T\n\n{HEADING}\n\nold\n\n## Next\n\nkept\n")
+    write_section(report, f"{HEADING}\n\nnew\n")
+    assert report.read_text() == f"# T\n\n{HEADING}\n\nnew\n\n## Next\n\nkept\n"
