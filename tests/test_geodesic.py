@@ -310,3 +310,28 @@ def test_maps_experiment_counts_pressing_and_replaces_only_its_section(tmp_path)
     report.write_text(f"# T\n\n{HEADING}\n\nold\n\n## Next\n\nkept\n")
     write_section(report, f"{HEADING}\n\nnew\n")
     assert report.read_text() == f"# T\n\n{HEADING}\n\nnew\n\n## Next\n\nkept\n"
+
+
+def zigzag_corridor(tmp_path) -> Scenario:
+    """A 60 x 40 m map-file (.npy) corridor, 4 m wide, folding back twice; two robots start at
+    its west end, sensing 6 m (the folds are 20 m apart, so nothing is seen through a wall)."""
+    walls = np.ones((60, 40), bool)
+    walls[2:56, 4:8] = False  # south leg, west to east
+    walls[52:56, 4:36] = False  # east leg, north
+    walls[4:56, 32:36] = False  # north leg, back west
+    walls[4:8, 16:36] = False  # a dead end south from the north leg's west end
+    path = tmp_path / "zigzag.npy"
+    np.save(path, walls)
+    return Scenario(map_file=str(path), n_robots=2, start_positions=((4.0, 6.0), (8.0, 6.0)),
+                    start_jitter=0.0, vision_radius=6.0, speed=2.0, n_mines=3,
+                    speed_control=True, max_steps=400)  # fmt: skip
+
+
+@pytest.mark.parametrize("name", ["discoverage", "vig", "nearest-frontier"])
+def test_geodesic_robots_never_press_a_wall_in_a_corridor(name, tmp_path):
+    s = zigzag_corridor(tmp_path)
+    cov, steps, blocked = run(make_policy(name, geodesic=True), s)
+    assert cov == 1.0 and steps < 400
+    assert blocked == 0
+    cov, steps, blocked = run(make_policy(name), s)  # the straight-line controller presses
+    assert cov < 1.0 and blocked > 100
