@@ -6,8 +6,8 @@
 1. Network options: forward + backward samples/s of the actor's features extractor at batch 256
    (one torch thread) for several observation poolings (``agents.obs_pool``) and channel widths.
 2. PPO samples/s on thesis-multi5 (2 env copies x 5 robots, in-process), side by side:
-   mrcov 0.1's setup (one shared full-resolution extractor, SB3's ``PPO``, 5 epochs, torch's
-   default threads) and today's (``train.py``'s: observations pooled once, separate actor and
+   mrcov 0.1's setup (its 32 x 32 map, one shared full-resolution extractor, SB3's ``PPO``,
+   5 epochs, torch's default threads) and today's (``train.py``'s: observations pooled once, separate actor and
    centralised critic, the imitation term on, 3 epochs, one thread).
 3. A learned policy's evaluation speed (env steps/s with 5 robots through the harness), with one
    torch thread and with torch's default.
@@ -22,6 +22,8 @@ import numpy as np
 import torch as th
 
 DEFAULT_THREADS = th.get_num_threads()
+OLD_MAP = 32  # mrcov 0.1's obs_global_size (36 since: SB3's stock CNN needs 36)
+OLD_SCENARIO = {"obs_global_size": OLD_MAP}
 
 
 def network_options(seconds: float) -> list[tuple[str, float, int]]:
@@ -30,21 +32,28 @@ def network_options(seconds: float) -> list[tuple[str, float, int]]:
     from mrcov_env import parallel_env
 
     space = parallel_env("thesis-multi5").observation_space("robot_0")
+    old_space = parallel_env("thesis-multi5", **OLD_SCENARIO).observation_space("robot_0")
+    crop, side = space["local"].shape[-1], space["global"].shape[-1]
     old = {"pools": {}, "cnn_channels": (16, 32, 32)}
     options = [
-        ("mrcov 0.1: 64x64 crop + 32x32 map, (16, 32, 32)", {}, old),
-        ("crop pooled 2x (32x32), map 32x32", {"local": 2}, {"scale_images": True}),
-        ("crop pooled 4x (16x16), map 32x32", {"local": 4}, {"scale_images": True}),
-        ("crop 4x, map 2x (16x16) [default]", {"local": 4, "global": 2}, {"scale_images": True}),
+        (f"mrcov 0.1: {crop}x{crop} crop + {OLD_MAP}x{OLD_MAP} map, (16, 32, 32)", {}, old),
+        (f"crop pooled 2x ({crop // 2}x{crop // 2}), map {side}x{side}", {"local": 2},
+         {"scale_images": True}),
+        (f"crop pooled 4x ({crop // 4}x{crop // 4}), map {side}x{side}", {"local": 4},
+         {"scale_images": True}),
+        (f"crop 4x, map 2x ({side // 2}x{side // 2}) [default]", {"local": 4, "global": 2},
+         {"scale_images": True}),
         ("crop 4x, map 2x, channels (8, 16, 16)", {"local": 4, "global": 2},
          {"scale_images": True, "cnn_channels": (8, 16, 16)}),
     ]  # fmt: skip
     rng = np.random.default_rng(0)
-    raw = {k: rng.integers(0, 256, (256, *s.shape)).astype(s.dtype) for k, s in space.items()}
     rows = []
     th.set_num_threads(1)
     for name, pools, kwargs in options:
-        net = MrcovExtractor(pooled_space(space, pools), **kwargs)
+        obs_space = old_space if kwargs is old else space
+        raw = {k: rng.integers(0, 256, (256, *s.shape)).astype(s.dtype)
+               for k, s in obs_space.items()}  # fmt: skip
+        net = MrcovExtractor(pooled_space(obs_space, pools), **kwargs)
         batch = {k: th.as_tensor(v) for k, v in pool_observations(raw, pools).items()}
         if not kwargs.get("scale_images"):  # SB3's preprocessing, part of the cost
             batch = {k: v.float() / 255.0 if v.dtype == th.uint8 else v for k, v in batch.items()}
@@ -78,7 +87,7 @@ def ppo_throughput(timesteps: int, old: bool) -> float:
 
     th.set_num_threads(DEFAULT_THREADS if old else 1)
     if old:
-        venv = make_vec_env("thesis-multi5", 2, 0)
+        venv = make_vec_env("thesis-multi5", 2, 0, overrides=OLD_SCENARIO)
         kwargs = {"features_extractor_class": MrcovExtractor,
                   "features_extractor_kwargs": {"pools": {}, "cnn_channels": (16, 32, 32)},
                   "net_arch": {"pi": [128, 128], "vf": [128, 128]}, "log_std_init": -0.5}  # fmt: skip
