@@ -306,5 +306,16 @@ def write_report(
         parts.append(experiment_table(e, res))
         parts.append(f"\n**Account of the differences:** {e.account}\n\n")
         parts.append("Figures: " + ", ".join(f"[{p.stem}]({p})" for p in rel) + "\n")
+    parts += _other_sections(path)
     path.write_text("".join(parts))
     return path
+
+
+def _other_sections(path: Path) -> list[str]:
+    """The sections of an existing report that this suite does not write (hand-written ones,
+    ``experiments.maps``'), kept in their order so a rerun replaces only the thesis's."""
+    if not path.exists():
+        return []
+    ours = {e.title for e in EXPERIMENTS}
+    sections = path.read_text(encoding="utf-8").split("\n## ")[1:]
+    return ["\n## " + s for s in sections if s.split("\n", 1)[0].strip() not in ours]
