@@ -196,7 +196,7 @@ class MrcovParallelEnv(ParallelEnv):
     def _infos(self) -> dict:
         w = self._world
         coverage, found = w.coverage, w.n_mines_found
-        return {
+        infos = {
             a: {
                 "coverage": coverage,
                 "mines_found": found,
@@ -205,6 +205,15 @@ class MrcovParallelEnv(ParallelEnv):
             }
             for a, i in ((a, self._index[a]) for a in self.agents)
         }
+        k = w.knowledge
+        if k is not None:  # limited communication: what each robot knows, and who it talked to
+            names = self.possible_agents
+            for a, info in infos.items():
+                i = self._index[a]
+                info["known_coverage"] = k.coverage(i)
+                info["known_mines"] = int(k.mine_n[i])
+                info["neighbours"] = [names[j] for j in k.neighbours(i)]
+        return infos
 
     def _controls(self, actions) -> np.ndarray:
         """Check every action and turn them into physical controls; raise before changing anything."""

@@ -10,6 +10,10 @@ which sensing keeps up to date, so building observations allocates one array per
 ``state`` is ``STATE_FIELDS``: x / width, y / height, cos and sin of the heading, team coverage,
 time left, fraction of mines found; each in [``STATE_LOW``, 1] (0 or -1 to 1).
 
+With ``comm_range`` set, each robot reads its own knowledge (``mrcov_env.core.knowledge``): its
+planes, the other robots where it last knew them, its Voronoi cell from those positions, and in
+``state`` the coverage and mines that it knows of.
+
 ``Scenario.obs_mode`` chooses how the parts reach the robot (:class:`ObservationEncoder`), all of
 them without loss except the image mode's 8-bit state:
 
@@ -99,34 +103,39 @@ def crop_origins(positions: np.ndarray, width: int, height: int, size: int) -> n
 
 
 @njit(cache=True, nogil=True)
-def _robots_and_own_cells(positions, origins, width, height, out):
-    """Fill the ``robots`` and ``own_cell`` channels of every robot's crop."""
+def _robots_and_own_cells(known, origins, width, height, out):
+    """Fill the ``robots`` and ``own_cell`` channels of every robot's crop; robot i sees the
+    others at ``known[i]`` (N, 2)."""
     n, _, size, _ = out.shape
     for i in range(n):
         x0, y0 = origins[i, 0], origins[i, 1]
         out[i, ROBOTS] = 0
         for j in range(n):
-            a = min(max(int(math.floor(positions[j, 0])), 0), width - 1) - x0
-            b = min(max(int(math.floor(positions[j, 1])), 0), height - 1) - y0
+            a = min(max(int(math.floor(known[i, j, 0])), 0), width - 1) - x0
+            b = min(max(int(math.floor(known[i, j, 1])), 0), height - 1) - y0
             if 0 <= a < size and 0 <= b < size:
                 out[i, ROBOTS, a, b] = 128 if j == i else 255
-        K.own_cell_crop(positions, i, x0, y0, out[i, OWN_CELL])
+        K.own_cell_crop(known[i], i, x0, y0, out[i, OWN_CELL])
 
 
 @njit(cache=True, nogil=True)
-def _global(positions, gplanes, factor, out):
+def _global(known, gplanes, shared, factor, out):
+    """Robot i's whole-map image from ``gplanes[i]`` and ``known[i]``; ``shared``: every robot
+    knows the same positions, so the Voronoi labels are computed once."""
     n, _, size, _ = out.shape
-    labels = K.voronoi_labels(positions, size, size, float(factor))
+    labels = K.voronoi_labels(known[0], size, size, float(factor))
     for i in range(n):
-        out[i, : K.N_SHARED_PLANES] = gplanes
+        if i and not shared:
+            labels = K.voronoi_labels(known[i], size, size, float(factor))
+        out[i, : K.N_SHARED_PLANES] = gplanes[i]
         out[i, ROBOTS] = 0
         for a in range(size):
             for b in range(size):
                 out[i, OWN_CELL, a, b] = 255 if labels[a, b] == i else 0
-    for i in range(n):
-        a = min(int(positions[i, 0] // factor), size - 1)
-        b = min(int(positions[i, 1] // factor), size - 1)
-        for j in range(n):
+    for j in range(n):
+        for i in range(n):
+            a = min(int(known[j, i, 0] // factor), size - 1)
+            b = min(int(known[j, i, 1] // factor), size - 1)
             out[j, ROBOTS, a, b] = max(out[j, ROBOTS, a, b], 128 if j == i else 255)
 
 
@@ -151,20 +160,25 @@ class ObservationBuilder:
         local = np.empty((self.n, n_ch, size, size), np.uint8)
         origins = crop_origins(w.positions, w.width, w.height, size)
         corners = origins + w.pad
-        planes = w.planes
-        for i in range(self.n):  # numpy's strided copy beats a numba loop here by 3x
+        k = w.knowledge  # None: one shared map, broadcast to every robot
+        n = self.n
+        planes = np.broadcast_to(w.planes, (n, *w.planes.shape)) if k is None else k.planes
+        for i in range(n):  # numpy's strided copy beats a numba loop here by 3x
             x, y = corners[i]
-            local[i, : K.N_SHARED_PLANES] = planes[:, x : x + size, y : y + size]
-        _robots_and_own_cells(w.positions, origins, w.width, w.height, local)
-        glob = np.empty((self.n, n_ch, self.global_size, self.global_size), np.uint8)
-        _global(w.positions, w.gplanes, w.factor, glob)
-        state = np.empty((self.n, len(STATE_FIELDS)), np.float32)
+            local[i, : K.N_SHARED_PLANES] = planes[i, :, x : x + size, y : y + size]
+        known = np.broadcast_to(w.positions, (n, n, 2)) if k is None else k.positions
+        _robots_and_own_cells(known, origins, w.width, w.height, local)
+        glob = np.empty((n, n_ch, self.global_size, self.global_size), np.uint8)
+        gplanes = np.broadcast_to(w.gplanes, (n, *w.gplanes.shape)) if k is None else k.gplanes
+        _global(known, gplanes, k is None, w.factor, glob)
+        state = np.empty((n, len(STATE_FIELDS)), np.float32)
         state[:, 0] = w.positions[:, 0] / w.width
         state[:, 1] = w.positions[:, 1] / w.height
         state[:, 2] = np.cos(w.headings)
         state[:, 3] = np.sin(w.headings)
-        state[:, 4] = w.coverage
+        state[:, 4] = w.coverage if k is None else k.count / w.n_free
         state[:, 5] = max(0.0, 1.0 - w.step_count / s.max_steps)
-        state[:, 6] = w.n_mines_found / s.n_mines if s.n_mines else 0.0
+        found = w.n_mines_found if k is None else k.mine_n
+        state[:, 6] = found / s.n_mines if s.n_mines else 0.0
         np.clip(state, -1.0, 1.0, out=state)
         return local, glob, state

@@ -69,13 +69,13 @@ _GRID_SPACING = 20.0  # metres between neighbours on the "grid" layout (4 robots
 
 _INT_FIELDS = (
     "width", "height", "n_robots", "n_mines", "mine_clusters", "discrete_turns", "max_steps",
-    "obs_local_size", "obs_global_size",
+    "obs_local_size", "obs_global_size", "comm_every",
 )  # fmt: skip
 _FLOAT_FIELDS = (
     "start_jitter", "mine_cluster_sigma", "vision_radius", "sensor_half_angle",
     "sector_coverage_threshold", "speed", "max_turn_rate", "collision_distance", "gain_sigma",
     "vig_radius", "vig_max_amplitude", "reward_explore", "reward_mine", "penalty_collision",
-    "penalty_obstacle", "penalty_time", "goal_coverage",
+    "penalty_obstacle", "penalty_time", "goal_coverage", "comm_loss",
 )  # fmt: skip
 # The differential-drive model's parameters (thesis §2, eq. 2.7-2.17): read only with
 # kinematics="diffdrive" and ignored otherwise (as sensor_half_angle is with the disk sensor), but
@@ -166,6 +166,11 @@ class Scenario:
     reward_mode: str = "team"
     goal_coverage: float = 1.0
     goal_all_mines: bool = False
+    # Limited communication (mrcov_env.core.knowledge): None = one shared map, the thesis's.
+    comm_range: float | None = None  # metres: robots at most this far apart exchange maps
+    comm_every: int = 1  # steps between exchanges (at steps 0, comm_every, 2 comm_every, ...)
+    comm_loss: float = 0.0  # probability that a link in range is down at an exchange
+    comm_hops: int | None = None  # None: merge over connected components; k: k relay rounds
     max_steps: int = 1000
     obs_local_size: int = 64
     obs_global_size: int = 36  # the smallest image SB3's NatureCNN (MultiInputPolicy) takes
@@ -215,6 +220,10 @@ class Scenario:
             ):
                 raise TypeError(_type_msg("gain_mu", self.gain_mu, "None or a sequence (x, y)"))
             put("gain_mu", _as_point("gain_mu", self.gain_mu, 2, "(x, y)"))
+        if self.comm_range is not None:
+            put("comm_range", _as_float("comm_range", self.comm_range, "None or a number"))
+        if self.comm_hops is not None:
+            put("comm_hops", _as_int("comm_hops", self.comm_hops))
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the field, the value and the allowed range if any is invalid.
@@ -277,6 +286,7 @@ class Scenario:
         _in_half_open("goal_coverage", self.goal_coverage, 1.0, "(0, 1]")
 
         self._validate_dynamics()
+        self._validate_comm()
         if self.discrete_turns > 0 and (self.speed_control or self.kinematics != "unicycle"):
             raise ValueError(
                 f"Scenario.discrete_turns = {self.discrete_turns} is invalid with "
@@ -384,6 +394,27 @@ class Scenario:
                 f"speed_control={self.speed_control}: wheel torques need kinematics='diffdrive' "
                 "(speed_control applies to action_mode='heading' only)"
             )
+
+    def _validate_comm(self) -> None:
+        if self.comm_range is not None and not 0.0 <= self.comm_range <= MAX_LENGTH:
+            raise ValueError(
+                _bad("comm_range", self.comm_range, f"None or a length in [0, {MAX_LENGTH:g}] m")
+            )
+        _int_in("comm_every", self.comm_every, 1, MAX_STEPS)
+        if not 0.0 <= self.comm_loss <= 1.0:
+            raise ValueError(_bad("comm_loss", self.comm_loss, "a probability in [0, 1]"))
+        if self.comm_hops is not None and not 1 <= self.comm_hops <= MAX_ROBOTS:
+            raise ValueError(
+                _bad("comm_hops", self.comm_hops, f"None or an integer in [1, {MAX_ROBOTS}]")
+            )
+        if self.comm_range is None:  # one shared map: nothing to exchange, so nothing to set
+            for name, default in (("comm_every", 1), ("comm_loss", 0.0), ("comm_hops", None)):
+                if getattr(self, name) != default:
+                    raise ValueError(
+                        f"Scenario.{name} = {getattr(self, name)!r} is invalid with "
+                        f"comm_range=None (one shared map): expected {default!r}, or set "
+                        "comm_range (metres) to limit communication"
+                    )
 
     def _validate_starts(self) -> None:
         sp = self.start_positions

@@ -42,7 +42,7 @@ def test_field_order_and_names():
         "start_jitter",
     ]
     assert names[-4:] == ["max_steps", "obs_local_size", "obs_global_size", "obs_mode"]
-    assert len(names) == 50
+    assert len(names) == 54
 
 
 def test_frozen_hashable_picklable():

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from mrcov_env.core.kernels import GAIN
 from mrcov_env.scenario import Scenario
 
 
@@ -76,3 +77,19 @@ class InformationGain:
             self.static[ix0:ix1, iy0:iy1] + self.dynamic[ix0:ix1, iy0:iy1]
         )
         return ix0, ix1, iy0, iy1
+
+
+def quantise_gain(total, scale, pad, factor, block_cells, planes, gplanes, box) -> None:
+    """Requantise Phi (``total``) into the padded GAIN plane of ``planes`` and the block means of
+    ``gplanes`` inside ``box`` = (ix0, ix1, iy0, iy1): the world's planes, or one robot's."""
+    ix0, ix1, iy0, iy1 = box
+    p, f = pad, factor
+    img = np.minimum(total[ix0:ix1, iy0:iy1] * scale, 255.0).astype(np.uint8)
+    planes[GAIN, p + ix0 : p + ix1, p + iy0 : p + iy1] = img
+    bx0, bx1, by0, by1 = ix0 // f, -(-ix1 // f), iy0 // f, -(-iy1 // f)
+    sub = np.zeros(((bx1 - bx0) * f, (by1 - by0) * f))
+    part = total[bx0 * f : bx1 * f, by0 * f : by1 * f]
+    sub[: part.shape[0], : part.shape[1]] = part
+    sums = sub.reshape(bx1 - bx0, f, by1 - by0, f).sum(axis=(1, 3))
+    mean = sums / block_cells[bx0:bx1, by0:by1]
+    gplanes[GAIN, bx0:bx1, by0:by1] = np.minimum(mean * scale, 255.0).astype(np.uint8)

@@ -13,9 +13,10 @@ from numba import njit
 
 from mrcov_env.core import dynamics as D
 from mrcov_env.core import kernels as K
-from mrcov_env.core.gain import InformationGain
+from mrcov_env.core.gain import InformationGain, quantise_gain
 from mrcov_env.core.generation import free_cell_count, map_walls, obstacle_mask, start_poses
 from mrcov_env.core.geometry import sector_qualities
+from mrcov_env.core.knowledge import Knowledge
 from mrcov_env.core.mines import place_mines
 from mrcov_env.core.walls import stop_at_walls
 from mrcov_env.scenario import Scenario
@@ -91,6 +92,8 @@ class World:
         self._dist = np.zeros(self.n)
         self._blocked = np.zeros(self.n, np.bool_)
         self._coll = np.zeros(self.n, np.int64)
+        # Each robot's own map under limited communication; None: the one shared map above.
+        self.knowledge = None if scenario.comm_range is None else Knowledge(self)
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, rng: np.random.Generator) -> StepRecord:
@@ -120,6 +123,8 @@ class World:
         self.step_count = 0
         self._dist[:] = 0.0
         self._blocked[:] = False
+        if self.knowledge is not None:
+            self.knowledge.reset()
         return self._sense()
 
     def step(self, controls: np.ndarray) -> StepRecord:
@@ -196,6 +201,8 @@ class World:
             box = self.gain.update(found, self.mine_cells[newly] + 0.5, self.explored_count)
             if box is not None:
                 self._refresh_gain_planes(box)
+        if self.knowledge is not None:
+            self.knowledge.update()
         _, dmin = K.pair_collisions(self.positions, s.collision_distance, self._coll)
         self.collisions += self._coll > 0
         return StepRecord(
@@ -246,17 +253,8 @@ class World:
 
     def _refresh_gain_planes(self, box) -> None:
         """Requantise Phi into the observation planes inside ``box`` = (ix0, ix1, iy0, iy1)."""
-        ix0, ix1, iy0, iy1 = box
-        total, scale, p, f = self.gain.total, self.gain.scale, self.pad, self.factor
-        img = np.minimum(total[ix0:ix1, iy0:iy1] * scale, 255.0).astype(np.uint8)
-        self.planes[K.GAIN, p + ix0 : p + ix1, p + iy0 : p + iy1] = img
-        bx0, bx1, by0, by1 = ix0 // f, -(-ix1 // f), iy0 // f, -(-iy1 // f)
-        sub = np.zeros(((bx1 - bx0) * f, (by1 - by0) * f))
-        part = total[bx0 * f : bx1 * f, by0 * f : by1 * f]
-        sub[: part.shape[0], : part.shape[1]] = part
-        sums = sub.reshape(bx1 - bx0, f, by1 - by0, f).sum(axis=(1, 3))
-        mean = sums / self.block_cells[bx0:bx1, by0:by1]
-        self.gplanes[K.GAIN, bx0:bx1, by0:by1] = np.minimum(mean * scale, 255.0).astype(np.uint8)
+        g, args = self.gain, (self.pad, self.factor, self.block_cells, self.planes, self.gplanes)
+        quantise_gain(g.total, g.scale, *args, box)
 
     # ------------------------------------------------------------------ derived state
     @property
