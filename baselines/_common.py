@@ -1,8 +1,9 @@
 """What every scripted controller shares: the policy base class, parameter checks and the frontier
 cells. Actions are encoded by ``mrcov_env.actions.ActionCodec`` (``ScriptedPolicy.codec``).
 
-Every controller reads the shared map through ``WorldView`` and acts only through ``env.step``,
-exactly as a learned policy does.
+Every controller reads the map through ``WorldView`` and acts only through ``env.step``, exactly
+as a learned policy does; under limited communication each robot decides on its own view
+(``ScriptedPolicy.act_each``).
 """
 
 from __future__ import annotations
@@ -41,7 +42,36 @@ class ScriptedPolicy:
         self.codec = ActionCodec(self.scenario)
         self.seed = seed
 
+    per_robot_state: tuple[str, ...] = ()  # (N, ...) arrays whose row i is robot i's own
+
+    def act_each(self, observations: dict, world: Any, act: Any) -> dict:
+        """``act(observations, view)`` once on the shared map; under limited communication once
+        per live robot on its own view ``world.robot(i)``, keeping robot i's action and row i of
+        each ``per_robot_state`` array (every run starts from the same state)."""
+        if world.shared:
+            return act(observations, world)
+        start = {k: getattr(self, k).copy() for k in self.per_robot_state}
+        kept = {k: v.copy() for k, v in start.items()}
+        out = {}
+        try:
+            for agent in self.live_agents(observations):
+                i = self.index[agent]
+                for k, v in start.items():
+                    setattr(self, k, v.copy())
+                self._only = agent
+                out[agent] = act(observations, world.robot(i))[agent]
+                for k, v in kept.items():
+                    v[i] = getattr(self, k)[i]
+        finally:
+            self._only = None
+        for k, v in kept.items():
+            setattr(self, k, v)
+        return out
+
     def live_agents(self, observations: dict) -> list[str]:
+        """The agents to act for: the env's live agents (one of them inside ``act_each``)."""
+        if getattr(self, "_only", None) is not None:
+            return [self._only]
         agents = getattr(self.env, "agents", None)
         return list(agents) if agents is not None else list(observations)
 

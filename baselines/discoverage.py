@@ -52,7 +52,7 @@ from mrcov_env.core.geometry import wrap_difference, wrap_differences
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
-IDLE_MODES = ("stop", "lloyd", "global")
+IDLE_MODES = ("stop", "lloyd", "global", "rendezvous")
 GAINS = ("static", "total")
 EVALUATIONS = ("fast", "exact")
 _SLACK = 1e-9  # relative slack on the bounds for floating-point rounding (true errors ~1e-13)
@@ -336,7 +336,10 @@ class DisCoverage(ScriptedPolicy):
             put (speed -1 under ``speed_control``; at constant speed it reverses every step, so it
             oscillates +-speed about its place); "lloyd": a step of ``speed`` towards the centroid
             of its free Voronoi cell, stopping within ``speed`` of it; "global": DisCoverage over
-            all frontier cells.
+            all frontier cells; "rendezvous": under limited communication, towards the last known
+            position of the teammate seen most recently (not yet in contact), staying once there
+            and then dropping that sighting; with no such teammate (always, on the shared map),
+            as "global".
         collision_avoidance: B3 forward simulation, ``viol = sum_j max(0, R_c - |p_i* - p_j*|)``
             with ``p_j* = p_j + v u(theta_j)`` from the snapshot (a robot that stayed put last step:
             ``p_j* = p_j``).
@@ -382,6 +385,11 @@ class DisCoverage(ScriptedPolicy):
         check_bool("collision_avoidance", collision_avoidance)
         check_bool("obstacle_avoidance", obstacle_avoidance, allow_none=True)
         check_bool("geodesic", geodesic)
+        if geodesic and idle_mode == "rendezvous":
+            raise ValueError(
+                "idle_mode = 'rendezvous' with geodesic = True is not supported: the geodesic "
+                "variant's idle robots use 'stop', 'lloyd' or 'global'"
+            )
         if geodesic and collision_avoidance:
             raise ValueError(
                 "geodesic = True with collision_avoidance = True is not supported: the geodesic "
@@ -439,11 +447,18 @@ class DisCoverage(ScriptedPolicy):
                 self.log_static = np.log(base.world.gain_static).ravel()
         self.out_k = np.zeros(n, np.int64)
         self.last_exact = np.zeros(n, np.int64)
+        self.visited = np.full((n, n), -1, np.int64)  # rendezvous: sightings reached (their step)
         self.centre = np.array([s.width / 2.0, s.height / 2.0])
         if self.geodesic:
             self.field = geo.GeodesicField(base.world.free, s.obstacles)
 
+    per_robot_state = ("stopped", "out_k", "last_exact", "visited")
+
     def act(self, observations, world):
+        """Every live robot's action; each robot's own view under limited communication."""
+        return self.act_each(observations, world, self._act)
+
+    def _act(self, observations, world):
         if self.geodesic:
             return self._geodesic_actions(observations, world)
         snap = self.snapshot(world)
@@ -467,7 +482,12 @@ class DisCoverage(ScriptedPolicy):
         labels = world.voronoi_labels_of(cells) if len(cells) else np.zeros(0, np.int32)
         use = np.arange(n, dtype=np.int64)
         no_own = np.bincount(labels, minlength=n) == 0
-        use[no_own] = -1 if self.idle_mode == "global" else SKIPPED
+        glob = self.idle_mode == "global" or (
+            self.idle_mode == "rendezvous" and self._rendezvous_target(world) < 0
+        )
+        use[no_own] = -1 if glob else SKIPPED
+        if not world.shared:  # robot i's own view: only its decision counts
+            use[np.arange(n) != world.index] = SKIPPED
         return {
             "P": P,
             "th": th,
@@ -551,10 +571,33 @@ class DisCoverage(ScriptedPolicy):
                     self.stopped[i] = True
                 else:
                     out[agent] = codec.encode_heading(math.atan2(c[1], c[0]), float(th[i]))
+            elif self.idle_mode == "rendezvous" and (j := self._rendezvous_target(world)) >= 0:
+                c = P[j] - P[i]
+                if math.hypot(c[0], c[1]) <= self.scenario.speed:  # there, and nobody: drop it
+                    self.visited[i, j] = world.step_count - world.position_age[j]
+                    out[agent] = codec.encode_stay(float(th[i]))
+                    self.stopped[i] = True
+                else:
+                    out[agent] = codec.encode_heading(math.atan2(c[1], c[0]), float(th[i]))
             else:
                 out[agent] = codec.encode_stay(float(th[i]))
                 self.stopped[i] = True
         return out
+
+    def _rendezvous_target(self, world) -> int:
+        """The teammate robot i (the view's robot) saw most recently but is not in contact with
+        now, ties to the nearest, skipping sightings already reached; -1 if none (shared map)."""
+        if world.shared:
+            return -1
+        i, age = world.index, world.position_age
+        seen = world.step_count - age
+        ok = (age > 0) & (seen != self.visited[i])
+        ok[i] = False
+        if not ok.any():
+            return -1
+        cand = np.flatnonzero(ok)
+        d = np.hypot(*(world.positions[cand] - world.positions[i]).T)
+        return int(cand[np.lexsort((d, age[cand]))[0]])
 
     # ------------------------------------------------------------------ geodesic variant
     def _geodesic_actions(self, observations, world):

@@ -245,14 +245,19 @@ class GradientCoverage(ScriptedPolicy):
         return np.where(self.free & ~world.explored, gain, 0.0)
 
     def gradients(self, world, phi: np.ndarray) -> np.ndarray:
-        """(N, 3) partial gradients (x, y, theta) of F for every robot."""
+        """(N, 3) partial gradients (x, y, theta) of F for every robot (robot i's own view: its
+        row only, the others zero)."""
         P, H = world.positions, world.headings
+        robots = range(len(P)) if world.shared else (world.index,)
+        g = np.zeros((len(P), 3))
         if self.sensor_ == "sector":
-            return np.array(
-                [sector_gradient(i, P, H, phi, self.R, self.Theta) for i in range(len(P))]
-            )
+            for i in robots:
+                g[i] = sector_gradient(i, P, H, phi, self.R, self.Theta)
+            return g
         fn = grid_sampler(phi)
-        return np.array([disk_gradient(i, P, self.R, fn, self.n_boundary) for i in range(len(P))])
+        for i in robots:
+            g[i] = disk_gradient(i, P, self.R, fn, self.n_boundary)
+        return g
 
     def _calibrate(self, g: np.ndarray) -> None:
         v = self.scenario.speed
@@ -264,7 +269,14 @@ class GradientCoverage(ScriptedPolicy):
         if self.gamma_ is None and self.beta_ is not None:
             self.gamma_ = self.beta_ / self.R**2
 
+    per_robot_state = ("last_mode",)
+
     def act(self, observations, world):
+        """Every live robot's action; each robot's own view under limited communication (the
+        gains beta, gamma, eps are calibrated once, on the first view that has a gradient)."""
+        return self.act_each(observations, world, self._act)
+
+    def _act(self, observations, world):
         s = self.scenario
         v = s.speed
         P, H = world.positions, world.headings

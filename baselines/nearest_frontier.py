@@ -71,6 +71,10 @@ class NearestFrontier(ScriptedPolicy):
             self.field = geo.GeodesicField(base.world.free, self.scenario.obstacles)
 
     def act(self, observations, world):
+        """Every live robot's action; each robot's own view under limited communication."""
+        return self.act_each(observations, world, self._act)
+
+    def _act(self, observations, world):
         P, th = world.positions, world.headings
         cells, _ = frontier_cells(world)
         v = self.scenario.speed

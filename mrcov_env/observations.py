@@ -119,13 +119,21 @@ def _robots_and_own_cells(known, origins, width, height, out):
 
 
 @njit(cache=True, nogil=True)
+def _same_rows(known, i, j):
+    for k in range(known.shape[1]):
+        if known[i, k, 0] != known[j, k, 0] or known[i, k, 1] != known[j, k, 1]:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
 def _global(known, gplanes, shared, factor, out):
     """Robot i's whole-map image from ``gplanes[i]`` and ``known[i]``; ``shared``: every robot
     knows the same positions, so the Voronoi labels are computed once."""
     n, _, size, _ = out.shape
     labels = K.voronoi_labels(known[0], size, size, float(factor))
     for i in range(n):
-        if i and not shared:
+        if i and not shared and not _same_rows(known, i, i - 1):  # a component knows alike
             labels = K.voronoi_labels(known[i], size, size, float(factor))
         out[i, : K.N_SHARED_PLANES] = gplanes[i]
         out[i, ROBOTS] = 0

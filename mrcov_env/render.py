@@ -144,6 +144,8 @@ class Renderer:
         positions, headings = view.positions, view.headings
         if trails is not None:
             self._draw_trails(img, np.asarray(trails, np.float64))
+        if not view.shared:  # limited communication: this step's exchange graph
+            self._draw_links(img, positions, view.links)
         self._draw_robots(img, positions, headings)
         self._draw_header(img, view)
         return img
@@ -205,6 +207,12 @@ class Renderer:
             raise ValueError(f"trails must be (T, N, 2) positions, got shape {trails.shape}")
         self._trails.update(self._fixed(trails))
         self._trails.blend_onto(img)
+
+    def _draw_links(self, img: np.ndarray, positions: np.ndarray, links: np.ndarray) -> None:
+        pts = self._fixed(positions)
+        for i, j in np.argwhere(np.triu(links, 1)):
+            a, b = (int(pts[i, 0]), int(pts[i, 1])), (int(pts[j, 0]), int(pts[j, 1]))
+            cv2.line(img, a, b, TEXT_COLOUR, self._line_w, cv2.LINE_AA, _SHIFT)
 
     def _draw_robots(self, img: np.ndarray, positions: np.ndarray, headings: np.ndarray) -> None:
         s, r_px = self.scale, self._robot_r

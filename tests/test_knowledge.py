@@ -41,6 +41,7 @@ class Reference:
         self.mines = [set() for _ in range(n)]
         self.seen = np.zeros((n, n), np.int64)
         self.pos = np.repeat(world.positions[None], n, axis=0)
+        self.head = np.repeat(world.headings[None], n, axis=0)
 
     def step(self, links):
         w = self.world
@@ -56,6 +57,7 @@ class Reference:
         for i in range(w.n):
             self.seen[i, i] = w.step_count
             self.pos[i, i] = w.positions[i]
+            self.head[i, i] = w.headings[i]
         if s.comm_hops is None:
             label = components(links)
             groups = [np.flatnonzero(label == c) for c in range(label.max() + 1)]
@@ -67,12 +69,13 @@ class Reference:
         for r in rounds:
             cells = [set().union(*(self.cells[j] for j in g)) for _, g in r]
             mines = [set().union(*(self.mines[j] for j in g)) for _, g in r]
-            seen, pos = self.seen.copy(), self.pos.copy()
+            seen, pos, head = self.seen.copy(), self.pos.copy(), self.head.copy()
             for (i, g), c, m in zip(r, cells, mines, strict=True):
                 self.cells[i], self.mines[i] = c, m
                 for k in range(w.n):
                     best = max(g, key=lambda j: (seen[j, k], -j))
                     self.seen[i, k], self.pos[i, k] = seen[best, k], pos[best, k]
+                    self.head[i, k] = head[best, k]
 
 
 def frontier_of(explored, free):
@@ -142,6 +145,7 @@ def test_knowledge_matches_the_history_of_meetings(episode):
         assert (union == truth).all()  # every explored cell is known to the robot that saw it
         assert (know.seen == ref.seen).all(), t
         assert (know.positions == ref.pos).all(), t
+        assert (know.headings == ref.head).all(), t
 
 
 def test_an_unlimited_range_is_the_shared_map():
@@ -222,8 +226,9 @@ def test_toml_round_trip(tmp_path):
 def small_env(**kw):
     import mrcov_env
 
-    return mrcov_env.parallel_env("thesis-multi5", width=80, height=60, n_mines=20,
-                                  obs_local_size=16, obs_global_size=8, max_steps=40, **kw)  # fmt: skip
+    base = {"width": 80, "height": 60, "n_mines": 20, "obs_local_size": 16, "obs_global_size": 8,
+            "max_steps": 40}  # fmt: skip
+    return mrcov_env.parallel_env("thesis-multi5", **{**base, **kw})
 
 
 def test_pettingzoo_api_and_determinism_with_loss():
@@ -271,3 +276,115 @@ def test_observations_and_infos_read_each_robots_knowledge():
 def test_the_default_infos_have_no_knowledge_keys():
     _, infos = small_env().reset(seed=0)
     assert set(infos["robot_0"]) == {"coverage", "mines_found", "distance", "collisions"}
+
+
+# ---------------------------------------------------------------------- per-robot views
+def test_robot_views_read_each_robots_knowledge():
+    env = small_env(comm_range=10.0, start_positions=((5, 5), (75, 55), (5, 55), (75, 5), (40, 30)))
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step({a: np.array([0.2], np.float32) for a in env.agents})
+    view, k = env.world, env._world.knowledge
+    assert not view.shared
+    for i in range(5):
+        r = view.robot(i)
+        assert r.index == i and not r.shared
+        assert (r.explored == (k.interior(i, K.EXPLORED) != 0)).all()
+        assert (r.frontier_cells() == np.argwhere(k.interior(i, K.FRONTIER) != 0)).all()
+        assert (r.positions == k.positions[i]).all() and (r.positions[i] == view.positions[i]).all()
+        assert (r.position_age == view.step_count - k.seen[i]).all() and r.position_age[i] == 0
+        assert (r.gain == k.gains[i].total).all()
+        assert r.coverage == k.coverage(i) < view.coverage
+        labels = r.voronoi_labels()
+        assert (r.voronoi_labels_of(np.argwhere(labels >= 0)) == labels.ravel()).all()
+    with pytest.raises(IndexError, match="robot index 5"):
+        view.robot(5)
+    shared = small_env()
+    shared.reset(seed=0)
+    assert shared.world.shared and shared.world.robot(2) is shared.world
+    assert (shared.world.position_age == 0).all()
+
+
+def run(policy, steps=40, **kw):
+    from baselines import make_policy
+
+    env = small_env(max_steps=steps, start_positions="random", **kw)
+    obs, _ = env.reset(seed=1)
+    p = make_policy(policy[0], **policy[1]) if isinstance(policy, tuple) else make_policy(policy)
+    p.reset(env, 1)
+    trace = []
+    while env.agents:
+        obs, _, _, _, infos = env.step(p.act(obs, env.world))
+        trace.append(env.world.positions)
+    return np.array(trace), infos
+
+
+@pytest.mark.parametrize("name", ["discoverage", "vig", "nearest-frontier"])
+def test_an_unlimited_range_decides_as_the_shared_map(name):
+    """Every robot knows everything at every step, so its own decision is the team's."""
+    shared, _ = run(name)
+    own, _ = run(name, comm_range=1e6)
+    assert (shared == own).all()
+
+
+@pytest.mark.parametrize(
+    "policy",
+    [
+        "discoverage",
+        "vig",
+        "nearest-frontier",
+        "gradient",
+        ("discoverage", {"idle_mode": "rendezvous"}),
+    ],
+)
+def test_controllers_run_on_their_own_knowledge(policy):
+    trace, infos = run(policy, comm_range=12.0, comm_loss=0.2)
+    assert np.isfinite(trace).all()
+    assert all(0 < i["known_coverage"] <= i["coverage"] for i in infos.values())
+
+
+def test_rendezvous_heads_for_the_freshest_stale_teammate():
+    from baselines import make_policy
+
+    env = small_env(n_robots=2, comm_range=5.0, start_positions=((10, 30), (70, 30)), n_mines=0,
+                    speed_control=True)  # fmt: skip
+    obs, _ = env.reset(seed=0)
+    p = make_policy("discoverage", idle_mode="rendezvous")
+    p.reset(env, 0)
+    assert p._rendezvous_target(env.world.robot(0)) == -1  # all seen at the start
+    env._world.knowledge.seen[0, 1] = -3  # robot 0 last saw robot 1 three steps before the start
+    assert p._rendezvous_target(env.world.robot(0)) == 1
+    p.visited[0, 1] = -3
+    assert p._rendezvous_target(env.world.robot(0)) == -1
+    with pytest.raises(ValueError, match="rendezvous"):
+        make_policy("discoverage", idle_mode="rendezvous", geodesic=True)
+
+
+def test_redundancy_and_age():
+    env = small_env(comm_range=8.0, start_positions="random")
+    env.reset(seed=2)
+    rng = np.random.default_rng(0)
+    while env.agents:
+        env.step({a: rng.uniform(-1, 1, 1).astype(np.float32) for a in env.agents})
+    view, k = env.world, env._world.knowledge
+    assert view.redundant_cells == k.log_len.sum() - env._world.explored_count > 0
+    assert view.redundant_steps.sum() > 0
+    assert (view.knowledge_age >= 0).all() and view.knowledge_age.max() > 0
+    assert (view.links == k.links).all()
+    shared = small_env()
+    shared.reset(seed=2)
+    assert shared.world.redundant_cells == 0 and not shared.world.redundant_steps.any()
+    assert (shared.world.knowledge_age == 0).all() and shared.world.links.sum() == 20
+
+
+def test_the_render_draws_the_exchange_graph():
+    from mrcov_env.render import Renderer
+
+    env = small_env(comm_range=30.0, render_mode="rgb_array", start_positions="line")
+    env.reset(seed=0)
+    assert env.render().ndim == 3
+    assert env.world.links.any()
+    r = Renderer(env.scenario)
+    linked = r.draw(env.world)
+    env._world.knowledge.links[:] = False
+    assert (r.draw(env.world) != linked).any()  # the lines are gone

@@ -29,6 +29,9 @@ class InformationGain:
         # observation image: Phi scaled so that the static peak plus one full Gaussian is 255
         self.scale = 255.0 / (1.0 + scenario.vig_max_amplitude)
         self.gaussians: list[tuple[float, float, float, float]] = []  # (x, y, sigma, amplitude)
+        # Bumps shared between fields (per-robot knowledge: many robots add the same Gaussian in
+        # one step); None: computed every time.
+        self.bumps: dict | None = None
 
     def reset(self) -> None:
         self.dynamic[:] = 0.0
@@ -69,9 +72,14 @@ class InformationGain:
         w, h = self.dynamic.shape
         ix0, ix1 = max(0, int(x - 4 * sigma)), min(w, int(x + 4 * sigma) + 1)
         iy0, iy1 = max(0, int(y - 4 * sigma)), min(h, int(y + 4 * sigma) + 1)
-        gx = (np.arange(ix0, ix1) + 0.5 - x) ** 2
-        gy = (np.arange(iy0, iy1) + 0.5 - y) ** 2
-        bump = amplitude * np.exp(-(gx[:, None] + gy[None, :]) / (2.0 * sigma * sigma))
+        key = (x, y, sigma, amplitude)
+        bump = None if self.bumps is None else self.bumps.get(key)
+        if bump is None:
+            gx = (np.arange(ix0, ix1) + 0.5 - x) ** 2
+            gy = (np.arange(iy0, iy1) + 0.5 - y) ** 2
+            bump = amplitude * np.exp(-(gx[:, None] + gy[None, :]) / (2.0 * sigma * sigma))
+            if self.bumps is not None:
+                self.bumps[key] = bump
         self.dynamic[ix0:ix1, iy0:iy1] += bump
         self.total[ix0:ix1, iy0:iy1] = (
             self.static[ix0:ix1, iy0:iy1] + self.dynamic[ix0:ix1, iy0:iy1]

@@ -46,11 +46,16 @@ class Knowledge:
         self.log_len = np.zeros(n, np.int64)
         self.clock = np.zeros((n, n), np.int64)
         self.gains = [InformationGain(s) for _ in range(n)]
-        for g in self.gains[1:]:
+        self.bumps: dict = {}  # this step's Gaussians, shared by the robots' fields and the world's
+        for g in self.gains:
             g.static = self.gains[0].static  # read-only: one copy for the team
+            g.bumps = self.bumps
+        world.gain.bumps = self.bumps
         self.positions = np.zeros((n, n, 2))  # positions[i, j]: where robot i last knew robot j
+        self.headings = np.zeros((n, n))  # ... its heading then
         self.seen = np.zeros((n, n), np.int64)  # ... and the step it was there
         self.links = np.zeros((n, n), np.bool_)  # who exchanged with whom this step
+        self.redundant_steps = np.zeros(n, np.int64)  # robot-steps that sensed only known cells
         self._mines(0)
 
     def _mines(self, m: int) -> None:
@@ -80,15 +85,17 @@ class Knowledge:
         for g in self.gains:
             g.reset()
         self.positions[:] = w.positions[None]
+        self.headings[:] = w.headings[None]
         self.seen[:] = 0
         self.links[:] = False
+        self.redundant_steps[:] = 0
 
     def update(self) -> None:
         """After the world sensed: each robot adds what it sensed, then robots in range exchange
         (every ``comm_every`` steps; each link down with probability ``comm_loss``)."""
         w = self.world
         s = w.scenario
-        before = self.mine_n.copy()
+        before, logged = self.mine_n.copy(), self.log_len.copy()
         _sense_known(
             w.positions,
             w.headings,
@@ -121,9 +128,11 @@ class Knowledge:
                     self.mine_log_len[f] += 1
                     _learn_mine(f, m, f, w.mine_cells, w.pad, w.factor, self.planes,
                                 self.gplanes, self.mines, self.mine_seq, self.mine_n)  # fmt: skip
+        self.redundant_steps += (self.log_len > logged) & (w._new == 0)
         n = self.n
         idx = np.arange(n)
         self.positions[idx, idx] = w.positions
+        self.headings[idx, idx] = w.headings
         self.seen[idx, idx] = w.step_count
         self.clock[idx, idx] = self.log_len
         self.mine_clock[idx, idx] = self.mine_log_len
@@ -132,6 +141,7 @@ class Knowledge:
             self._exchange()
         for i in np.flatnonzero(self.mine_n > before):
             self._update_gain(int(i), int(before[i]))
+        self.bumps.clear()  # the world adds next step's first, before this update
 
     def _exchange(self) -> None:
         w = self.world
@@ -142,7 +152,7 @@ class Knowledge:
             links[iu[down], ju[down]] = links[ju[down], iu[down]] = False
         self.links[:] = links
         clock, mine_clock = self.clock.copy(), self.mine_clock.copy()
-        _relay(links, self.hops, clock, mine_clock, self.positions, self.seen)
+        _relay(links, self.hops, clock, mine_clock, self.positions, self.headings, self.seen)
         _apply(
             clock,
             self.clock,
@@ -184,6 +194,12 @@ class Knowledge:
     def coverage(self, i: int) -> float:
         """The fraction of the free cells that robot i knows to be explored."""
         return int(self.count[i]) / self.world.n_free
+
+    @property
+    def redundant_cells(self) -> int:
+        """Cells sensed anew by a robot that a teammate had already explored: every robot's own
+        log counts the cells it explored without knowing of them, the truth counts each once."""
+        return int(self.log_len.sum()) - self.world.explored_count
 
     def neighbours(self, i: int) -> np.ndarray:
         """Robots that robot i exchanged with this step (directly), ascending."""
@@ -314,9 +330,9 @@ def components(links):
 
 
 @njit(cache=True, nogil=True)
-def _relay(links, hops, clock, mine_clock, positions, seen):
+def _relay(links, hops, clock, mine_clock, positions, headings, seen):
     """Element-wise maxima in place: over each connected component (``hops`` 0) or ``hops``
-    synchronous rounds between direct neighbours; a position comes from whoever saw it last."""
+    synchronous rounds between direct neighbours; a pose comes from whoever saw it last."""
     n = links.shape[0]
     if hops == 0:
         label = components(links)
@@ -337,9 +353,11 @@ def _relay(links, hops, clock, mine_clock, positions, seen):
                         seen[i, k] = best_s
                         positions[i, k, 0] = positions[who, k, 0]
                         positions[i, k, 1] = positions[who, k, 1]
+                        headings[i, k] = headings[who, k]
         return
     for _ in range(hops):
         c0, m0, p0, s0 = clock.copy(), mine_clock.copy(), positions.copy(), seen.copy()
+        h0 = headings.copy()
         for i in range(n):
             for j in range(n):
                 if not links[i, j]:
@@ -351,6 +369,7 @@ def _relay(links, hops, clock, mine_clock, positions, seen):
                         seen[i, k] = s0[j, k]
                         positions[i, k, 0] = p0[j, k, 0]
                         positions[i, k, 1] = p0[j, k, 1]
+                        headings[i, k] = h0[j, k]
 
 
 @njit(cache=True, nogil=True)

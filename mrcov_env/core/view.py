@@ -1,7 +1,8 @@
 """A read-only window on the world for scripted controllers, renderers and metrics.
 
 Every property returns a fresh copy (or an immutable value), so nothing a caller does with it can
-change the world. Copies of a 300 x 300 grid cost microseconds; safety is worth more here.
+change the world. ``robot(i)`` is robot i's own view: the same object on the shared map, its own
+knowledge under limited communication (``Scenario.comm_range``). Copies of a 300 x 300 grid cost microseconds; safety is worth more here.
 """
 
 import numpy as np
@@ -121,4 +122,117 @@ class WorldView:
         """Voronoi label of each (ix, iy) in ``cells`` (K, 2), same rule as ``voronoi_labels``."""
         return K.voronoi_labels_of_cells(
             self._world.positions, np.asarray(cells, np.int64).reshape(-1, 2)
+        )
+
+    # ------------------------------------------------------------------ per-robot knowledge
+    @property
+    def shared(self) -> bool:
+        """True when every robot knows the one shared map (``comm_range`` None)."""
+        return self._world.knowledge is None
+
+    @property
+    def position_age(self) -> np.ndarray:
+        """(N,) steps since each robot's position was known: zeros on the shared map."""
+        return np.zeros(self._world.n, np.int64)
+
+    @property
+    def links(self) -> np.ndarray:
+        """(N, N) bool: who exchanged maps with whom this step (every pair on the shared map)."""
+        k = self._world.knowledge
+        return ~np.eye(self._world.n, dtype=bool) if k is None else k.links.copy()
+
+    @property
+    def redundant_cells(self) -> int:
+        """Cells a robot explored that a teammate had already explored (0 on the shared map)."""
+        k = self._world.knowledge
+        return 0 if k is None else k.redundant_cells
+
+    @property
+    def redundant_steps(self) -> np.ndarray:
+        """(N,) robot-steps whose sensing added only cells a teammate had already explored."""
+        k = self._world.knowledge
+        return np.zeros(self._world.n, np.int64) if k is None else k.redundant_steps.copy()
+
+    @property
+    def knowledge_age(self) -> np.ndarray:
+        """(N,) mean steps since each robot last knew the others' positions (0 when shared)."""
+        w, k = self._world, self._world.knowledge
+        if k is None or w.n == 1:
+            return np.zeros(w.n)
+        age = w.step_count - k.seen
+        return (age.sum(axis=1) - np.diag(age)) / (w.n - 1)
+
+    def robot(self, i: int) -> "WorldView":
+        """What robot i knows, with the attributes a controller reads: the view itself on the
+        shared map, a :class:`RobotView` under limited communication."""
+        if not 0 <= i < self._world.n:
+            raise IndexError(f"robot index {i} is out of range: expected 0 .. {self._world.n - 1}")
+        return self if self.shared else RobotView(self._world, int(i))
+
+
+class RobotView(WorldView):
+    """Robot i's knowledge (``mrcov_env.core.knowledge``): its own map, frontier, mines and Phi,
+    and the other robots where it last knew them; the rest (free cells, obstacles, the static
+    gain, the ground-truth ``mines`` and metrics) is the world's."""
+
+    __slots__ = ("_i",)
+
+    def __init__(self, world: World, i: int):
+        super().__init__(world)
+        self._i = i
+
+    @property
+    def index(self) -> int:
+        """Which robot this is."""
+        return self._i
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self._world.knowledge.positions[self._i].copy()
+
+    @property
+    def headings(self) -> np.ndarray:
+        return self._world.knowledge.headings[self._i].copy()
+
+    @property
+    def position_age(self) -> np.ndarray:
+        return self._world.step_count - self._world.knowledge.seen[self._i]
+
+    @property
+    def explored(self) -> np.ndarray:
+        return self._world.knowledge.interior(self._i, K.EXPLORED) != 0
+
+    @property
+    def frontier(self) -> np.ndarray:
+        return self._world.knowledge.interior(self._i, K.FRONTIER) != 0
+
+    def frontier_cells(self) -> np.ndarray:
+        idx = np.flatnonzero(self._world.knowledge.interior(self._i, K.FRONTIER) != 0)
+        return np.column_stack(np.divmod(idx, self._world.height))
+
+    @property
+    def gain(self) -> np.ndarray:
+        return self._world.knowledge.gains[self._i].total.copy()
+
+    @property
+    def gain_gaussians(self) -> tuple[tuple[float, float, float, float], ...]:
+        return tuple(self._world.knowledge.gains[self._i].gaussians)
+
+    @property
+    def mines_found(self) -> np.ndarray:
+        """(M,) bool: the mines this robot knows of."""
+        return self._world.knowledge.mines[self._i] >= 0
+
+    @property
+    def coverage(self) -> float:
+        """The fraction of the free cells this robot knows to be explored."""
+        return self._world.knowledge.coverage(self._i)
+
+    def voronoi_labels(self) -> np.ndarray:
+        w = self._world
+        return K.voronoi_labels(w.knowledge.positions[self._i], w.width, w.height, 1.0)
+
+    def voronoi_labels_of(self, cells: np.ndarray) -> np.ndarray:
+        return K.voronoi_labels_of_cells(
+            self._world.knowledge.positions[self._i], np.asarray(cells, np.int64).reshape(-1, 2)
         )
