@@ -22,6 +22,12 @@ PettingZoo's name for ``max_steps``. An unknown keyword is a ``TypeError`` namin
 ``.npy`` boolean array; ``mrcov_env.maps`` documents the rules): its occupied and unknown cells are
 walls, ``width`` and ``height`` follow it, and starts, mines and moves keep to its free space. The
 presets ``office-5``, ``field-5`` and ``cave-5`` use the example maps shipped in ``mrcov_env/maps``.
+``comm_range`` (metres; ``None``, the default, is one shared map) limits communication: each robot
+keeps its own map, frontier, mines found, Phi and the last known positions of the others
+(``mrcov_env.core.knowledge``); robots within range merge every ``comm_every`` steps over connected
+components (``comm_hops=None``) or ``comm_hops`` relays, each link down with probability
+``comm_loss`` (drawn from the env's generator). The preset ``comm-5`` is ``thesis-multi5`` with a
+75 m radio.
 
 ## Dynamics
 ``kinematics="unicycle"`` (the default) turns and moves at once (thesis eq. 2.6);
@@ -40,7 +46,11 @@ robots (others 255, self 128), own Voronoi cell. ``local`` is an axis-aligned cr
 ``state``: x / width, y / height, cos and sin of the heading, team coverage, time left, fraction of
 mines found. ``obs_mode="flat"`` gives all of it as one float32 ``Box`` (images / 255, then the
 state) and ``"image"`` as one uint8 channel-first ``Box`` (``mrcov_env.observations`` documents
-the encoding), for wrappers and networks that take a single ``Box``.
+the encoding), for wrappers and networks that take a single ``Box``. With ``comm_range`` set, every
+robot's observation is its own knowledge (its planes, the others where it last knew them, its
+Voronoi cell from those positions, its known coverage and mines in ``state``); ``state()`` stays
+the true global state, and ``infos`` add ``known_coverage``, ``known_mines`` and ``neighbours``
+(the robots it exchanged with this step). ``env.world.robot(i)`` is robot i's view.
 
 ## Rewards
 ``reward_explore`` per newly explored cell + ``reward_mine`` per mine found - ``penalty_collision``
@@ -57,7 +67,9 @@ when every mine is found); truncated at ``max_steps``. All robots end together.
   ``np_random``, bounds on ``discrete_turns`` and ``max_steps``, ``map_file`` (occupancy maps;
   ``None``, the default, keeps the open rectangle) with the presets ``office-5``, ``field-5`` and
   ``cave-5``, ``kinematics="diffdrive"`` with
-  ``action_mode`` (``"heading"``, the default, or ``"torque"``) and the model's parameters.
+  ``action_mode`` (``"heading"``, the default, or ``"torque"``) and the model's parameters,
+  ``comm_range``, ``comm_every``, ``comm_loss`` and ``comm_hops`` (limited communication; ``None``
+  keeps one shared map) with the preset ``comm-5``.
 """
 
 from mrcov_env.env import MrcovParallelEnv

@@ -89,6 +89,10 @@ SCENARIOS: dict[str, Scenario] = {
         n_mines=40,
         max_steps=MAP_MAX_STEPS,
     ),
+    # Limited communication (mrcov_env.core.knowledge): each robot keeps its own map.
+    "comm-5": Scenario(
+        n_robots=5, start_positions="line", n_mines=150, max_steps=1000, comm_range=75.0
+    ),
 }
 
 PRESET_SOURCES: dict[str, str] = {
@@ -106,6 +110,8 @@ PRESET_SOURCES: dict[str, str] = {
     "office-5": "map file: 240 x 160 m office, rooms off a 10 m corridor, 4 m doors (this project's)",
     "field-5": "map file: 300 x 300 m field, no-go zones, a river with two bridges (this project's)",
     "cave-5": "map file: 240 x 240 m cave, cellular-automaton passages (this project's)",
+    "comm-5": "limited communication: thesis-multi5 with a 75 m radio, per-robot maps (this "
+    "project's; the thesis shares one map)",
 }
 
 

@@ -419,6 +419,7 @@ def test_every_preset_has_a_source_and_thesis_turn_rate():
     expected = {
         "thesis-single", "thesis-multi5", "thesis-collision6", "thesis-vig4", "clustered-5",
         "obstacles-5", "swarm-20", "large-10", "sector-5", "office-5", "field-5", "cave-5",
+        "comm-5",
     }  # fmt: skip
     assert set(SCENARIOS) == expected
     for name, s in SCENARIOS.items():
