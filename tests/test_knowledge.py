@@ -388,3 +388,42 @@ def test_the_render_draws_the_exchange_graph():
     linked = r.draw(env.world)
     env._world.knowledge.links[:] = False
     assert (r.draw(env.world) != linked).any()  # the lines are gone
+
+
+def test_the_centralised_env_runs_on_per_robot_knowledge():
+    from mrcov_env.wrappers import CentralisedCoverageEnv
+
+    env = CentralisedCoverageEnv("thesis-multi5", width=80, height=60, n_mines=20,
+                                 obs_local_size=16, obs_global_size=8, comm_range=10.0)  # fmt: skip
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    obs, *_ = env.step(env.action_space.sample())
+    assert env.observation_space.contains(obs)
+
+
+def test_the_comm_experiment_writes_only_its_section(tmp_path):
+    from experiments import comm
+
+    job = (("discoverage", {"idle_mode": "rendezvous"}), 5, ("40 m", 40.0, 0.0), [0])
+    row = comm._one(job)
+    assert "| discoverage rendezvous | 5 | 40 m |" in comm.table([row])
+    report = tmp_path / "EXPERIMENTS.md"
+    report.write_text(f"## A\n\nkeep a\n\n{comm.HEADING}\n\nOLD-TABLE\n\n## B\n\nkeep b\n")
+    comm.write_section(report, comm.section([row], [0], "cmd", [], tmp_path))
+    text = report.read_text()
+    assert "OLD-TABLE" not in text and "keep a" in text and text.endswith("keep b\n")
+    assert "What survives" in text
+
+
+def test_a_pickled_env_continues_identically():
+    import pickle
+
+    env = small_env(comm_range=15.0, comm_loss=0.3, start_positions="random")
+    env.reset(seed=3)
+    acts = {a: np.array([0.4], np.float32) for a in env.agents}
+    env.step(acts)
+    twin = pickle.loads(pickle.dumps(env))
+    for _ in range(5):
+        o1, *_, i1 = env.step(acts)
+        o2, *_, i2 = twin.step(acts)
+        assert i1 == i2 and all((o1[a]["local"] == o2[a]["local"]).all() for a in o1)
