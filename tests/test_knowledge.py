@@ -427,3 +427,17 @@ def test_a_pickled_env_continues_identically():
         o1, *_, i1 = env.step(acts)
         o2, *_, i2 = twin.step(acts)
         assert i1 == i2 and all((o1[a]["local"] == o2[a]["local"]).all() for a in o1)
+
+
+def test_one_robot_and_the_aec_api():
+    from pettingzoo.test import api_test
+
+    import mrcov_env
+
+    env = small_env(n_robots=1, comm_range=20.0, start_positions=((40.0, 30.0),))
+    env.reset(seed=0)
+    *_, infos = env.step({"robot_0": np.array([0.1], np.float32)})
+    assert infos["robot_0"]["known_coverage"] == infos["robot_0"]["coverage"]
+    assert infos["robot_0"]["neighbours"] == []
+    kw = {"width": 60, "height": 60, "n_mines": 10, "obs_local_size": 16, "obs_global_size": 8}
+    api_test(mrcov_env.env("thesis-multi5", comm_range=20.0, max_steps=30, **kw), num_cycles=30)
