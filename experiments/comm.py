@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines import make_policy
+from experiments.report import replace_section
 from mrcov_env.evaluation import evaluate, format_mean_sd, summarise
 from mrcov_env.presets import DEFAULT_START_JITTER
 
@@ -179,16 +180,8 @@ def section(rows, seeds, command, figs, base) -> str:
 
 
 def write_section(path: Path, text: str) -> None:
-    """Replace this module's section of the report at ``path`` (up to the next ``## ``), or
-    append it; the other sections are left as they are."""
-    old = path.read_text() if path.exists() else ""
-    start = old.find(HEADING)
-    if start < 0:
-        new = old.rstrip("\n") + ("\n\n" if old else "") + text
-    else:
-        end = old.find("\n## ", start + len(HEADING))
-        new = old[:start] + text + ("\n" + old[end + 1 :] if end >= 0 else "")
-    path.write_text(new)
+    """Replace this module's section of the report at ``path``, or append it."""
+    replace_section(path, HEADING, text)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
