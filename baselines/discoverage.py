@@ -473,12 +473,7 @@ class DisCoverage(ScriptedPolicy):
         n = self.scenario.n_robots
         P = world.positions
         th = world.headings
-        cells, flat = frontier_cells(world)
-        if self.gain == "static":
-            logphi = self.log_static[flat]
-        else:
-            with np.errstate(divide="ignore"):
-                logphi = np.log(world.gain.ravel()[flat])
+        cells, logphi = self._frontier_logphi(world)
         labels = world.voronoi_labels_of(cells) if len(cells) else np.zeros(0, np.int32)
         use = np.arange(n, dtype=np.int64)
         no_own = np.bincount(labels, minlength=n) == 0
@@ -600,17 +595,20 @@ class DisCoverage(ScriptedPolicy):
         return int(cand[np.lexsort((d, age[cand]))[0]])
 
     # ------------------------------------------------------------------ geodesic variant
+    def _frontier_logphi(self, world) -> tuple[np.ndarray, np.ndarray]:
+        """The frontier cells the robot's view holds and log Phi on them (static or dynamic)."""
+        cells, flat = frontier_cells(world)
+        if self.gain == "static":
+            return cells, self.log_static[flat]
+        with np.errstate(divide="ignore"):
+            return cells, np.log(world.gain.ravel()[flat])
+
     def _geodesic_actions(self, observations, world):
         """§4a: per robot, DisCoverage over its geodesic cell's frontier with geodesic distances
         and path bearings; then the next waypoint towards the frontier cell that weighs most at
         the chosen heading."""
         P, th = world.positions, world.headings
-        cells, flat = frontier_cells(world)
-        if self.gain == "static":
-            logphi = self.log_static[flat]
-        else:
-            with np.errstate(divide="ignore"):
-                logphi = np.log(world.gain.ravel()[flat])
+        cells, logphi = self._frontier_logphi(world)
         field = self.field
         agents = self.live_agents(observations)
         need_all = self.idle_mode == "lloyd"  # centroids need every cell's owner
