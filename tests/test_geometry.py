@@ -110,3 +110,22 @@ def test_sector_qualities_match_the_reference_grid():
     for i in range(3):
         p = G.sector_qualities(cx - P[i, 0], cy - P[i, 1], np.cos(H[i]), np.sin(H[i]), 6.0, 0.8)
         assert np.allclose(p, ref[i], rtol=1e-14, atol=0.0)  # the reference squares by **
+
+
+def test_footprint_box_holds_exactly_the_cells_a_disk_can_reach():
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        w, h = (int(v) for v in rng.integers(1, 40, 2))
+        x, y = rng.uniform(-5, w + 5), rng.uniform(-5, h + 5)
+        r = float(rng.uniform(0, 12))
+        ix0, ix1, iy0, iy1 = G.footprint_box(x, y, r, w, h)
+        cx = np.arange(w) + 0.5
+        cy = np.arange(h) + 0.5
+        xs = np.flatnonzero(np.abs(cx - x) <= r)
+        ys = np.flatnonzero(np.abs(cy - y) <= r)
+        assert (ix0, ix1) == ((xs[0], xs[-1]) if len(xs) else (ix0, ix1))
+        assert (iy0, iy1) == ((ys[0], ys[-1]) if len(ys) else (iy0, iy1))
+        if not len(xs):
+            assert ix0 > ix1
+        if not len(ys):
+            assert iy0 > iy1

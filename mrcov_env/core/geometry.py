@@ -59,6 +59,17 @@ def wrap_angles(a: np.ndarray, *, negative_pi: bool = False) -> np.ndarray:
     return r - math.pi
 
 
+@njit(cache=True, inline="always")
+def footprint_box(x, y, radius, width, height):
+    """(ix0, ix1, iy0, iy1): the inclusive range of cells whose centres can lie within
+    ``radius`` of (x, y), clipped to the map; empty (ix0 > ix1) when none can."""
+    ix0 = max(0, int(math.ceil(x - radius - 0.5)))
+    ix1 = min(width - 1, int(math.floor(x + radius - 0.5)))
+    iy0 = max(0, int(math.ceil(y - radius - 0.5)))
+    iy1 = min(height - 1, int(math.floor(y + radius - 0.5)))
+    return ix0, ix1, iy0, iy1
+
+
 @njit(cache=True)
 def sector_quality(d, alpha, radius, half_angle):
     """Anisotropic sensing quality ``p = (d - R)^2 (alpha - Theta)^2 / (R^2 Theta^2)`` of a point at

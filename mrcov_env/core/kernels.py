@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from mrcov_env.core.geometry import sector_quality_at, wrap_angle
+from mrcov_env.core.geometry import footprint_box, sector_quality_at, wrap_angle
 
 # Indices of the shared uint8 planes (map-wide, padded) that sensing keeps up to date.
 EXPLORED, FRONTIER, GAIN, OBSTACLE, MINES = 0, 1, 2, 3, 4
@@ -185,10 +185,7 @@ def sense(
     for i in range(positions.shape[0]):
         x, y = positions[i, 0], positions[i, 1]
         ch, sh = math.cos(headings[i]), math.sin(headings[i])
-        ix0 = max(0, int(math.ceil(x - radius - 0.5)))
-        ix1 = min(width - 1, int(math.floor(x + radius - 0.5)))
-        iy0 = max(0, int(math.ceil(y - radius - 0.5)))
-        iy1 = min(height - 1, int(math.floor(y + radius - 0.5)))
+        ix0, ix1, iy0, iy1 = footprint_box(x, y, radius, width, height)
         for ix in range(ix0, ix1 + 1):
             dx = ix + 0.5 - x
             for iy in range(iy0, iy1 + 1):

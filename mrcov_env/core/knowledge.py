@@ -23,7 +23,7 @@ from numba import njit
 
 from mrcov_env.core import kernels as K
 from mrcov_env.core.gain import InformationGain, quantise_gain
-from mrcov_env.core.geometry import sector_quality_at
+from mrcov_env.core.geometry import footprint_box, sector_quality_at
 
 
 class Knowledge:
@@ -258,10 +258,7 @@ def _sense_known(
     for i in range(positions.shape[0]):
         x, y = positions[i, 0], positions[i, 1]
         ch, sh = math.cos(headings[i]), math.sin(headings[i])
-        ix0 = max(0, int(math.ceil(x - radius - 0.5)))
-        ix1 = min(width - 1, int(math.floor(x + radius - 0.5)))
-        iy0 = max(0, int(math.ceil(y - radius - 0.5)))
-        iy1 = min(height - 1, int(math.floor(y + radius - 0.5)))
+        ix0, ix1, iy0, iy1 = footprint_box(x, y, radius, width, height)
         mine = mines[i]
         for ix in range(ix0, ix1 + 1):
             dx = ix + 0.5 - x
