@@ -629,3 +629,23 @@ def test_cli_a_directory_named_like_a_scenario_file_is_named_as_such(tmp_path, c
         _load_cli().main(["--policies", "random", "--scenario", str(folder), "--quiet"])
     assert exc.value.code == 2
     assert "is a directory" in capsys.readouterr().err
+
+
+def test_trajectory_figure_draws_the_map_walls(tmp_path):
+    import cv2
+
+    from mrcov_env.evaluation import plots
+
+    darkness = {}
+    for name, blocked in (("open", False), ("walled", True)):
+        grid = np.zeros((40, 40), bool)
+        grid[:, 20:] = blocked  # the top half a wall (True = occupied)
+        grid[:, 0] = False
+        np.save(tmp_path / f"{name}.npy", grid)
+        overrides = dict(map_file=str(tmp_path / f"{name}.npy"), n_robots=2, n_mines=5,
+                         max_steps=5, obs_local_size=16, obs_global_size=8,
+                         kinematics="holonomic", start_positions="random")  # fmt: skip
+        (result,) = evaluate(Seek(), "thesis-multi5", [0], overrides=overrides)
+        png = plots.plot_trajectories(result, tmp_path / f"{name}.png")
+        darkness[name] = (cv2.imread(str(png), cv2.IMREAD_GRAYSCALE) < 128).mean()
+    assert darkness["walled"] > darkness["open"] + 0.05  # the wall: a quarter of the plot area

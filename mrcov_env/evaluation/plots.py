@@ -275,6 +275,12 @@ def plot_trajectories(result: EpisodeResult, path: PathType) -> Path:
             linewidth=0.8,
         )
     )
+    if cfg.map_file is not None:  # the map's walls, as the world blocks them (1 m cells)
+        from mrcov_env.core.generation import obstacle_mask
+
+        walls = obstacle_mask(cfg).T
+        ax.imshow(np.ma.masked_where(~walls, walls), origin="lower", cmap="Greys", vmin=0,
+                  vmax=1.2, extent=(0, cfg.width, 0, cfg.height), interpolation="nearest")  # fmt: skip
     for x, y, r in cfg.obstacles:
         ax.add_patch(_circle((x, y), r, color="0.3"))
     found = result.mine_found_step >= 0
