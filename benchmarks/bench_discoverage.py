@@ -31,6 +31,25 @@ def _row(label, t, n, note=""):
     )
 
 
+def _timed_pair(fast, exact, t_fast, t_exact, obs, world, step: int) -> dict:
+    """Both evaluations' decisions on one step, timed in alternating order (neither always
+    warms the caches for the other); they must agree action for action."""
+    pair = [(fast, t_fast), (exact, t_exact)]
+    if step % 2:
+        pair.reverse()
+    acts = {}
+    for pol, times in pair:
+        t0 = time.perf_counter()
+        acts[pol.evaluation] = pol.act(obs, world)
+        times.append(time.perf_counter() - t0)
+    for agent in acts["fast"]:
+        if not np.array_equal(acts["fast"][agent], acts["exact"][agent]):
+            raise AssertionError(
+                f"step {step} {agent}: fast {acts['fast'][agent]} != exact {acts['exact'][agent]}"
+            )
+    return acts
+
+
 def run_geodesic(scenario: str, seed: int, steps: int) -> str:
     """The geodesic variant's decision time over one episode (fast, checked against exact)."""
     import mrcov_env
@@ -50,17 +69,7 @@ def run_geodesic(scenario: str, seed: int, steps: int) -> str:
     t_fast, t_exact, t_field, n_cells = [], [], [], []
     step = 0
     while env.agents and step < steps:
-        pair = [(fast, t_fast), (exact, t_exact)]
-        if step % 2:
-            pair.reverse()
-        acts = {}
-        for pol, times in pair:
-            t0 = time.perf_counter()
-            acts[pol.evaluation] = pol.act(obs, world)
-            times.append(time.perf_counter() - t0)
-        for agent in acts["fast"]:
-            if not np.array_equal(acts["fast"][agent], acts["exact"][agent]):
-                raise AssertionError(f"step {step} {agent}: fast and exact differ")
+        acts = _timed_pair(fast, exact, t_fast, t_exact, obs, world, step)
         cells, _ = frontier_cells(world)
         n_cells.append(len(cells))
         t0 = time.perf_counter()
@@ -106,20 +115,7 @@ def run(scenario: str, seed: int, steps: int, numpy_every: int) -> str:
     k_fast, k_exact = [], []  # the decision kernel alone, on the same snapshot
     step = 0
     while env.agents and step < steps:
-        pair = [(fast, t_fast), (exact, t_exact)]
-        if step % 2:
-            pair.reverse()
-        acts = {}
-        for pol, times in pair:
-            t0 = time.perf_counter()
-            acts[pol.evaluation] = pol.act(obs, world)
-            times.append(time.perf_counter() - t0)
-        for agent in acts["fast"]:
-            if not np.array_equal(acts["fast"][agent], acts["exact"][agent]):
-                raise AssertionError(
-                    f"step {step} {agent}: fast {acts['fast'][agent]} != "
-                    f"exact {acts['exact'][agent]}"
-                )
+        acts = _timed_pair(fast, exact, t_fast, t_exact, obs, world, step)
         n_exact.append(fast.last_exact.sum())
         t0 = time.perf_counter()  # the snapshot part of a decision
         snap = fast.snapshot(world)
