@@ -5,38 +5,60 @@ after each sensing step, a Gaussian of width ``vig_radius`` is added at every ne
 sits in a locally dense spot ("density" mode: at least two found mines within ``vig_radius`` and a
 local density at least the running mean, amplitude ``min(vig_max_amplitude, relative density)``), or
 at every newly found mine with amplitude 1 ("unit" mode, eq. 5.5 literally).
+
+The update and the requantisation are numba kernels (:func:`add_gaussians`, :func:`quantise_gain`)
+that the single world, each robot's knowledge and the batched world (``core.batch``) all call, so
+their fields agree to the bit (numpy's vectorised ``exp`` and sums differ from scalar ones in the
+last place).
 """
 
+import functools
 import math
 
 import numpy as np
+from numba import njit
 
 from mrcov_env.core.kernels import GAIN
 from mrcov_env.scenario import Scenario
 
 
-class InformationGain:
-    """Holds Phi on the grid and a uint8 image of it for observations."""
+@functools.lru_cache(maxsize=16)
+def static_gain(width: int, height: int, centre: tuple, sigma: float) -> np.ndarray:
+    """Read-only Phi_static, shared by every field of one scenario."""
+    cx, cy = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5, indexing="ij")
+    mx, my = centre
+    field = np.exp(-((cx - mx) ** 2 + (cy - my) ** 2) / (2.0 * sigma**2))
+    field.flags.writeable = False
+    return field
 
-    def __init__(self, scenario: Scenario):
-        self.scenario = scenario
-        w, h = scenario.width, scenario.height
-        cx, cy = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5, indexing="ij")
-        mx, my = scenario.gain_centre
-        self.static = np.exp(-((cx - mx) ** 2 + (cy - my) ** 2) / (2.0 * scenario.gain_sigma**2))
-        self.dynamic = np.zeros((w, h))
-        self.total = self.static.copy()
+
+class InformationGain:
+    """Holds Phi on the grid; ``arrays(name, shape, dtype)`` supplies its storage (the world's)."""
+
+    def __init__(self, scenario: Scenario, arrays=None):
+        self.scenario = s = scenario
+        w, h = s.width, s.height
+        alloc = arrays or (lambda name, shape, dtype: np.zeros(shape, dtype))
+        self.static = static_gain(w, h, s.gain_centre, float(s.gain_sigma))
+        self.dynamic = alloc("gain_dynamic", (w, h), np.float64)
+        self.total = alloc("gain_total", (w, h), np.float64)
+        np.copyto(self.total, self.static)
         # observation image: Phi scaled so that the static peak plus one full Gaussian is 255
-        self.scale = 255.0 / (1.0 + scenario.vig_max_amplitude)
-        self.gaussians: list[tuple[float, float, float, float]] = []  # (x, y, sigma, amplitude)
-        # Bumps shared between fields (per-robot knowledge: many robots add the same Gaussian in
-        # one step); None: computed every time.
-        self.bumps: dict | None = None
+        self.scale = 255.0 / (1.0 + s.vig_max_amplitude)
+        # at most one Gaussian per mine: (x, y, sigma, amplitude) rows, the first n_gaussians[0] set
+        self.gaussian_rows = alloc("gain_gaussians", (s.n_mines, 4), np.float64)
+        self.n_gaussians = alloc("gain_n_gaussians", (1,), np.int64)
+        self.unit = s.vig_mode == "unit"
+
+    @property
+    def gaussians(self) -> list[tuple[float, float, float, float]]:
+        """The Gaussians of Phi_dynamic as (x, y, sigma, amplitude), in the order they were added."""
+        return [tuple(map(float, row)) for row in self.gaussian_rows[: self.n_gaussians[0]]]
 
     def reset(self) -> None:
         self.dynamic[:] = 0.0
         np.copyto(self.total, self.static)
-        self.gaussians.clear()
+        self.n_gaussians[0] = 0
 
     def update(self, found_xy: np.ndarray, new_xy: np.ndarray, explored_free: int):
         """Add the Gaussians earned by the mines ``new_xy`` (all found mines: ``found_xy``).
@@ -44,60 +66,75 @@ class InformationGain:
         Returns the (ix0, ix1, iy0, iy1) box of cells that changed, or None.
         """
         s = self.scenario
-        if len(new_xy) == 0:
-            return None
-        r = s.vig_radius
-        density = len(found_xy) / max(explored_free, 1)  # running mean, mines per m^2
-        box = None
-        for x, y in new_xy:
-            if s.vig_mode == "unit":
-                amplitude = 1.0
-            else:
-                n_near = int(np.count_nonzero(np.hypot(*(found_xy - (x, y)).T) <= r))
-                rel = n_near / (density * math.pi * r * r)
-                if n_near < 2 or rel < 1.0:
-                    continue
-                amplitude = min(s.vig_max_amplitude, rel)
-            self.gaussians.append((float(x), float(y), r, amplitude))
-            b = self._add(x, y, r, amplitude)
-            box = (
-                b
-                if box is None
-                else (min(box[0], b[0]), max(box[1], b[1]), min(box[2], b[2]), max(box[3], b[3]))
-            )
-        return box
-
-    def _add(self, x: float, y: float, sigma: float, amplitude: float):
-        """Add one Gaussian within +-4 sigma (beyond it, it is below 3.4e-4 of its peak)."""
-        w, h = self.dynamic.shape
-        ix0, ix1 = max(0, int(x - 4 * sigma)), min(w, int(x + 4 * sigma) + 1)
-        iy0, iy1 = max(0, int(y - 4 * sigma)), min(h, int(y + 4 * sigma) + 1)
-        key = (x, y, sigma, amplitude)
-        bump = None if self.bumps is None else self.bumps.get(key)
-        if bump is None:
-            gx = (np.arange(ix0, ix1) + 0.5 - x) ** 2
-            gy = (np.arange(iy0, iy1) + 0.5 - y) ** 2
-            bump = amplitude * np.exp(-(gx[:, None] + gy[None, :]) / (2.0 * sigma * sigma))
-            if self.bumps is not None:
-                self.bumps[key] = bump
-        self.dynamic[ix0:ix1, iy0:iy1] += bump
-        self.total[ix0:ix1, iy0:iy1] = (
-            self.static[ix0:ix1, iy0:iy1] + self.dynamic[ix0:ix1, iy0:iy1]
-        )
-        return ix0, ix1, iy0, iy1
+        box = np.empty(4, np.int64)
+        changed = add_gaussians(
+            self.static, self.dynamic, self.total, self.gaussian_rows, self.n_gaussians,
+            found_xy, new_xy, explored_free, self.unit, float(s.vig_radius),
+            float(s.vig_max_amplitude), box,
+        )  # fmt: skip
+        return tuple(int(b) for b in box) if changed else None
 
 
+@njit(cache=True, nogil=True)
+def add_gaussians(
+    static, dynamic, total, rows, n_rows, found, new, explored, unit, r, max_amplitude, box
+):
+    """The VIG update for the newly found mines ``new`` (all found: ``found``), in order: append a
+    Gaussian row for each mine that earns one and add it to ``dynamic`` and ``total``. Fills ``box``
+    with the (ix0, ix1, iy0, iy1) cells that changed; returns whether any did."""
+    density = len(found) / max(explored, 1)  # running mean, mines per m^2
+    w, h = dynamic.shape
+    changed = False
+    for m in range(len(new)):
+        x, y = new[m, 0], new[m, 1]
+        if unit:
+            amplitude = 1.0
+        else:
+            n_near = 0
+            for j in range(len(found)):
+                if math.hypot(found[j, 0] - x, found[j, 1] - y) <= r:
+                    n_near += 1
+            rel = n_near / (density * math.pi * r * r)
+            if n_near < 2 or rel < 1.0:
+                continue
+            amplitude = min(max_amplitude, rel)
+        k = n_rows[0]
+        rows[k, 0], rows[k, 1], rows[k, 2], rows[k, 3] = x, y, r, amplitude
+        n_rows[0] = k + 1
+        # within +-4 sigma (beyond it, a Gaussian is below 3.4e-4 of its peak)
+        ix0, ix1 = max(0, int(x - 4 * r)), min(w, int(x + 4 * r) + 1)
+        iy0, iy1 = max(0, int(y - 4 * r)), min(h, int(y + 4 * r) + 1)
+        two_s2 = 2.0 * r * r
+        for ix in range(ix0, ix1):
+            gx = (ix + 0.5 - x) ** 2
+            for iy in range(iy0, iy1):
+                gy = (iy + 0.5 - y) ** 2
+                dynamic[ix, iy] += amplitude * math.exp(-(gx + gy) / two_s2)
+                total[ix, iy] = static[ix, iy] + dynamic[ix, iy]
+        if not changed:
+            box[0], box[1], box[2], box[3] = ix0, ix1, iy0, iy1
+            changed = True
+        else:
+            box[0], box[1] = min(box[0], ix0), max(box[1], ix1)
+            box[2], box[3] = min(box[2], iy0), max(box[3], iy1)
+    return changed
+
+
+@njit(cache=True, nogil=True)
 def quantise_gain(total, scale, pad, factor, block_cells, planes, gplanes, box) -> None:
     """Requantise Phi (``total``) into the padded GAIN plane of ``planes`` and the block means of
     ``gplanes`` inside ``box`` = (ix0, ix1, iy0, iy1): the world's planes, or one robot's."""
-    ix0, ix1, iy0, iy1 = box
-    p, f = pad, factor
-    img = np.minimum(total[ix0:ix1, iy0:iy1] * scale, 255.0).astype(np.uint8)
-    planes[GAIN, p + ix0 : p + ix1, p + iy0 : p + iy1] = img
-    bx0, bx1, by0, by1 = ix0 // f, -(-ix1 // f), iy0 // f, -(-iy1 // f)
-    sub = np.zeros(((bx1 - bx0) * f, (by1 - by0) * f))
-    part = total[bx0 * f : bx1 * f, by0 * f : by1 * f]
-    sub[: part.shape[0], : part.shape[1]] = part
-    sums = sub.reshape(bx1 - bx0, f, by1 - by0, f).sum(axis=(1, 3))
-    mean = sums / block_cells[bx0:bx1, by0:by1]
-    gplanes[GAIN, bx0:bx1, by0:by1] = np.minimum(mean * scale, 255.0).astype(np.uint8)
+    ix0, ix1, iy0, iy1 = box[0], box[1], box[2], box[3]
+    w, h = total.shape
+    for ix in range(ix0, ix1):
+        for iy in range(iy0, iy1):
+            planes[GAIN, pad + ix, pad + iy] = np.uint8(min(total[ix, iy] * scale, 255.0))
+    f = factor
+    for bx in range(ix0 // f, -(-ix1 // f)):
+        for by in range(iy0 // f, -(-iy1 // f)):
+            acc = 0.0
+            for ix in range(bx * f, min(bx * f + f, w)):
+                for iy in range(by * f, min(by * f + f, h)):
+                    acc += total[ix, iy]
+            mean = acc / block_cells[bx, by]
+            gplanes[GAIN, bx, by] = np.uint8(min(mean * scale, 255.0))

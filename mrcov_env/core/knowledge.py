@@ -45,12 +45,7 @@ class Knowledge:
         self.log = np.zeros((n, w * h), np.int32)  # own log of cells, as ix * height + iy
         self.log_len = np.zeros(n, np.int64)
         self.clock = np.zeros((n, n), np.int64)
-        self.gains = [InformationGain(s) for _ in range(n)]
-        self.bumps: dict = {}  # this step's Gaussians, shared by the robots' fields and the world's
-        for g in self.gains:
-            g.static = self.gains[0].static  # read-only: one copy for the team
-            g.bumps = self.bumps
-        world.gain.bumps = self.bumps
+        self.gains = [InformationGain(s) for _ in range(n)]  # Phi_static: one shared copy
         self.positions = np.zeros((n, n, 2))  # positions[i, j]: where robot i last knew robot j
         self.headings = np.zeros((n, n))  # ... its heading then
         self.seen = np.zeros((n, n), np.int64)  # ... and the step it was there
@@ -141,7 +136,6 @@ class Knowledge:
             self._exchange()
         for i in np.flatnonzero(self.mine_n > before):
             self._update_gain(int(i), int(before[i]))
-        self.bumps.clear()  # the world adds next step's first, before this update
 
     def _exchange(self) -> None:
         w = self.world

@@ -6,6 +6,7 @@ whole-map observation; both are updated incrementally by the sensing kernel, nev
 """
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,9 +38,19 @@ class StepRecord:
 class World:
     """Mutable world state. Create once per scenario, then ``reset(rng)`` and ``step(controls)``."""
 
-    def __init__(self, scenario: Scenario, pad: int = 0, global_size: int = 32):
+    def __init__(
+        self,
+        scenario: Scenario,
+        pad: int = 0,
+        global_size: int = 32,
+        arrays: Callable | None = None,
+    ):
+        """``arrays(name, shape, dtype)`` supplies every zeroed state array (default: fresh ones);
+        ``core.batch.WorldBatch`` passes slices of its (K, ...) arrays, so K worlds share one
+        struct-of-arrays layout that its kernels step at once."""
         self.scenario = scenario
-        self.n = scenario.n_robots
+        alloc = arrays or _fresh
+        self.n = n = scenario.n_robots
         self.width, self.height = w, h = scenario.width, scenario.height
         self.pad = pad
         self.free = ~obstacle_mask(scenario)
@@ -47,17 +58,18 @@ class World:
         self.n_free = free_cell_count(scenario)
         self.obstacles = np.array(scenario.obstacles, np.float64).reshape(-1, 3)
         self.walls = map_walls(scenario)  # the map file's blocked cells, or None
-        self._start = np.zeros((self.n, 2))  # positions before a step, for the walls
+        self._start = alloc("start", (n, 2), np.float64)  # positions before a step, for walls
         self.sensor = K.SENSOR_SECTOR if scenario.sensor == "sector" else K.SENSOR_DISK
         self.kinematics = K.HOLONOMIC if scenario.kinematics == "holonomic" else K.UNICYCLE
         self.diffdrive = scenario.kinematics == "diffdrive"
         self.torque_mode = scenario.action_mode == "torque"
         self.model = D.model_array(scenario)
 
-        self.planes = np.zeros((K.N_SHARED_PLANES, w + 2 * pad, h + 2 * pad), np.uint8)
+        self.planes = alloc("planes", (K.N_SHARED_PLANES, w + 2 * pad, h + 2 * pad), np.uint8)
         self.planes[K.OBSTACLE] = 255  # outside the map reads as a wall
         self.planes[K.OBSTACLE, pad : pad + w, pad : pad + h] = np.where(self.free, 0, 255)
-        self.quality = np.zeros((w, h))  # accumulated sector coverage 1 - prod(1 - p)
+        # accumulated sector coverage 1 - prod(1 - p); the disk sensor never reads it
+        self.quality = alloc("quality", (w, h) if self.sensor == K.SENSOR_SECTOR else (1, 1), float)
 
         # Whole-map observation: blocks of factor x factor cells.
         self.global_size = g = global_size
@@ -65,49 +77,60 @@ class World:
         free_padded = np.zeros((f * g, f * g), bool)
         free_padded[:w, :h] = self.free
         self.block_free = free_padded.reshape(g, f, g, f).sum(axis=(1, 3)).astype(np.int64)
-        self.gplanes = np.zeros((K.N_SHARED_PLANES, g, g), np.uint8)
+        self.gplanes = alloc("gplanes", (K.N_SHARED_PLANES, g, g), np.uint8)
         self.gplanes[K.OBSTACLE] = (255 * (f * f - self.block_free)) // (f * f)
         self.block_free_div = np.maximum(self.block_free, 1)
-        self.gcounts = np.zeros((2, g, g), np.int64)  # explored and frontier cells per block
+        self.gcounts = alloc("gcounts", (2, g, g), np.int64)  # explored, frontier cells per block
 
-        self.gain = InformationGain(scenario)
+        self.gain = InformationGain(scenario, alloc)
         inside = np.zeros((f * g, f * g), bool)
         inside[:w, :h] = True
         self.block_cells = np.maximum(inside.reshape(g, f, g, f).sum(axis=(1, 3)), 1)
         self._refresh_gain_planes((0, w, 0, h))
         self._static_gain_planes = (self.interior(K.GAIN).copy(), self.gplanes[K.GAIN].copy())
-        self.positions = np.zeros((self.n, 2))
-        self.headings = np.zeros(self.n)
-        self.wheel_speeds = np.zeros((self.n, 2))  # (q'_R, q'_L) [rad/s], diffdrive only
-        self.distance = np.zeros(self.n)
-        self.collisions = np.zeros(self.n, np.int64)  # cumulative robot-steps in collision
-        self.mine_cells = np.zeros((0, 2), np.int64)
-        self.mine_grid = np.full((w, h), -1, np.int32)
-        self.mine_finder = np.zeros(0, np.int64)
-        self.mine_step = np.zeros(0, np.int64)
-        self.explored_count = 0
-        self.step_count = 0
+        self.positions = alloc("positions", (n, 2), np.float64)
+        self.headings = alloc("headings", (n,), np.float64)
+        self.wheel_speeds = alloc("wheel_speeds", (n, 2), np.float64)  # (q'_R, q'_L), diffdrive
+        self.distance = alloc("distance", (n,), np.float64)
+        self.collisions = alloc("collisions", (n,), np.int64)  # cumulative robot-steps in collision
+        m = scenario.n_mines
+        self.mine_cells = alloc("mine_cells", (m, 2), np.int64)
+        self.mine_grid = alloc("mine_grid", (w, h), np.int32)
+        self.mine_grid.fill(-1)
+        self.mine_finder = alloc("mine_finder", (m,), np.int64)  # robot that found it, or -1
+        self.mine_step = alloc("mine_step", (m,), np.int64)  # step it was found at, or -1
+        self._counts = alloc("counts", (2,), np.int64)  # explored cells, steps
         self.rng: np.random.Generator | None = None
-        self._new = np.zeros(self.n, np.int64)
-        self._dist = np.zeros(self.n)
-        self._blocked = np.zeros(self.n, np.bool_)
-        self._coll = np.zeros(self.n, np.int64)
+        self._new = alloc("new", (n,), np.int64)
+        self._dist = alloc("dist", (n,), np.float64)
+        self._blocked = alloc("blocked", (n,), np.bool_)
+        self._coll = alloc("coll", (n,), np.int64)
         # Each robot's own map under limited communication; None: the one shared map above.
         self.knowledge = None if scenario.comm_range is None else Knowledge(self)
+
+    @property
+    def explored_count(self) -> int:
+        """Free cells explored so far."""
+        return int(self._counts[0])
+
+    @property
+    def step_count(self) -> int:
+        """Steps since the reset."""
+        return int(self._counts[1])
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, rng: np.random.Generator) -> StepRecord:
         """Start a new episode (start poses, mines) from ``rng`` and sense from the start poses."""
         s = self.scenario
         self.rng = rng
-        self.positions, self.headings = start_poses(s, rng)
-        self.mine_cells = place_mines(s, self.free, rng)
-        self.mine_grid.fill(-1)
+        self.positions[:], self.headings[:] = start_poses(s, rng)
+        self.mine_grid[self.mine_cells[:, 0], self.mine_cells[:, 1]] = -1  # the last episode's
+        self.mine_cells[:] = place_mines(s, self.free, rng)
         self.mine_grid[self.mine_cells[:, 0], self.mine_cells[:, 1]] = np.arange(
             len(self.mine_cells)
         )
-        self.mine_finder = np.full(len(self.mine_cells), -1, np.int64)
-        self.mine_step = np.full(len(self.mine_cells), -1, np.int64)
+        self.mine_finder.fill(-1)
+        self.mine_step.fill(-1)
         for p in (K.EXPLORED, K.FRONTIER, K.MINES):
             self.planes[p] = 0
             self.gplanes[p] = 0
@@ -119,8 +142,7 @@ class World:
         self.distance[:] = 0.0
         self.wheel_speeds[:] = 0.0
         self.collisions[:] = 0
-        self.explored_count = 0
-        self.step_count = 0
+        self._counts[:] = 0
         self._dist[:] = 0.0
         self._blocked[:] = False
         if self.knowledge is not None:
@@ -163,7 +185,7 @@ class World:
         if self.walls is not None and not self.diffdrive:  # diffdrive: in every sub-step
             stop_at_walls(self._start, self.positions, self.walls, self._dist, self._blocked)
         self.distance += self._dist
-        self.step_count += 1
+        self._counts[1] += 1
         return self._sense()
 
     # ------------------------------------------------------------------ internals
@@ -191,7 +213,7 @@ class World:
         )
         if self.sensor == K.SENSOR_SECTOR:
             n_found += self._detect_mines_sector()
-        self.explored_count += int(new.sum())
+        self._counts[0] += int(new.sum())
         mines_found = np.zeros(self.n, np.int64)
         if n_found:
             newly = np.flatnonzero((self.mine_finder >= 0) & (self.mine_step < 0))
@@ -270,6 +292,10 @@ class World:
         """The map part of a padded plane (a view)."""
         p = self.pad
         return self.planes[plane, p : p + self.width, p : p + self.height]
+
+
+def _fresh(name: str, shape: tuple, dtype) -> np.ndarray:
+    return np.zeros(shape, dtype)
 
 
 # ---------------------------------------------------------------------- sector mine detection
