@@ -113,6 +113,58 @@ class ActionCodec:
         controls[:, 1] = s.speed
         return controls
 
+    def decode_batch(self, actions: Any) -> np.ndarray:
+        """Controls (K, N, C) for ``WorldBatch.step`` from a batch of actions, (K, N, *A) or
+        (K * N, *A) with K worlds of N robots (``Discrete``: integers (K, N) or (K * N,)); the same
+        controls ``decode`` gives each world. Raises naming the first bad world and robot."""
+        s = self.scenario
+        n = s.n_robots
+        shape = () if self.discrete else self.space.shape
+        arr = as_action_array(actions, "actions", f"an array of shape (K * {n}, *{shape})")
+        if arr.dtype.kind not in ("iu" if self.discrete else "fiu") or arr.dtype == np.bool_:
+            kind = "integers" if self.discrete else "numeric"
+            raise TypeError(f"actions must be {kind}, got dtype {arr.dtype}")
+        if arr.ndim == len(shape) + 1 and arr.shape[1:] == shape and len(arr) % n == 0:
+            arr = arr.reshape(len(arr) // n, n, *shape)
+        if arr.ndim != len(shape) + 2 or arr.shape[1:] != (n, *shape) or len(arr) == 0:
+            raise ValueError(
+                f"actions have shape {arr.shape}, expected (K, {n}, *{shape}) or (K * {n}, *{shape})"
+                f" for K worlds of {n} robots with action shape {shape}"
+            )
+        if self.discrete:
+            bad = (arr < 0) | (arr >= s.discrete_turns)
+            if bad.any():
+                k, i = np.argwhere(bad)[0]
+                raise ValueError(
+                    f"action for world {k}, robot_{i} is {arr[k, i]}, expected an integer in "
+                    f"[0, {s.discrete_turns - 1}]"
+                )
+            controls = np.zeros((*arr.shape, 2))
+            controls[..., 0] = self.turns[arr]
+            controls[..., 1] = s.speed
+            return controls
+        a = arr.astype(np.float64)
+        finite = np.isfinite(a).all(axis=-1)
+        if not finite.all():
+            k, i = np.argwhere(~finite)[0]
+            raise ValueError(
+                f"action for world {k}, robot_{i} is {a[k, i].tolist()}: NaN and infinite values "
+                "are not allowed (finite values outside [-1, 1] are clipped)"
+            )
+        np.clip(a, -1.0, 1.0, out=a)
+        if self.torque:
+            return a * s.max_torque
+        if self.holonomic:
+            v = a[..., :2] * s.speed
+            norm = np.hypot(v[..., 0], v[..., 1])
+            fast = norm > s.speed  # the speed is the largest step in any direction
+            v[fast] *= (s.speed / norm[fast])[:, None]
+            return np.concatenate([v, a[..., 2:] * s.max_turn_rate], axis=-1)
+        controls = np.empty((*a.shape[:2], 2))
+        controls[..., 0] = a[..., 0] * s.max_turn_rate
+        controls[..., 1] = (a[..., 1] + 1.0) / 2.0 * s.speed if s.speed_control else s.speed
+        return controls
+
     def _continuous(self, agent, action) -> np.ndarray:
         shape = self.space.shape
         if isinstance(action, (bool, np.bool_)) or not (

@@ -11,13 +11,13 @@ from pettingzoo import ParallelEnv
 
 from mrcov_env.actions import ActionCodec
 from mrcov_env.core import World, WorldView
-from mrcov_env.observations import ObservationBuilder, robot_encoder
+from mrcov_env.observations import ObservationBuilder, fill_states, robot_encoder, state_space
 from mrcov_env.presets import get_scenario
 from mrcov_env.rewards import step_rewards
 from mrcov_env.scenario import Scenario
 
 
-def _check_seed(seed) -> None:
+def check_seed(seed) -> None:
     """Gymnasium's and PettingZoo's seeds: None or a non-negative integer (numpy would also take
     sequences and say nothing of ``seed`` when refusing the rest)."""
     if seed is None:
@@ -30,7 +30,8 @@ def _check_seed(seed) -> None:
         raise ValueError(f"seed = {seed} is invalid: expected None or a non-negative int")
 
 
-def _resolve(scenario: str | Scenario, overrides: dict) -> Scenario:
+def resolve_scenario(scenario: str | Scenario, overrides: dict) -> Scenario:
+    """A preset name or Scenario plus overrides (PettingZoo's ``max_cycles`` = ``max_steps``)."""
     if "max_cycles" in overrides:  # PettingZoo's name for the episode limit (max_cycles_test)
         overrides = dict(overrides)
         overrides["max_steps"] = overrides.pop("max_cycles")
@@ -58,7 +59,7 @@ class MrcovParallelEnv(ParallelEnv):
                 f"render_mode = {render_mode!r} is invalid: expected None or one of "
                 f"{self.metadata['render_modes']}"
             )
-        self.scenario = s = _resolve(scenario, overrides)
+        self.scenario = s = resolve_scenario(scenario, overrides)
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{i}" for i in range(s.n_robots)]
         self.agents: list[str] = []
@@ -87,8 +88,7 @@ class MrcovParallelEnv(ParallelEnv):
     def state_space(self) -> spaces.Box:
         """Whole-map planes (explored, frontier, gain, obstacles, mines found) in [0, 1], flattened,
         then each robot's (x / width, y / height, cos, sin): for centralised critics."""
-        g = self.scenario.obs_global_size
-        return spaces.Box(-1.0, 1.0, (5 * g * g + 4 * self.scenario.n_robots,), np.float32)
+        return state_space(self.scenario)
 
     def _check_agent(self, agent) -> None:
         if agent not in self._index:
@@ -112,7 +112,7 @@ class MrcovParallelEnv(ParallelEnv):
         return self._view
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        _check_seed(seed)
+        check_seed(seed)
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         self._world.reset(self._rng)
@@ -155,16 +155,9 @@ class MrcovParallelEnv(ParallelEnv):
         w = self._world
         if w.rng is None:
             raise RuntimeError("state() called before reset(): call reset() first")
-        shared = w.gplanes.astype(np.float32).ravel() / np.float32(255.0)
-        poses = np.column_stack(
-            [
-                w.positions[:, 0] / w.width,
-                w.positions[:, 1] / w.height,
-                np.cos(w.headings),
-                np.sin(w.headings),
-            ]
-        ).astype(np.float32)
-        return np.clip(np.concatenate([shared, poses.ravel()]), -1.0, 1.0)
+        out = np.empty((1, self.state_space.shape[0]), np.float32)
+        fill_states(w.positions[None], w.headings[None], w.gplanes[None], w.width, w.height, out)
+        return out[0]
 
     def render(self):
         if self.render_mode is None:

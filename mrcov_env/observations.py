@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 from gymnasium import spaces
-from numba import njit
+from numba import njit, prange
 
 from mrcov_env.core import World
 from mrcov_env.core import kernels as K
@@ -127,19 +127,27 @@ def _same_rows(known, i, j):
 
 
 @njit(cache=True, nogil=True)
-def _global(known, gplanes, shared, factor, out):
-    """Robot i's whole-map image from ``gplanes[i]`` and ``known[i]``; ``shared``: every robot
-    knows the same positions, so the Voronoi labels are computed once."""
+def _global(known, gplanes, factor, out):
+    """Robot i's whole-map image from ``known[i]`` and ``gplanes[i]``, or ``gplanes[0]`` for
+    every robot on the shared map (one block of planes: every robot knows the same positions, so
+    the Voronoi labels are computed once)."""
     n, _, size, _ = out.shape
+    shared = gplanes.shape[0] == 1
     labels = K.voronoi_labels(known[0], size, size, float(factor))
     for i in range(n):
         if i and not shared and not _same_rows(known, i, i - 1):  # a component knows alike
             labels = K.voronoi_labels(known[i], size, size, float(factor))
-        out[i, : K.N_SHARED_PLANES] = gplanes[i]
-        out[i, ROBOTS] = 0
-        for a in range(size):
-            for b in range(size):
-                out[i, OWN_CELL, a, b] = 255 if labels[a, b] == i else 0
+        # flat loops over contiguous memory: numba's multi-dimensional slice copies are slower
+        src = gplanes[0 if shared else i].reshape(-1)
+        dst = out[i].reshape(-1)
+        for q in range(src.size):
+            dst[q] = src[q]
+        flat_labels = labels.reshape(-1)
+        robots = out[i, ROBOTS].reshape(-1)
+        own = out[i, OWN_CELL].reshape(-1)
+        for q in range(flat_labels.size):
+            robots[q] = 0
+            own[q] = 255 if flat_labels[q] == i else 0
     for j in range(n):
         for i in range(n):
             a = min(int(known[j, i, 0] // factor), size - 1)
@@ -147,13 +155,117 @@ def _global(known, gplanes, shared, factor, out):
             out[j, ROBOTS, a, b] = max(out[j, ROBOTS, a, b], 128 if j == i else 255)
 
 
+@njit(cache=True, nogil=True)
+def fill_state(positions, headings, width, height, coverage, time_left, found, out):
+    """``STATE_FIELDS`` of each robot into ``out`` (N, 7); ``coverage`` and ``found`` (fraction of
+    the mines) per robot, ``time_left`` for all. One kernel for every path, so they agree to the bit."""
+    for i in range(positions.shape[0]):
+        out[i, 0] = positions[i, 0] / width
+        out[i, 1] = positions[i, 1] / height
+        out[i, 2] = math.cos(headings[i])
+        out[i, 3] = math.sin(headings[i])
+        out[i, 4] = coverage[i]
+        out[i, 5] = time_left
+        out[i, 6] = found[i]
+        for f in range(out.shape[1]):
+            out[i, f] = min(max(out[i, f], np.float32(-1.0)), np.float32(1.0))
+
+
+@njit(cache=True, nogil=True)
+def _crop_origin(x, size_extent, size):
+    """The map cell at a crop's corner along one axis: the robot's cell minus half the crop."""
+    return min(max(int(math.floor(x)), 0), size_extent - 1) - size // 2
+
+
+def state_space(scenario) -> spaces.Box:
+    """The space of one world's ``state()``: the whole-map planes (explored, frontier, gain,
+    obstacles, mines found) in [0, 1], flattened, then each robot's (x / width, y / height, cos,
+    sin): the centralised critic's input."""
+    g = scenario.obs_global_size
+    return spaces.Box(-1.0, 1.0, (5 * g * g + 4 * scenario.n_robots,), np.float32)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def fill_states(positions, headings, gplanes, width, height, out):
+    """Every world's ``state()`` into ``out`` (K, 5 G^2 + 4 N), from (K, ...) world arrays."""
+    n_planes = gplanes.shape[1] * gplanes.shape[2] * gplanes.shape[3]
+    for k in prange(out.shape[0]):
+        flat = gplanes[k].ravel()
+        for j in range(n_planes):
+            out[k, j] = np.float32(flat[j]) / np.float32(255.0)
+        for i in range(positions.shape[1]):
+            pose = (
+                positions[k, i, 0] / width,
+                positions[k, i, 1] / height,
+                math.cos(headings[k, i]),
+                math.sin(headings[k, i]),
+            )
+            for f in range(4):
+                v = np.float32(pose[f])
+                out[k, n_planes + 4 * i + f] = min(max(v, np.float32(-1.0)), np.float32(1.0))
+
+
+@njit(nogil=True, inline="always")
+def observe_world(
+    k, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
+    local, glob, state,
+):  # fmt: skip
+    """World k of a batch on its shared map: every robot's parts into rows ``k N .. k N + N - 1``
+    of ``local``, ``glob`` and ``state``, from ``core.batch``'s (K, ...) world arrays (a single
+    world is K = 1). Inlined into its callers: as a called function it runs 1.5x slower."""
+    n = positions.shape[1]
+    size = local.shape[2]
+    pad = size // 2
+    width = planes.shape[2] - 2 * pad
+    height = planes.shape[3] - 2 * pad
+    m_total = mine_finder.shape[1]
+    rows = slice(k * n, (k + 1) * n)
+    origins = np.empty((n, 2), np.int64)
+    for i in range(n):
+        ox = _crop_origin(positions[k, i, 0], width, size)
+        oy = _crop_origin(positions[k, i, 1], height, size)
+        origins[i, 0], origins[i, 1] = ox, oy
+        dst = local[k * n + i]
+        for c in range(K.N_SHARED_PLANES):
+            for a in range(size):
+                dst[c, a, :] = planes[k, c, ox + pad + a, oy + pad : oy + pad + size]
+    known = np.empty((n, n, 2))
+    for i in range(n):
+        known[i] = positions[k]
+    _robots_and_own_cells(known, origins, width, height, local[rows])
+    _global(known, gplanes[k : k + 1], factor, glob[rows])
+    n_found = 0
+    for m in range(m_total):
+        n_found += mine_finder[k, m] >= 0
+    coverage = np.full(n, counts[k, 0] / n_free)
+    found = np.full(n, n_found / m_total if m_total else 0.0)
+    time_left = max(0.0, 1.0 - counts[k, 1] / max_steps)
+    fill_state(positions[k], headings[k], width, height, coverage, time_left, found, state[rows])
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def observe_worlds(
+    worlds, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
+    local, glob, state,
+):  # fmt: skip
+    """:func:`observe_world` for each world index in ``worlds``, in parallel."""
+    for j in prange(len(worlds)):
+        observe_world(
+            worlds[j], positions, headings, planes, gplanes, counts, mine_finder, n_free,
+            max_steps, factor, local, glob, state,
+        )  # fmt: skip
+
+
+_WORLD_0 = np.zeros(1, np.int64)  # a single world is world 0 of a batch of one
+
+
 class ObservationBuilder:
     """Builds every robot's observation from the world after a step."""
 
     def __init__(self, world: World):
         s = world.scenario
-        if world.pad < s.obs_local_size // 2:
-            raise ValueError(f"world.pad = {world.pad} must be >= obs_local_size / 2")
+        if world.pad != s.obs_local_size // 2:
+            raise ValueError(f"world.pad = {world.pad} must be obs_local_size / 2")
         self.world = world
         self.n = world.n
         self.local_size = s.obs_local_size
@@ -162,31 +274,33 @@ class ObservationBuilder:
     def build(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(local (N, C, S, S), global (N, C, G, G), state (N, F)) as fresh arrays."""
         w = self.world
+        n, n_ch, size, g = self.n, len(CHANNELS), self.local_size, self.global_size
+        local = np.empty((n, n_ch, size, size), np.uint8)
+        glob = np.empty((n, n_ch, g, g), np.uint8)
+        state = np.empty((n, len(STATE_FIELDS)), np.float32)
+        if w.knowledge is None:  # the batch kernel on this world alone (K = 1)
+            observe_worlds(
+                _WORLD_0, w.positions[None], w.headings[None], w.planes[None], w.gplanes[None],
+                w._counts[None], w.mine_finder[None], w.n_free, w.scenario.max_steps, w.factor,
+                local, glob, state,
+            )  # fmt: skip
+        else:
+            self._build_known(local, glob, state)
+        return local, glob, state
+
+    def _build_known(self, local, glob, state) -> None:
+        """Each robot from its own knowledge (``comm_range``)."""
+        w = self.world
         s = w.scenario
-        n_ch = len(CHANNELS)
-        size = self.local_size
-        local = np.empty((self.n, n_ch, size, size), np.uint8)
+        k, n, size = w.knowledge, self.n, self.local_size
         origins = crop_origins(w.positions, w.width, w.height, size)
         corners = origins + w.pad
-        k = w.knowledge  # None: one shared map, broadcast to every robot
-        n = self.n
-        planes = np.broadcast_to(w.planes, (n, *w.planes.shape)) if k is None else k.planes
         for i in range(n):  # numpy's strided copy beats a numba loop here by 3x
             x, y = corners[i]
-            local[i, : K.N_SHARED_PLANES] = planes[i, :, x : x + size, y : y + size]
-        known = np.broadcast_to(w.positions, (n, n, 2)) if k is None else k.positions
-        _robots_and_own_cells(known, origins, w.width, w.height, local)
-        glob = np.empty((n, n_ch, self.global_size, self.global_size), np.uint8)
-        gplanes = np.broadcast_to(w.gplanes, (n, *w.gplanes.shape)) if k is None else k.gplanes
-        _global(known, gplanes, k is None, w.factor, glob)
-        state = np.empty((n, len(STATE_FIELDS)), np.float32)
-        state[:, 0] = w.positions[:, 0] / w.width
-        state[:, 1] = w.positions[:, 1] / w.height
-        state[:, 2] = np.cos(w.headings)
-        state[:, 3] = np.sin(w.headings)
-        state[:, 4] = w.coverage if k is None else k.count / w.n_free
-        state[:, 5] = max(0.0, 1.0 - w.step_count / s.max_steps)
-        found = w.n_mines_found if k is None else k.mine_n
-        state[:, 6] = found / s.n_mines if s.n_mines else 0.0
-        np.clip(state, -1.0, 1.0, out=state)
-        return local, glob, state
+            local[i, : K.N_SHARED_PLANES] = k.planes[i, :, x : x + size, y : y + size]
+        _robots_and_own_cells(k.positions, origins, w.width, w.height, local)
+        _global(k.positions, k.gplanes, w.factor, glob)
+        found = k.mine_n / s.n_mines if s.n_mines else np.zeros(n)
+        time_left = max(0.0, 1.0 - w.step_count / s.max_steps)
+        fill_state(w.positions, w.headings, w.width, w.height, k.count / w.n_free, time_left,
+                   found.astype(np.float64), state)  # fmt: skip

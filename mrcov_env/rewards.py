@@ -6,21 +6,56 @@ reward scale does not grow with the number of robots.
 """
 
 import numpy as np
+from numba import njit
 
 from mrcov_env.core import StepRecord
 from mrcov_env.scenario import Scenario
 
 
+def reward_weights(scenario: Scenario) -> tuple:
+    """The arguments of :func:`fill_rewards` that come from the scenario."""
+    s = scenario
+    return (
+        float(s.reward_explore),
+        float(s.reward_mine),
+        float(s.penalty_collision),
+        float(s.penalty_obstacle),
+        float(s.penalty_time),
+        s.reward_mode == "team",
+    )
+
+
 def step_rewards(scenario: Scenario, record: StepRecord) -> np.ndarray:
     """(N,) float64 rewards for one step."""
-    s = scenario
-    r = (
-        s.reward_explore * record.new_cells
-        + s.reward_mine * record.mines_found
-        - s.penalty_collision * record.collisions
-        - s.penalty_obstacle * record.blocked
-        - s.penalty_time
-    )
-    if s.reward_mode == "team":
-        r = np.full(len(r), r.mean())
-    return r
+    out = np.empty(len(record.new_cells))
+    fill_rewards(
+        *reward_weights(scenario),
+        record.new_cells, record.mines_found, record.collisions, record.blocked, out,
+    )  # fmt: skip
+    return out
+
+
+@njit(cache=True, nogil=True)
+def fill_rewards(explore, mine, collision, obstacle, time, team, new, found, coll, blocked, out):
+    """One world's rewards into ``out`` (N,): the single env's and the batched env's kernel, so they
+    agree to the bit (the team mean is a plain sum, numpy's is pairwise)."""
+    n = out.shape[0]
+    total = 0.0
+    for i in range(n):
+        out[i] = explore * new[i] + mine * found[i] - collision * coll[i] - obstacle * blocked[i]
+        out[i] -= time
+        total += out[i]
+    if team:
+        out[:] = total / n
+
+
+@njit(cache=True, nogil=True)
+def fill_batch_rewards(
+    explore, mine, collision, obstacle, time, team, new, found, coll, blocked, out
+):
+    """:func:`fill_rewards` for each world of a batch: (K, N) arrays."""
+    for k in range(out.shape[0]):
+        fill_rewards(
+            explore, mine, collision, obstacle, time, team, new[k], found[k], coll[k], blocked[k],
+            out[k],
+        )  # fmt: skip

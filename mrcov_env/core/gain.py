@@ -40,8 +40,7 @@ class InformationGain:
         w, h = s.width, s.height
         alloc = arrays or (lambda name, shape, dtype: np.zeros(shape, dtype))
         self.static = static_gain(w, h, s.gain_centre, float(s.gain_sigma))
-        self.dynamic = alloc("gain_dynamic", (w, h), np.float64)
-        self.total = alloc("gain_total", (w, h), np.float64)
+        self.total = alloc("gain_total", (w, h), np.float64)  # static, then each Gaussian added
         np.copyto(self.total, self.static)
         # observation image: Phi scaled so that the static peak plus one full Gaussian is 255
         self.scale = 255.0 / (1.0 + s.vig_max_amplitude)
@@ -56,7 +55,6 @@ class InformationGain:
         return [tuple(map(float, row)) for row in self.gaussian_rows[: self.n_gaussians[0]]]
 
     def reset(self) -> None:
-        self.dynamic[:] = 0.0
         np.copyto(self.total, self.static)
         self.n_gaussians[0] = 0
 
@@ -68,7 +66,7 @@ class InformationGain:
         s = self.scenario
         box = np.empty(4, np.int64)
         changed = add_gaussians(
-            self.static, self.dynamic, self.total, self.gaussian_rows, self.n_gaussians,
+            self.total, self.gaussian_rows, self.n_gaussians,
             found_xy, new_xy, explored_free, self.unit, float(s.vig_radius),
             float(s.vig_max_amplitude), box,
         )  # fmt: skip
@@ -76,14 +74,13 @@ class InformationGain:
 
 
 @njit(cache=True, nogil=True)
-def add_gaussians(
-    static, dynamic, total, rows, n_rows, found, new, explored, unit, r, max_amplitude, box
-):
+def add_gaussians(total, rows, n_rows, found, new, explored, unit, r, max_amplitude, box):
     """The VIG update for the newly found mines ``new`` (all found: ``found``), in order: append a
-    Gaussian row for each mine that earns one and add it to ``dynamic`` and ``total``. Fills ``box``
-    with the (ix0, ix1, iy0, iy1) cells that changed; returns whether any did."""
+    Gaussian row for each mine that earns one and add it to ``total`` (Phi_static plus the
+    Gaussians so far, in the order they came). Fills ``box`` with the (ix0, ix1, iy0, iy1) cells
+    that changed; returns whether any did."""
     density = len(found) / max(explored, 1)  # running mean, mines per m^2
-    w, h = dynamic.shape
+    w, h = total.shape
     changed = False
     for m in range(len(new)):
         x, y = new[m, 0], new[m, 1]
@@ -104,13 +101,15 @@ def add_gaussians(
         # within +-4 sigma (beyond it, a Gaussian is below 3.4e-4 of its peak)
         ix0, ix1 = max(0, int(x - 4 * r)), min(w, int(x + 4 * r) + 1)
         iy0, iy1 = max(0, int(y - 4 * r)), min(h, int(y + 4 * r) + 1)
+        # separable: amplitude exp(-dx^2 / 2 s^2) exp(-dy^2 / 2 s^2), one exp per row and column
         two_s2 = 2.0 * r * r
+        ey = np.empty(iy1 - iy0)
+        for iy in range(iy0, iy1):
+            ey[iy - iy0] = math.exp(-((iy + 0.5 - y) ** 2) / two_s2)
         for ix in range(ix0, ix1):
-            gx = (ix + 0.5 - x) ** 2
+            ex = amplitude * math.exp(-((ix + 0.5 - x) ** 2) / two_s2)
             for iy in range(iy0, iy1):
-                gy = (iy + 0.5 - y) ** 2
-                dynamic[ix, iy] += amplitude * math.exp(-(gx + gy) / two_s2)
-                total[ix, iy] = static[ix, iy] + dynamic[ix, iy]
+                total[ix, iy] += ex * ey[iy - iy0]
         if not changed:
             box[0], box[1], box[2], box[3] = ix0, ix1, iy0, iy1
             changed = True

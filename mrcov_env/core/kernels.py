@@ -188,7 +188,14 @@ def sense(
         ix0, ix1, iy0, iy1 = footprint_box(x, y, radius, width, height)
         for ix in range(ix0, ix1 + 1):
             dx = ix + 0.5 - x
-            for iy in range(iy0, iy1 + 1):
+            # The cells within the radius form one run of iy; a cell wider on each side covers
+            # any rounding, and the exact test below decides.
+            half = math.sqrt(max(r2 - dx * dx, 0.0))
+            lo = max(iy0, int(math.floor(y - half - 0.5)) - 1)
+            hi = min(iy1, int(math.ceil(y + half - 0.5)) + 1)
+            for iy in range(lo, hi + 1):
+                if sensor == SENSOR_DISK and planes[EXPLORED, ix + pad, iy + pad] != 0:
+                    continue  # nothing left to do (obstacle cells are never explored)
                 dy = iy + 0.5 - y
                 d2 = dx * dx + dy * dy
                 if d2 > r2:
@@ -264,12 +271,27 @@ def _nearest(positions, cx, cy):
 @njit(cache=True, nogil=True)
 def voronoi_labels(positions, width, height, spacing):
     """Label of every point ``((ix + .5) * spacing, (iy + .5) * spacing)``: index of the nearest
-    robot, ties to the lowest index (exactly ``argmin`` of the squared distances)."""
-    out = np.empty((width, height), np.int32)
+    robot, ties to the lowest index (exactly ``argmin`` of the squared distances; robot by robot
+    over a whole column, a strictly smaller distance wins, which the compiler vectorises)."""
+    out = np.zeros((width, height), np.int32)
+    best = np.empty(height)
+    cy = (np.arange(height) + 0.5) * spacing
     for ix in range(width):
         cx = (ix + 0.5) * spacing
+        dx = cx - positions[0, 0]
         for iy in range(height):
-            out[ix, iy] = _nearest(positions, cx, (iy + 0.5) * spacing)
+            dy = cy[iy] - positions[0, 1]
+            best[iy] = dx * dx + dy * dy
+        row = out[ix]
+        for j in range(1, positions.shape[0]):
+            dx = cx - positions[j, 0]
+            yj = positions[j, 1]
+            for iy in range(height):
+                dy = cy[iy] - yj
+                d = dx * dx + dy * dy
+                closer = d < best[iy]
+                best[iy] = d if closer else best[iy]
+                row[iy] = j if closer else row[iy]
     return out
 
 
@@ -321,8 +343,12 @@ def own_cell_crop(positions, i, x0, y0, out):
             if dx * dx + dy * dy <= reach * reach:
                 near[k] = j
                 k += 1
-    out[:, :] = 0
+    if k == 0:  # no robot can own a cell of the crop
+        out[:, :] = 255
+        return
     for a in range(size_x):
+        row = out[a]
+        row[:] = 0
         cx = x0 + a + 0.5
         # robot j does not beat i at (cx, y) iff  2 y (yi - yj) + c_j >= 0
         lo_y, hi_y = -np.inf, np.inf
@@ -365,5 +391,4 @@ def own_cell_crop(positions, i, x0, y0, out):
             lo = hi = seed
             while hi < size_y - 1 and _owns(positions, i, near, k, cx, y0 + hi + 1.5):
                 hi += 1
-        for b in range(lo, hi + 1):
-            out[a, b] = 255
+        row[lo : hi + 1] = 255

@@ -203,9 +203,7 @@ class Knowledge:
     def nbytes(self) -> int:
         """Memory held for the per-robot knowledge, in bytes."""
         arrays = [v for v in vars(self).values() if isinstance(v, np.ndarray)]
-        gains = (
-            sum(g.dynamic.nbytes + g.total.nbytes for g in self.gains) + self.gains[0].static.nbytes
-        )
+        gains = sum(g.total.nbytes for g in self.gains) + self.gains[0].static.nbytes
         return sum(a.nbytes for a in arrays) + gains
 
 

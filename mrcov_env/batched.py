@@ -1,0 +1,292 @@
+"""K worlds of one scenario as one batched multi-agent env: every robot of every world is a slot.
+
+``BatchedEnv(scenario, n_envs=K, **overrides)`` steps K independent worlds in one call per step
+(``core.batch.WorldBatch``: numba kernels parallel over the worlds) and writes every robot's
+observation straight into preallocated ``(K * N, ...)`` buffers, so there is no Python loop per
+world or robot on the hot path. It is the engine under the front ends for other libraries
+(``agents.make_vec_env``'s SB3 ``VecEnv``, the Gymnasium ``VectorEnv`` of ``mrcov/Coverage-v0``,
+``agents.torchrl_env``); use it directly for custom training loops.
+
+Layout: slot ``k * N + i`` is ``robot_i`` of world ``k``. ``reset(seed)`` / ``step(actions)``:
+
+- observations: ``obs_mode="dict"``: ``{"local": (K N, 7, S, S) uint8, "global": (K N, 7, G, G)
+  uint8, "state": (K N, 7) float32}``; ``"flat"`` / ``"image"``: one array ``(K N, *shape)``. Row
+  ``k N + i`` is what ``parallel_env`` gives ``robot_i`` of world k. The dict mode's arrays are two
+  sets of buffers used in turn: an observation stays valid until the step after next (what
+  SB3's algorithms need: they store the previous observation after the next step); copy it to keep
+  it longer.
+- actions: ``(K N, *A)`` or ``(K, N, *A)`` (Discrete: integers), checked before anything changes;
+  errors name the world and the robot.
+- rewards ``(K N,)`` float64; terminated, truncated ``(K,)`` bool: a world's robots end together.
+- auto-reset: a world whose episode ended is reset at once from its own generator (as
+  ``parallel_env.reset()`` without a seed), so its rows hold the next episode's first observation;
+  ``info["final"]`` (K,) marks those worlds and ``info["final_obs"]`` / ``info["final_info"]`` hold
+  their last observation (rows of the ended worlds, in world order) and metrics.
+- info: arrays of the metrics ``parallel_env`` reports per robot: ``coverage`` (K,),
+  ``mines_found`` (K,), ``distance`` (K, N), ``collisions`` (K, N), and ``episode_step`` (K,).
+
+Seeds: ``reset(seed=s)`` starts world k from ``s + k`` (or ``seed`` a sequence of K ints), so world
+k equals ``parallel_env(...).reset(seed=s + k)`` step by step, to the bit (``tests/test_batched.py``).
+``max_episode_steps`` truncates episodes sooner than the scenario's ``max_steps`` (what robots
+observe, ``time_left``, still counts down to ``max_steps``). Limited communication
+(``comm_range``) steps each world in Python: the same results, without the speed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from numba import njit, prange
+
+from mrcov_env.actions import ActionCodec
+from mrcov_env.core import WorldView
+from mrcov_env.core.batch import WorldBatch, account, move_and_sense
+from mrcov_env.env import check_seed, resolve_scenario
+from mrcov_env.observations import (
+    CHANNELS,
+    STATE_FIELDS,
+    ObservationBuilder,
+    fill_states,
+    observe_world,
+    observe_worlds,
+    robot_encoder,
+    state_space,
+)
+from mrcov_env.rewards import fill_batch_rewards, reward_weights
+from mrcov_env.scenario import Scenario
+
+__all__ = ["BatchedEnv", "batched_env"]
+
+INFO_KEYS = ("coverage", "mines_found", "distance", "collisions", "episode_step")
+
+
+class BatchedEnv:
+    """``n_envs`` independent worlds of one scenario, stepped together; one slot per robot."""
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "thesis-multi5",
+        n_envs: int = 1,
+        *,
+        max_episode_steps: int | None = None,
+        **overrides: Any,
+    ):
+        if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+            raise ValueError(f"n_envs = {n_envs!r} is invalid: expected an integer >= 1")
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, (int, np.integer))
+            or max_episode_steps < 1
+        ):
+            raise ValueError(
+                f"max_episode_steps = {max_episode_steps!r} is invalid: expected an integer >= 1 "
+                "or None"
+            )
+        self.scenario = s = resolve_scenario(scenario, overrides)
+        self.n_envs = k = int(n_envs)
+        self.n_robots = n = s.n_robots
+        self.num_slots = k * n
+        self.max_episode_steps = max_episode_steps
+        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self._codec = ActionCodec(s)
+        self._encoder = robot_encoder(s.obs_local_size, s.obs_global_size, s.obs_mode)
+        self.single_observation_space: spaces.Space = self._encoder.space
+        self.single_action_space: spaces.Space = self._codec.space
+        self.state_space = state_space(s)
+        self._batch = WorldBatch(s, k, pad=s.obs_local_size // 2, global_size=s.obs_global_size)
+        size, g = s.obs_local_size, s.obs_global_size
+        self._buffers = [
+            {
+                "local": np.zeros((k * n, len(CHANNELS), size, size), np.uint8),
+                "global": np.zeros((k * n, len(CHANNELS), g, g), np.uint8),
+                "state": np.zeros((k * n, len(STATE_FIELDS)), np.float32),
+            }
+            for _ in range(2)
+        ]
+        self._turn = 0
+        self._all = np.arange(k, dtype=np.int64)
+        self._weights = reward_weights(s)
+        self._rewards = np.zeros((k, n))
+        self._rngs: list[np.random.Generator | None] = [None] * k
+        self._started = False
+        self._goal = s.goal_coverage * self._batch.worlds[0].n_free
+
+    # ------------------------------------------------------------------ API
+    def reset(self, seed: int | Sequence[int] | None = None, options: dict | None = None):
+        """Reset every world: world k from ``seed + k`` (``seed`` an int), ``seed[k]`` (a
+        sequence of K ints), or its own generator going on (None; fresh entropy the first time)."""
+        seeds = self._seeds(seed)
+        for k in range(self.n_envs):
+            if seeds[k] is not None or self._rngs[k] is None:
+                self._rngs[k] = np.random.default_rng(seeds[k])
+            self._batch.reset(k, self._rngs[k])
+        self._started = True
+        return self.observe(), self._info()
+
+    def step(self, actions: Any):
+        """Step every world by ``actions``; returns ``(obs, rewards, terminated, truncated,
+        info)`` with ended worlds already reset (see the module docstring)."""
+        if not self._started:
+            raise RuntimeError("step() called before reset(): call reset() first")
+        controls = self._codec.decode_batch(actions)  # checks everything before any change
+        if len(controls) != self.n_envs:
+            raise ValueError(
+                f"actions are for {len(controls)} worlds, expected {self.n_envs} "
+                f"({self.n_envs} x {self.n_robots} = {self.num_slots} slots)"
+            )
+        batch = self._batch
+        if batch.python_step or batch.sector:
+            rec = batch.step(controls)
+            obs = self.observe()
+        else:  # one kernel call: each world is observed while its planes are still in cache
+            rec, buffers = batch.record, self._buffers[self._turn]
+            self._turn ^= 1
+            _step_and_observe(
+                controls, batch.sense_args, batch.account_args, *self._obs_args(buffers)
+            )
+            obs = self._encode(buffers)
+        fill_batch_rewards(
+            *self._weights, rec.new_cells, rec.mines_found, rec.collisions, rec.blocked,
+            self._rewards,
+        )  # fmt: skip
+        a, s = self._batch.arrays, self.scenario
+        explored, steps = a["counts"][:, 0], a["counts"][:, 1]
+        terminated = explored >= self._goal
+        if s.goal_all_mines:
+            terminated |= (a["mine_finder"] >= 0).sum(axis=1) == s.n_mines
+        limit = (
+            s.max_steps
+            if self.max_episode_steps is None
+            else min(s.max_steps, self.max_episode_steps)
+        )
+        truncated = ~terminated & (steps >= limit)
+        info = self._info()
+        ended = np.flatnonzero(terminated | truncated)
+        info["final"] = terminated | truncated
+        if len(ended):
+            rows = (ended[:, None] * self.n_robots + np.arange(self.n_robots)).ravel()
+            info["final_obs"] = _take(obs, rows)
+            info["final_info"] = {key: info[key][ended] for key in INFO_KEYS}
+            for k in ended:
+                self._batch.reset(int(k), self._rngs[k])
+            self._observe(ended, self._buffers[self._turn ^ 1])
+            info.update(self._info())
+            obs = self._encode(self._buffers[self._turn ^ 1])
+        return obs, self._rewards.reshape(-1).copy(), terminated, truncated, info
+
+    def observe(self):
+        """Every world's observation from its current state, written into the next buffers."""
+        buffers = self._buffers[self._turn]
+        self._turn ^= 1
+        self._observe(self._all, buffers)
+        return self._encode(buffers)
+
+    def state(self) -> np.ndarray:
+        """(K, 5 G^2 + 4 N) float32: world k's ``parallel_env.state()`` (centralised critics)."""
+        if not self._started:
+            raise RuntimeError("state() called before reset(): call reset() first")
+        a, w = self._batch.arrays, self._batch.worlds[0]
+        out = np.empty((self.n_envs, self.state_space.shape[0]), np.float32)
+        fill_states(a["positions"], a["headings"], a["gplanes"], w.width, w.height, out)
+        return out
+
+    def world(self, k: int) -> WorldView:
+        """Read-only view of world k, what scripted controllers read."""
+        if not 0 <= k < self.n_envs:
+            raise IndexError(f"world index {k} is out of range: expected 0 .. {self.n_envs - 1}")
+        return WorldView(self._batch.worlds[k])
+
+    def np_random(self, k: int) -> np.random.Generator | None:
+        """World k's generator (None before the first reset)."""
+        return self._rngs[k]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the worlds' state plus the observation buffers."""
+        buffers = sum(arr.nbytes for b in self._buffers for arr in b.values())
+        return self._batch.nbytes + buffers
+
+    def close(self) -> None:
+        """Nothing to release (no windows, no processes); here for the usual env protocol."""
+
+    def __repr__(self) -> str:
+        return f"BatchedEnv({self.scenario.name!r}, {self.n_envs} worlds x {self.n_robots} robots)"
+
+    # ------------------------------------------------------------------ helpers
+    def _seeds(self, seed) -> list[int | None]:
+        k = self.n_envs
+        if seed is None or isinstance(seed, (int, np.integer, bool, np.bool_, float)):
+            check_seed(seed)
+            return [None] * k if seed is None else [int(seed) + j for j in range(k)]
+        seeds = list(seed) if isinstance(seed, Sequence) and not isinstance(seed, str) else None
+        if seeds is None or len(seeds) != k:
+            raise TypeError(
+                f"seed must be None, a non-negative int or a sequence of {k} of them (one per "
+                f"world), got {seed!r}"
+            )
+        for s in seeds:
+            check_seed(s)
+        return seeds
+
+    def _observe(self, worlds: np.ndarray, buffers: dict) -> None:
+        local, glob, state = buffers["local"], buffers["global"], buffers["state"]
+        if self._batch.python_step:  # limited communication: each robot's own knowledge
+            n = self.n_robots
+            for k in worlds:
+                rows = slice(k * n, (k + 1) * n)
+                built = ObservationBuilder(self._batch.worlds[k]).build()
+                local[rows], glob[rows], state[rows] = built
+            return
+        observe_worlds(worlds, *self._obs_args(buffers))
+
+    def _obs_args(self, buffers: dict) -> tuple:
+        a, w = self._batch.arrays, self._batch.worlds[0]
+        return (
+            a["positions"], a["headings"], a["planes"], a["gplanes"], a["counts"],
+            a["mine_finder"], w.n_free, self.scenario.max_steps, w.factor, buffers["local"],
+            buffers["global"], buffers["state"],
+        )  # fmt: skip
+
+    def _encode(self, buffers: dict):
+        if self.scenario.obs_mode == "dict":
+            return dict(buffers)
+        return self._encoder.encode(buffers["local"], buffers["global"], buffers["state"])
+
+    def _info(self) -> dict[str, np.ndarray]:
+        a, w = self._batch.arrays, self._batch.worlds[0]
+        return {
+            "coverage": a["counts"][:, 0] / w.n_free,
+            "mines_found": (a["mine_finder"] >= 0).sum(axis=1),
+            "distance": a["distance"].copy(),
+            "collisions": a["collisions"].copy(),
+            "episode_step": a["counts"][:, 1].copy(),
+        }
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _step_and_observe(
+    controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
+    mine_finder, n_free, max_steps, factor, local, glob, state,
+):  # fmt: skip
+    """``WorldBatch.step`` and ``observe_worlds`` fused, world by world, in parallel."""
+    for k in prange(controls.shape[0]):
+        move_and_sense(k, controls, *sense_args)
+        account(k, *account_args)
+        observe_world(
+            k, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps,
+            factor, local, glob, state,
+        )  # fmt: skip
+
+
+def _take(obs, rows: np.ndarray):
+    return {key: v[rows] for key, v in obs.items()} if isinstance(obs, dict) else obs[rows]
+
+
+def batched_env(
+    scenario: str | Scenario = "thesis-multi5", n_envs: int = 1, **kwargs
+) -> BatchedEnv:
+    """``BatchedEnv(scenario, n_envs, **kwargs)``: K worlds stepped as one."""
+    return BatchedEnv(scenario, n_envs, **kwargs)

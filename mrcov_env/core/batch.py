@@ -1,0 +1,234 @@
+"""K independent worlds of one scenario in struct-of-arrays form, stepped by one kernel call.
+
+Each of the K ``World`` objects keeps its whole state in slice k of (K, ...) arrays (positions
+(K, N, 2), planes (K, C, W, H), ...; ``World(arrays=...)``), so what a single world does in Python
+(reset from its own generator, the sector sensor's chance detections, limited communication) still
+works on it, while :meth:`WorldBatch.step` moves and senses all K worlds with numba kernels that
+run in parallel over the worlds (``prange``, ``nogil``). The kernels call the very functions a
+single world calls, in the same order, so world k of a batch equals a ``World`` stepped alone, to
+the bit (``tests/test_batched.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from mrcov_env.core import dynamics as D
+from mrcov_env.core import kernels as K
+from mrcov_env.core.gain import add_gaussians, quantise_gain
+from mrcov_env.core.walls import stop_at_walls
+from mrcov_env.core.world import World
+from mrcov_env.scenario import Scenario
+
+__all__ = ["BatchRecord", "WorldBatch"]
+
+
+class BatchRecord:
+    """What one step changed in every world: ``StepRecord``'s fields with a leading K axis.
+
+    The arrays are the batch's own, overwritten by the next step."""
+
+    __slots__ = ("new_cells", "mines_found", "collisions", "blocked", "distance", "min_spacing")
+
+    def __init__(self, batch: WorldBatch):
+        a = batch.arrays
+        self.new_cells = a["new"]  # (K, N)
+        self.mines_found = batch.mines_found  # (K, N)
+        self.collisions = a["coll"]  # (K, N)
+        self.blocked = a["blocked"]  # (K, N)
+        self.distance = a["dist"]  # (K, N)
+        self.min_spacing = batch.min_spacing  # (K,)
+
+
+class WorldBatch:
+    """``n_worlds`` worlds of ``scenario``; ``worlds[k]`` is world k (a ``World`` on slice k)."""
+
+    def __init__(self, scenario: Scenario, n_worlds: int, pad: int = 0, global_size: int = 32):
+        self.scenario = scenario
+        self.n_worlds = n_worlds
+        self.pad, self.global_size = pad, global_size
+        self.arrays: dict[str, np.ndarray] = {}
+        self.worlds: list[World] = []
+        for k in range(n_worlds):
+            self.worlds.append(World(scenario, pad, global_size, arrays=self._allocator(k)))
+        w = self.worlds[0]
+        self.n = w.n
+        # Per-world Python paths: limited communication updates each robot's knowledge inside a
+        # world's step; the sector sensor finds mines by chance from the world's generator.
+        self.python_step = w.knowledge is not None
+        self.sector = w.sensor == K.SENSOR_SECTOR
+        self.mines_found = np.zeros((n_worlds, self.n), np.int64)
+        self.min_spacing = np.zeros(n_worlds)
+        self.n_found = np.zeros(n_worlds, np.int64)
+        self.record = BatchRecord(self)
+        w, s, a = self.worlds[0], scenario, self.arrays
+        # The kernels' arguments after the world index (and the controls), fixed for the batch.
+        self.sense_args = (
+            a["positions"], a["headings"], a["wheel_speeds"], a["start"], a["dist"], a["blocked"],
+            a["distance"], a["counts"], a["new"], a["planes"], a["quality"], a["mine_grid"],
+            a["mine_finder"], a["gcounts"], a["gplanes"], self.n_found, w.kinematics, w.diffdrive,
+            w.torque_mode, w.model, w.width, w.height, w.obstacles, w.walls, w.sensor,
+            float(s.vision_radius), float(s.sensor_half_angle), float(s.sector_coverage_threshold),
+            w.pad, w.block_free_div, w.factor,
+        )  # fmt: skip
+        g = w.gain
+        self.account_args = (
+            self.n_found, a["new"], a["counts"], a["mine_cells"], a["mine_finder"], a["mine_step"],
+            self.mines_found, a["gain_total"], a["gain_gaussians"],
+            a["gain_n_gaussians"], g.unit, float(s.vig_radius), float(s.vig_max_amplitude),
+            g.scale, w.pad, w.factor, w.block_cells, a["planes"], a["gplanes"], a["positions"],
+            float(s.collision_distance), a["coll"], a["collisions"], self.min_spacing,
+        )  # fmt: skip
+
+    def __getstate__(self) -> dict:
+        # The worlds' arrays are views of ``arrays``: pickle the (K, ...) arrays once and rebuild
+        # the views, rather than each view as a copy of its own (which would unlink the worlds).
+        return {
+            "args": (self.scenario, self.n_worlds, self.pad, self.global_size),
+            "arrays": self.arrays,
+            "rngs": [w.rng for w in self.worlds],
+            "knowledge": [w.knowledge for w in self.worlds],
+            "last_step": (self.mines_found, self.min_spacing, self.n_found),
+        }
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(*state["args"])
+        for name, full in state["arrays"].items():
+            self.arrays[name][...] = full
+        for w, rng, knowledge in zip(self.worlds, state["rngs"], state["knowledge"], strict=True):
+            w.rng = rng
+            if knowledge is not None:
+                knowledge.world = w
+                w.knowledge = knowledge
+        last = (self.mines_found, self.min_spacing, self.n_found)
+        for mine, saved in zip(last, state["last_step"], strict=True):
+            mine[...] = saved
+
+    def _allocator(self, k: int):
+        def array(name: str, shape: tuple, dtype) -> np.ndarray:
+            full = self.arrays.get(name)
+            if full is None:
+                full = self.arrays[name] = np.zeros((self.n_worlds, *shape), dtype)
+            return full[k]
+
+        return array
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the worlds' state arrays (the shared read-only grids counted once)."""
+        shared = {id(w.free): w.free.nbytes for w in self.worlds[:1]}
+        shared[id(self.worlds[0].gain.static)] = self.worlds[0].gain.static.nbytes
+        return sum(a.nbytes for a in self.arrays.values()) + sum(shared.values())
+
+    def reset(self, k: int, rng: np.random.Generator) -> None:
+        """Start world k's next episode from ``rng`` (``World.reset``)."""
+        self.worlds[k].reset(rng)
+
+    def step(self, controls: np.ndarray) -> BatchRecord:
+        """Move every world's robots by ``controls`` (K, N, C) (``World.step``'s controls) and
+        sense; returns the batch's record of the step."""
+        if self.python_step:
+            for k, w in enumerate(self.worlds):
+                rec = w.step(controls[k])
+                self.mines_found[k] = rec.mines_found
+                self.min_spacing[k] = rec.min_spacing
+            return self.record
+        if not self.sector:
+            step_worlds(controls, self.sense_args, self.account_args)
+            return self.record
+        _move_and_sense_worlds(controls, self.sense_args)
+        for k, world in enumerate(self.worlds):  # chance detections from each world's generator
+            self.n_found[k] += world._detect_mines_sector()
+        _account_worlds(self.account_args)
+        return self.record
+
+
+@njit(cache=True, nogil=True)
+def move_and_sense(
+    k, controls, positions, headings, wheel_speeds, start, dist, blocked, distance, counts, new,
+    planes, quality, mine_grid, mine_finder, gcounts, gplanes, n_found, kinematics, diffdrive,
+    torque_mode, model, width, height, obstacles, walls, sensor, radius, half_angle, threshold,
+    pad, block_free_div, factor,
+):  # fmt: skip
+    """``World.step`` up to the sensing, for world k."""
+    start[k] = positions[k]
+    if diffdrive:
+        D.move_diffdrive(
+            positions[k], headings[k], wheel_speeds[k], controls[k], torque_mode, model,
+            D.SUBSTEPS, width, height, obstacles, walls, dist[k], blocked[k],
+        )  # fmt: skip
+    else:
+        K.move(
+            positions[k], headings[k], controls[k], kinematics, width, height, obstacles, dist[k],
+            blocked[k],
+        )  # fmt: skip
+        if walls is not None:
+            stop_at_walls(start[k], positions[k], walls, dist[k], blocked[k])
+    distance[k] += dist[k]
+    counts[k, 1] += 1
+    new[k] = 0
+    n_found[k] = K.sense(
+        positions[k], headings[k], sensor, radius, half_angle, threshold, pad, planes[k],
+        quality[k], mine_grid[k], mine_finder[k], new[k], gcounts[k], gplanes[k], block_free_div,
+        factor,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def account(
+    k, n_found, new, counts, mine_cells, mine_finder, mine_step, mines_found, total, gaussians, n_gaussians, unit, vig_radius, vig_max, scale, pad, factor, block_cells,
+    planes, gplanes, positions, collision_distance, coll, collisions, min_spacing,
+):  # fmt: skip
+    """``World._sense`` after the sensing, for world k: the explored count, the mines found this
+    step and their information gain, collisions."""
+    counts[k, 0] += new[k].sum()
+    mines_found[k] = 0
+    if n_found[k]:
+        n_all, n_new = 0, 0
+        for m in range(mine_finder.shape[1]):
+            if mine_finder[k, m] >= 0:
+                n_all += 1
+                if mine_step[k, m] < 0:
+                    n_new += 1
+        found = np.empty((n_all, 2))
+        fresh = np.empty((n_new, 2))
+        a, b = 0, 0
+        for m in range(mine_finder.shape[1]):
+            if mine_finder[k, m] >= 0:
+                found[a, 0], found[a, 1] = mine_cells[k, m, 0] + 0.5, mine_cells[k, m, 1] + 0.5
+                a += 1
+                if mine_step[k, m] < 0:
+                    mine_step[k, m] = counts[k, 1]
+                    mines_found[k, mine_finder[k, m]] += 1
+                    fresh[b, 0], fresh[b, 1] = found[a - 1, 0], found[a - 1, 1]
+                    b += 1
+        box = np.empty(4, np.int64)
+        if add_gaussians(
+            total[k], gaussians[k], n_gaussians[k], found, fresh, counts[k, 0], unit, vig_radius,
+            vig_max, box,
+        ):  # fmt: skip
+            quantise_gain(total[k], scale, pad, factor, block_cells, planes[k], gplanes[k], box)
+    _, min_spacing[k] = K.pair_collisions(positions[k], collision_distance, coll[k])
+    for i in range(coll.shape[1]):
+        collisions[k, i] += coll[k, i] > 0
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def step_worlds(controls, sense_args, account_args):
+    """Every world's whole step, in parallel over the worlds."""
+    for k in prange(controls.shape[0]):
+        move_and_sense(k, controls, *sense_args)
+        account(k, *account_args)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _move_and_sense_worlds(controls, sense_args):
+    for k in prange(controls.shape[0]):
+        move_and_sense(k, controls, *sense_args)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _account_worlds(account_args):
+    for k in prange(account_args[0].shape[0]):
+        account(k, *account_args)
