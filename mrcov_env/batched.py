@@ -20,10 +20,14 @@ Layout: slot ``k * N + i`` is ``robot_i`` of world ``k``. ``reset(seed)`` / ``st
 - rewards ``(K N,)`` float64; terminated, truncated ``(K,)`` bool: a world's robots end together.
 - auto-reset: a world whose episode ended is reset at once from its own generator (as
   ``parallel_env.reset()`` without a seed), so its rows hold the next episode's first observation;
-  ``info["final"]`` (K,) marks those worlds and ``info["final_obs"]`` / ``info["final_info"]`` hold
-  their last observation (rows of the ended worlds, in world order) and metrics.
+  ``info["final"]`` (K,) marks those worlds and ``info["final_obs"]`` / ``info["final_info"]`` /
+  ``info["final_state"]`` hold their last observation (rows of the ended worlds, in world order),
+  metrics and ``state()``.
 - info: arrays of the metrics ``parallel_env`` reports per robot: ``coverage`` (K,),
-  ``mines_found`` (K,), ``distance`` (K, N), ``collisions`` (K, N), and ``episode_step`` (K,).
+  ``mines_found`` (K,), ``distance`` (K, N), ``collisions`` (K, N), and ``episode_step`` (K,);
+  with ``comm_range`` also ``known_coverage`` (K, N), ``known_mines`` (K, N) and ``links``
+  (K, N, N) bool (robot i's ``neighbours`` are the robots j with ``links[k, i, j]``).
+- ``reset(seed, worlds=...)`` resets only some worlds (indices or a (K,) mask), the others go on.
 
 Seeds: ``reset(seed=s)`` starts world k from ``s + k`` (or ``seed`` a sequence of K ints), so world
 k equals ``parallel_env(...).reset(seed=s + k)`` step by step, to the bit (``tests/test_batched.py``).
@@ -49,9 +53,11 @@ from mrcov_env.observations import (
     CHANNELS,
     STATE_FIELDS,
     ObservationBuilder,
+    fill_state_serial,
     fill_states,
     observe_world,
     observe_worlds,
+    observe_worlds_serial,
     robot_encoder,
     state_space,
 )
@@ -61,6 +67,10 @@ from mrcov_env.scenario import Scenario
 __all__ = ["BatchedEnv", "batched_env"]
 
 INFO_KEYS = ("coverage", "mines_found", "distance", "collisions", "episode_step")
+COMM_INFO_KEYS = ("known_coverage", "known_mines", "links")  # with comm_range only
+# Fewer worlds than this run in the calling thread: waking numba's threads costs ~5 us on an idle
+# machine and up to milliseconds on a busy one, more than a few worlds' step.
+PARALLEL_WORLDS = 4
 
 
 class BatchedEnv:
@@ -113,16 +123,30 @@ class BatchedEnv:
         self._rngs: list[np.random.Generator | None] = [None] * k
         self._started = False
         self._goal = s.goal_coverage * self._batch.worlds[0].n_free
+        self._info_keys = INFO_KEYS + (COMM_INFO_KEYS if self._batch.python_step else ())
 
     # ------------------------------------------------------------------ API
-    def reset(self, seed: int | Sequence[int] | None = None, options: dict | None = None):
-        """Reset every world: world k from ``seed + k`` (``seed`` an int), ``seed[k]`` (a
-        sequence of K ints), or its own generator going on (None; fresh entropy the first time)."""
-        seeds = self._seeds(seed)
-        for k in range(self.n_envs):
-            if seeds[k] is not None or self._rngs[k] is None:
-                self._rngs[k] = np.random.default_rng(seeds[k])
-            self._batch.reset(k, self._rngs[k])
+    def reset(
+        self,
+        seed: int | Sequence[int] | None = None,
+        options: dict | None = None,
+        *,
+        worlds: Sequence[int] | np.ndarray | None = None,
+    ):
+        """Reset every world, or only ``worlds`` (indices or a (K,) bool mask; the others go on
+        untouched): world k from ``seed + k`` (``seed`` an int), from ``seed[j]`` for the j-th world
+        reset (a sequence), or from its own generator going on (None; fresh entropy the first
+        time). ``options`` is accepted for the env protocol; no option is defined."""
+        chosen = self._chosen(worlds)
+        seeds = self._seeds(seed, chosen)
+        if not self._started and len(chosen) < self.n_envs:
+            raise RuntimeError(
+                "reset(worlds=...) before the first full reset(): reset every world first"
+            )
+        for k, s in zip(chosen, seeds, strict=True):
+            if s is not None or self._rngs[k] is None:
+                self._rngs[k] = np.random.default_rng(s)
+            self._batch.reset(int(k), self._rngs[k])
         self._started = True
         return self.observe(), self._info()
 
@@ -144,9 +168,10 @@ class BatchedEnv:
         else:  # one kernel call: each world is observed while its planes are still in cache
             rec, buffers = batch.record, self._buffers[self._turn]
             self._turn ^= 1
-            _step_and_observe(
-                controls, batch.sense_args, batch.account_args, *self._obs_args(buffers)
+            fused = (
+                _step_and_observe if self.n_envs >= PARALLEL_WORLDS else _step_and_observe_serial
             )
+            fused(controls, batch.sense_args, batch.account_args, *self._obs_args(buffers))
             obs = self._encode(buffers)
         fill_batch_rewards(
             *self._weights, rec.new_cells, rec.mines_found, rec.collisions, rec.blocked,
@@ -169,7 +194,8 @@ class BatchedEnv:
         if len(ended):
             rows = (ended[:, None] * self.n_robots + np.arange(self.n_robots)).ravel()
             info["final_obs"] = _take(obs, rows)
-            info["final_info"] = {key: info[key][ended] for key in INFO_KEYS}
+            info["final_info"] = {key: info[key][ended] for key in self._info_keys}
+            info["final_state"] = self._states(ended)
             for k in ended:
                 self._batch.reset(int(k), self._rngs[k])
             self._observe(ended, self._buffers[self._turn ^ 1])
@@ -188,10 +214,7 @@ class BatchedEnv:
         """(K, 5 G^2 + 4 N) float32: world k's ``parallel_env.state()`` (centralised critics)."""
         if not self._started:
             raise RuntimeError("state() called before reset(): call reset() first")
-        a, w = self._batch.arrays, self._batch.worlds[0]
-        out = np.empty((self.n_envs, self.state_space.shape[0]), np.float32)
-        fill_states(a["positions"], a["headings"], a["gplanes"], w.width, w.height, out)
-        return out
+        return self._states(self._all)
 
     def world(self, k: int) -> WorldView:
         """Read-only view of world k, what scripted controllers read."""
@@ -216,16 +239,34 @@ class BatchedEnv:
         return f"BatchedEnv({self.scenario.name!r}, {self.n_envs} worlds x {self.n_robots} robots)"
 
     # ------------------------------------------------------------------ helpers
-    def _seeds(self, seed) -> list[int | None]:
+    def _chosen(self, worlds) -> np.ndarray:
+        """World indices from None (all), a (K,) bool mask or indices, checked."""
         k = self.n_envs
+        if worlds is None:
+            return self._all
+        arr = np.asarray(worlds)
+        if arr.dtype == np.bool_:
+            if arr.shape != (k,):
+                raise ValueError(f"worlds mask has shape {arr.shape}, expected ({k},)")
+            return np.flatnonzero(arr)
+        if arr.dtype.kind not in "iu" or arr.ndim != 1:
+            raise TypeError(
+                f"worlds must be a ({k},) bool mask or 1-D world indices, got {worlds!r}"
+            )
+        if len(arr) and (arr.min() < 0 or arr.max() >= k or len(np.unique(arr)) != len(arr)):
+            raise ValueError(f"worlds = {arr.tolist()}: expected distinct indices in 0 .. {k - 1}")
+        return np.sort(arr).astype(np.int64)
+
+    def _seeds(self, seed, chosen: np.ndarray) -> list[int | None]:
+        m = len(chosen)
         if seed is None or isinstance(seed, (int, np.integer, bool, np.bool_, float)):
             check_seed(seed)
-            return [None] * k if seed is None else [int(seed) + j for j in range(k)]
+            return [None] * m if seed is None else [int(seed) + int(j) for j in chosen]
         seeds = list(seed) if isinstance(seed, Sequence) and not isinstance(seed, str) else None
-        if seeds is None or len(seeds) != k:
+        if seeds is None or len(seeds) != m:
             raise TypeError(
-                f"seed must be None, a non-negative int or a sequence of {k} of them (one per "
-                f"world), got {seed!r}"
+                f"seed must be None, a non-negative int or a sequence of {m} of them (one per "
+                f"world reset), got {seed!r}"
             )
         for s in seeds:
             check_seed(s)
@@ -240,7 +281,17 @@ class BatchedEnv:
                 built = ObservationBuilder(self._batch.worlds[k]).build()
                 local[rows], glob[rows], state[rows] = built
             return
-        observe_worlds(worlds, *self._obs_args(buffers))
+        observe = observe_worlds if len(worlds) >= PARALLEL_WORLDS else observe_worlds_serial
+        observe(worlds, *self._obs_args(buffers))
+
+    def _states(self, worlds: np.ndarray) -> np.ndarray:
+        a, w = self._batch.arrays, self._batch.worlds[0]
+        out = np.empty((len(worlds), self.state_space.shape[0]), np.float32)
+        pick = (lambda x: x) if len(worlds) == self.n_envs else (lambda x: x[worlds])
+        fill = fill_states if len(worlds) >= PARALLEL_WORLDS else fill_state_serial
+        fill(pick(a["positions"]), pick(a["headings"]), pick(a["gplanes"]), w.width,
+                    w.height, out)  # fmt: skip
+        return out
 
     def _obs_args(self, buffers: dict) -> tuple:
         a, w = self._batch.arrays, self._batch.worlds[0]
@@ -257,13 +308,32 @@ class BatchedEnv:
 
     def _info(self) -> dict[str, np.ndarray]:
         a, w = self._batch.arrays, self._batch.worlds[0]
-        return {
+        info = {
             "coverage": a["counts"][:, 0] / w.n_free,
             "mines_found": (a["mine_finder"] >= 0).sum(axis=1),
             "distance": a["distance"].copy(),
             "collisions": a["collisions"].copy(),
             "episode_step": a["counts"][:, 1].copy(),
         }
+        if self._batch.python_step:  # limited communication: what each robot knows
+            knowledge = [world.knowledge for world in self._batch.worlds]
+            info["known_coverage"] = np.stack([k.count / w.n_free for k in knowledge])
+            info["known_mines"] = np.stack([k.mine_n.copy() for k in knowledge])
+            info["links"] = np.stack([k.links.copy() for k in knowledge])
+        return info
+
+
+@njit(nogil=True, inline="always")
+def _step_and_observe_world(
+    k, controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
+    mine_finder, n_free, max_steps, factor, local, glob, state,
+):  # fmt: skip
+    move_and_sense(k, controls, *sense_args)
+    account(k, *account_args)
+    observe_world(
+        k, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
+        local, glob, state,
+    )  # fmt: skip
 
 
 @njit(cache=True, nogil=True, parallel=True)
@@ -273,11 +343,22 @@ def _step_and_observe(
 ):  # fmt: skip
     """``WorldBatch.step`` and ``observe_worlds`` fused, world by world, in parallel."""
     for k in prange(controls.shape[0]):
-        move_and_sense(k, controls, *sense_args)
-        account(k, *account_args)
-        observe_world(
-            k, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps,
-            factor, local, glob, state,
+        _step_and_observe_world(
+            k, controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
+            mine_finder, n_free, max_steps, factor, local, glob, state,
+        )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _step_and_observe_serial(
+    controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
+    mine_finder, n_free, max_steps, factor, local, glob, state,
+):  # fmt: skip
+    """:func:`_step_and_observe` in the calling thread, for a batch too small to share."""
+    for k in range(controls.shape[0]):
+        _step_and_observe_world(
+            k, controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
+            mine_finder, n_free, max_steps, factor, local, glob, state,
         )  # fmt: skip
 
 

@@ -11,7 +11,12 @@ from pettingzoo import ParallelEnv
 
 from mrcov_env.actions import ActionCodec
 from mrcov_env.core import World, WorldView
-from mrcov_env.observations import ObservationBuilder, fill_states, robot_encoder, state_space
+from mrcov_env.observations import (
+    ObservationBuilder,
+    fill_state_serial,
+    robot_encoder,
+    state_space,
+)
 from mrcov_env.presets import get_scenario
 from mrcov_env.rewards import step_rewards
 from mrcov_env.scenario import Scenario
@@ -156,7 +161,9 @@ class MrcovParallelEnv(ParallelEnv):
         if w.rng is None:
             raise RuntimeError("state() called before reset(): call reset() first")
         out = np.empty((1, self.state_space.shape[0]), np.float32)
-        fill_states(w.positions[None], w.headings[None], w.gplanes[None], w.width, w.height, out)
+        fill_state_serial(
+            w.positions[None], w.headings[None], w.gplanes[None], w.width, w.height, out
+        )
         return out[0]
 
     def render(self):

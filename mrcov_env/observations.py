@@ -185,24 +185,36 @@ def state_space(scenario) -> spaces.Box:
     return spaces.Box(-1.0, 1.0, (5 * g * g + 4 * scenario.n_robots,), np.float32)
 
 
+@njit(nogil=True, inline="always")
+def _fill_state_row(k, positions, headings, gplanes, width, height, out):
+    n_planes = gplanes.shape[1] * gplanes.shape[2] * gplanes.shape[3]
+    flat = gplanes[k].ravel()
+    for j in range(n_planes):
+        out[k, j] = np.float32(flat[j]) / np.float32(255.0)
+    for i in range(positions.shape[1]):
+        pose = (
+            positions[k, i, 0] / width,
+            positions[k, i, 1] / height,
+            math.cos(headings[k, i]),
+            math.sin(headings[k, i]),
+        )
+        for f in range(4):
+            v = np.float32(pose[f])
+            out[k, n_planes + 4 * i + f] = min(max(v, np.float32(-1.0)), np.float32(1.0))
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def fill_states(positions, headings, gplanes, width, height, out):
     """Every world's ``state()`` into ``out`` (K, 5 G^2 + 4 N), from (K, ...) world arrays."""
-    n_planes = gplanes.shape[1] * gplanes.shape[2] * gplanes.shape[3]
     for k in prange(out.shape[0]):
-        flat = gplanes[k].ravel()
-        for j in range(n_planes):
-            out[k, j] = np.float32(flat[j]) / np.float32(255.0)
-        for i in range(positions.shape[1]):
-            pose = (
-                positions[k, i, 0] / width,
-                positions[k, i, 1] / height,
-                math.cos(headings[k, i]),
-                math.sin(headings[k, i]),
-            )
-            for f in range(4):
-                v = np.float32(pose[f])
-                out[k, n_planes + 4 * i + f] = min(max(v, np.float32(-1.0)), np.float32(1.0))
+        _fill_state_row(k, positions, headings, gplanes, width, height, out)
+
+
+@njit(cache=True, nogil=True)
+def fill_state_serial(positions, headings, gplanes, width, height, out):
+    """:func:`fill_states` in the calling thread (as ``observe_worlds_serial``)."""
+    for k in range(out.shape[0]):
+        _fill_state_row(k, positions, headings, gplanes, width, height, out)
 
 
 @njit(nogil=True, inline="always")
@@ -256,6 +268,20 @@ def observe_worlds(
         )  # fmt: skip
 
 
+@njit(cache=True, nogil=True)
+def observe_worlds_serial(
+    worlds, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
+    local, glob, state,
+):  # fmt: skip
+    """:func:`observe_worlds` in the calling thread: a single env's or a few worlds' observation
+    is too short to pay for waking numba's threads (up to milliseconds on a busy machine)."""
+    for j in range(len(worlds)):
+        observe_world(
+            worlds[j], positions, headings, planes, gplanes, counts, mine_finder, n_free,
+            max_steps, factor, local, glob, state,
+        )  # fmt: skip
+
+
 _WORLD_0 = np.zeros(1, np.int64)  # a single world is world 0 of a batch of one
 
 
@@ -279,7 +305,7 @@ class ObservationBuilder:
         glob = np.empty((n, n_ch, g, g), np.uint8)
         state = np.empty((n, len(STATE_FIELDS)), np.float32)
         if w.knowledge is None:  # the batch kernel on this world alone (K = 1)
-            observe_worlds(
+            observe_worlds_serial(
                 _WORLD_0, w.positions[None], w.headings[None], w.planes[None], w.gplanes[None],
                 w._counts[None], w.mine_finder[None], w.n_free, w.scenario.max_steps, w.factor,
                 local, glob, state,

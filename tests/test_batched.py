@@ -104,6 +104,7 @@ def assert_matches_single_envs(scenario="thesis-multi5", k=3, steps=40, seed=5, 
                     _assert_obs_equal(o[a], _row(info["final_obs"], e * n + i), where + " final")
                     assert inf[a]["coverage"] == info["final_info"]["coverage"][e], where
                     assert inf[a]["distance"] == info["final_info"]["distance"][e, i], where
+                assert np.array_equal(env.state(), info["final_state"][e]), where
                 o, inf = env.reset()
             for i, a in enumerate(agents):
                 assert r[a] == rewards[j * n + i], f"{where}, {a} reward"
@@ -112,6 +113,11 @@ def assert_matches_single_envs(scenario="thesis-multi5", k=3, steps=40, seed=5, 
                 assert inf[a]["mines_found"] == info["mines_found"][j], where
                 assert inf[a]["distance"] == info["distance"][j, i], where
                 assert inf[a]["collisions"] == info["collisions"][j, i], where
+                if "known_coverage" in inf[a]:  # limited communication
+                    assert inf[a]["known_coverage"] == info["known_coverage"][j, i], where
+                    assert inf[a]["known_mines"] == info["known_mines"][j, i], where
+                    links = np.flatnonzero(info["links"][j, i])
+                    assert inf[a]["neighbours"] == [agents[m] for m in links], where
             assert np.array_equal(env.state(), batch.state()[j]), where
             np.testing.assert_array_equal(
                 env.world.gain, batch.world(j).gain, err_msg=where + " gain"
@@ -180,6 +186,28 @@ def test_seed_sequences_and_continuing_generators():
     oa, _ = a.reset()  # no seed: each world's generator goes on
     ob, _ = b.reset()
     assert all(np.array_equal(oa[k], ob[k]) for k in oa)
+
+
+def test_resetting_some_worlds_leaves_the_others_running():
+    batch = BatchedEnv("thesis-multi5", n_envs=3)
+    other = BatchedEnv("thesis-multi5", n_envs=3)
+    batch.reset(seed=0)
+    other.reset(seed=0)
+    acts = np.full((15, 1), 0.2, np.float32)
+    for _ in range(4):
+        batch.step(acts)
+        other.step(acts)
+    obs, info = batch.reset(seed=[40], worlds=np.array([False, True, False]))
+    assert list(info["episode_step"]) == [4, 0, 4]
+    fresh, _ = BatchedEnv("thesis-multi5", n_envs=1).reset(seed=40)
+    assert all(np.array_equal(obs[k][5:10], fresh[k]) for k in obs)
+    kept = other.observe()
+    assert all(np.array_equal(obs[k][:5], kept[k][:5]) for k in obs)
+    with pytest.raises(ValueError, match="distinct indices"):
+        batch.reset(worlds=[0, 3])
+    with pytest.raises(TypeError, match="sequence of 2"):
+        batch.reset(seed=[1], worlds=[0, 2])
+    assert [batch.world(k).step_count for k in range(3)] == [4, 0, 4]  # unchanged
 
 
 @pytest.mark.parametrize(
