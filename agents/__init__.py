@@ -2,6 +2,9 @@
 
 * ``make_vec_env`` / ``MultiAgentVecEnv`` -- multi-agent env -> SB3 ``VecEnv``, one slot per robot
   (parameter sharing), correct ``TimeLimit.truncated`` and seeding (``agents.vec_env``);
+  ``BatchedVecEnv`` -- the same over the batched env, ``make_vec_env``'s default
+  (``agents.batched_vec_env``);
+* ``MrcovTorchRLEnv`` -- the batched env as a TorchRL ``EnvBase`` (``agents.torchrl_env``);
 * ``MrcovExtractor`` / ``CriticExtractor`` -- the actor's CNN per image key + MLP for ``state``, and
   the centralised critic's (``agents.features``; its input: ``agents.critic_obs``);
 * ``default_ppo_kwargs`` / ``make_ppo`` / ``MappoPolicy`` / ``RegularisedPPO`` -- PPO with separate
@@ -25,6 +28,8 @@ _EXPORTS = {
     "EnvFactory": "agents.vec_env",
     "MultiAgentVecEnv": "agents.vec_env",
     "make_vec_env": "agents.vec_env",
+    "BatchedVecEnv": "agents.batched_vec_env",
+    "MrcovTorchRLEnv": "agents.torchrl_env",
     "MrcovExtractor": "agents.features",
     "CriticExtractor": "agents.features",
     "CriticObservation": "agents.critic_obs",

@@ -376,25 +376,38 @@ def make_vec_env(
     render_mode: str | None = None,
     critic: bool = False,
     max_episode_steps: int | None = None,
-) -> MultiAgentVecEnv:
+) -> VecEnv:
     """``n_envs`` copies of ``mrcov_env.parallel_env(scenario, **overrides)`` as one SB3 VecEnv.
 
     ``seed``: copy ``k`` starts from ``seed + k`` (``PPO(seed=...)`` re-seeds the same way).
-    ``n_workers=0`` (default) keeps the copies in this process; ``n_workers >= 1`` uses that many
-    worker processes with ``start_method`` (default ``forkserver``). ``critic=True`` adds the
-    centralised critic's ``critic`` key to every observation (``agents.critic_obs``);
-    ``max_episode_steps`` truncates training episodes sooner than the env does.
+    ``n_workers=0`` (default) steps the copies as one ``mrcov_env.batched.BatchedEnv``
+    (``agents.batched_vec_env.BatchedVecEnv``: the same episodes, numbers and infos, one call per
+    step); ``n_workers >= 1`` uses that many worker processes with ``start_method`` (default
+    ``forkserver``), a ``MultiAgentVecEnv``. ``MultiAgentVecEnv`` also serves what the batched
+    env cannot do: ``render_mode`` (it has no renderer) and limited communication
+    (``comm_range``: its infos lack the robots' ``known_*`` and ``neighbours``, and it steps each
+    world in Python anyway). ``critic=True`` adds the centralised critic's ``critic`` key to every
+    observation (``agents.critic_obs``); ``max_episode_steps`` truncates training episodes sooner
+    than the env does.
     """
+    from agents.batched_vec_env import BatchedVecEnv
+    from mrcov_env.env import resolve_scenario
+
     if not isinstance(n_envs, int) or n_envs < 1:
         raise ValueError(f"n_envs = {n_envs!r}: expected an integer >= 1")
-    factory = EnvFactory(scenario, overrides, render_mode, critic)
-    venv = MultiAgentVecEnv(
-        [factory] * n_envs,
-        n_workers=n_workers,
-        start_method=start_method,
-        monitor=monitor,
-        max_episode_steps=max_episode_steps,
-    )
+    batched = n_workers == 0 and render_mode is None
+    if batched and resolve_scenario(scenario, overrides or {}).comm_range is None:
+        venv = BatchedVecEnv(scenario, n_envs, overrides, monitor=monitor, critic=critic,
+                             max_episode_steps=max_episode_steps)  # fmt: skip
+    else:
+        factory = EnvFactory(scenario, overrides, render_mode, critic)
+        venv = MultiAgentVecEnv(
+            [factory] * n_envs,
+            n_workers=n_workers,
+            start_method=start_method,
+            monitor=monitor,
+            max_episode_steps=max_episode_steps,
+        )
     if seed is not None:
         venv.seed(seed)
     return venv

@@ -203,7 +203,8 @@ def register(env_id: str = ENV_ID) -> bool:
     """
     if env_id in gym.registry:
         return False
-    gym.register(id=env_id, entry_point=ENTRY_POINT, nondeterministic=False)
+    gym.register(id=env_id, entry_point=ENTRY_POINT, nondeterministic=False,
+                 vector_entry_point="mrcov_env.wrappers.vector:CoverageVectorEnv")  # fmt: skip
     return True
 
 
