@@ -35,7 +35,7 @@ SNIPPETS = _blocks("Use with other libraries")
 def test_the_section_has_its_snippets():
     infos = [info for _, info, _ in SNIPPETS]
     assert infos.count("python skip-ci") == 1  # RLlib's
-    assert len(infos) == 6
+    assert len(infos) == 9
     for name in ("SuperSuit", "TorchRL", "Tianshou", "RLlib"):
         assert any(name in ident for ident, _, _ in SNIPPETS), name
 
