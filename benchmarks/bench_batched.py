@@ -155,7 +155,9 @@ def side_by_side(runners: dict, repeats: int, bar) -> dict:
         for key, run in runners.items():
             times[key].append(seconds(run))
             bar.update()
-    return {key: statistics.median(t) for key, t in times.items()}
+    medians = {key: statistics.median(t) for key, t in times.items()}
+    bar.write(", ".join(f"{key}: {t:.3f} s" for key, t in medians.items()))  # a cut run keeps these
+    return medians
 
 
 def observation_share(
