@@ -47,7 +47,7 @@ from numba import njit, prange
 
 from mrcov_env.actions import ActionCodec
 from mrcov_env.core import WorldView
-from mrcov_env.core.batch import WorldBatch, account, move_and_sense
+from mrcov_env.core.batch import PARALLEL_WORLDS, WorldBatch, account, move_and_sense
 from mrcov_env.env import check_seed, resolve_scenario
 from mrcov_env.observations import (
     CHANNELS,
@@ -68,9 +68,6 @@ __all__ = ["BatchedEnv", "batched_env"]
 
 INFO_KEYS = ("coverage", "mines_found", "distance", "collisions", "episode_step")
 COMM_INFO_KEYS = ("known_coverage", "known_mines", "links")  # with comm_range only
-# Fewer worlds than this run in the calling thread: waking numba's threads costs ~5 us on an idle
-# machine and up to milliseconds on a busy one, more than a few worlds' step.
-PARALLEL_WORLDS = 4
 
 
 class BatchedEnv:
@@ -146,7 +143,7 @@ class BatchedEnv:
         for k, s in zip(chosen, seeds, strict=True):
             if s is not None or self._rngs[k] is None:
                 self._rngs[k] = np.random.default_rng(s)
-            self._batch.reset(int(k), self._rngs[k])
+        self._batch.reset(chosen, [self._rngs[k] for k in chosen])
         self._started = True
         return self.observe(), self._info()
 
@@ -196,8 +193,7 @@ class BatchedEnv:
             info["final_obs"] = _take(obs, rows)
             info["final_info"] = {key: info[key][ended] for key in self._info_keys}
             info["final_state"] = self._states(ended)
-            for k in ended:
-                self._batch.reset(int(k), self._rngs[k])
+            self._batch.reset(ended, [self._rngs[k] for k in ended])
             self._observe(ended, self._buffers[self._turn ^ 1])
             info.update(self._info())
             obs = self._encode(self._buffers[self._turn ^ 1])

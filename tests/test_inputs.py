@@ -163,7 +163,7 @@ def test_clustered_placement_is_the_original_loop_bit_for_bit(kw):
     free = World(s).free
     for seed in range(8):
         a, b = np.random.default_rng(seed), np.random.default_rng(seed)
-        np.testing.assert_array_equal(place_mines(s, free, a), _loop_clustered(s, free, b))
+        np.testing.assert_array_equal(place_mines(s, a), _loop_clustered(s, free, b))
         assert a.bit_generator.state == b.bit_generator.state
 
 

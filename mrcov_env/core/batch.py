@@ -18,10 +18,14 @@ from mrcov_env.core import dynamics as D
 from mrcov_env.core import kernels as K
 from mrcov_env.core.gain import add_gaussians, quantise_gain
 from mrcov_env.core.walls import stop_at_walls
-from mrcov_env.core.world import World
+from mrcov_env.core.world import World, clear_maps
 from mrcov_env.scenario import Scenario
 
-__all__ = ["BatchRecord", "WorldBatch"]
+__all__ = ["PARALLEL_WORLDS", "BatchRecord", "WorldBatch"]
+
+# Fewer worlds than this run in the calling thread: waking numba's threads costs ~5 us on an idle
+# machine and up to milliseconds on a busy one, more than a few worlds' step.
+PARALLEL_WORLDS = 4
 
 
 class BatchRecord:
@@ -72,6 +76,10 @@ class WorldBatch:
             float(s.vision_radius), float(s.sensor_half_angle), float(s.sector_coverage_threshold),
             w.pad, w.block_free_div, w.factor,
         )  # fmt: skip
+        names = ("planes", "gplanes", "gcounts", "quality", "gain_total")
+        self.clear_args = (*(a[name] for name in names), *w.map_templates())
+        for name, mine in zip(names, w.map_arrays(), strict=True):
+            assert np.shares_memory(a[name], mine)  # the batch's arrays are the worlds' arrays
         g = w.gain
         self.account_args = (
             self.n_found, a["new"], a["counts"], a["mine_cells"], a["mine_finder"], a["mine_step"],
@@ -121,9 +129,18 @@ class WorldBatch:
         shared[id(self.worlds[0].gain.static)] = self.worlds[0].gain.static.nbytes
         return sum(a.nbytes for a in self.arrays.values()) + sum(shared.values())
 
-    def reset(self, k: int, rng: np.random.Generator) -> None:
-        """Start world k's next episode from ``rng`` (``World.reset``)."""
-        self.worlds[k].reset(rng)
+    def reset(self, worlds: np.ndarray, rngs: list[np.random.Generator]) -> None:
+        """Start the next episode of each world ``worlds[j]`` from ``rngs[j]`` (``World.reset``):
+        the draws world by world, the first sensing of all of them in one kernel call."""
+        if self.python_step or self.sector:  # the sensing draws from the world's generator
+            for k, rng in zip(worlds, rngs, strict=True):
+                self.worlds[k].reset(rng)
+            return
+        for k, rng in zip(worlds, rngs, strict=True):
+            self.worlds[k].begin_episode(rng, clear=False)
+        worlds = np.asarray(worlds, np.int64)
+        sense = _sense_starts if len(worlds) >= PARALLEL_WORLDS else _sense_starts_serial
+        sense(worlds, self.clear_args, self.sense_args, self.account_args)
 
     def step(self, controls: np.ndarray) -> BatchRecord:
         """Move every world's robots by ``controls`` (K, N, C) (``World.step``'s controls) and
@@ -151,22 +168,24 @@ def move_and_sense(
     torque_mode, model, width, height, obstacles, walls, sensor, radius, half_angle, threshold,
     pad, block_free_div, factor,
 ):  # fmt: skip
-    """``World.step`` up to the sensing, for world k."""
-    start[k] = positions[k]
-    if diffdrive:
-        D.move_diffdrive(
-            positions[k], headings[k], wheel_speeds[k], controls[k], torque_mode, model,
-            D.SUBSTEPS, width, height, obstacles, walls, dist[k], blocked[k],
-        )  # fmt: skip
-    else:
-        K.move(
-            positions[k], headings[k], controls[k], kinematics, width, height, obstacles, dist[k],
-            blocked[k],
-        )  # fmt: skip
-        if walls is not None:
-            stop_at_walls(start[k], positions[k], walls, dist[k], blocked[k])
-    distance[k] += dist[k]
-    counts[k, 1] += 1
+    """``World.step`` up to the sensing, for world k; ``controls`` None: the sensing alone, from
+    the start poses (``World.reset``'s)."""
+    if controls is not None:
+        start[k] = positions[k]
+        if diffdrive:
+            D.move_diffdrive(
+                positions[k], headings[k], wheel_speeds[k], controls[k], torque_mode, model,
+                D.SUBSTEPS, width, height, obstacles, walls, dist[k], blocked[k],
+            )  # fmt: skip
+        else:
+            K.move(
+                positions[k], headings[k], controls[k], kinematics, width, height, obstacles,
+                dist[k], blocked[k],
+            )  # fmt: skip
+            if walls is not None:
+                stop_at_walls(start[k], positions[k], walls, dist[k], blocked[k])
+        distance[k] += dist[k]
+        counts[k, 1] += 1
     new[k] = 0
     n_found[k] = K.sense(
         positions[k], headings[k], sensor, radius, half_angle, threshold, pad, planes[k],
@@ -177,8 +196,9 @@ def move_and_sense(
 
 @njit(cache=True, nogil=True)
 def account(
-    k, n_found, new, counts, mine_cells, mine_finder, mine_step, mines_found, total, gaussians, n_gaussians, unit, vig_radius, vig_max, scale, pad, factor, block_cells,
-    planes, gplanes, positions, collision_distance, coll, collisions, min_spacing,
+    k, n_found, new, counts, mine_cells, mine_finder, mine_step, mines_found, total, gaussians,
+    n_gaussians, unit, vig_radius, vig_max, scale, pad, factor, block_cells, planes, gplanes,
+    positions, collision_distance, coll, collisions, min_spacing,
 ):  # fmt: skip
     """``World._sense`` after the sensing, for world k: the explored count, the mines found this
     step and their information gain, collisions."""
@@ -220,6 +240,25 @@ def step_worlds(controls, sense_args, account_args):
     for k in prange(controls.shape[0]):
         move_and_sense(k, controls, *sense_args)
         account(k, *account_args)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _sense_starts(worlds, clear_args, sense_args, account_args):
+    """``World.reset`` after its draws, for each world in ``worlds``, in parallel: the maps
+    cleared, then the first sensing."""
+    for j in prange(len(worlds)):
+        clear_maps(worlds[j], *clear_args)
+        move_and_sense(worlds[j], None, *sense_args)
+        account(worlds[j], *account_args)
+
+
+@njit(cache=True, nogil=True)
+def _sense_starts_serial(worlds, clear_args, sense_args, account_args):
+    """:func:`_sense_starts` in the calling thread (see ``PARALLEL_WORLDS``)."""
+    for j in range(len(worlds)):
+        clear_maps(worlds[j], *clear_args)
+        move_and_sense(worlds[j], None, *sense_args)
+        account(worlds[j], *account_args)
 
 
 @njit(cache=True, nogil=True, parallel=True)

@@ -346,21 +346,29 @@ def own_cell_crop(positions, i, x0, y0, out):
     if k == 0:  # no robot can own a cell of the crop
         out[:, :] = 255
         return
+    # robot j does not beat i at (cx, y) iff  2 y (yi - yj) + c_j(cx) >= 0, with c_j linear in
+    # cx: c_j = c0_j + c1_j cx. Only the bounds use these (the exact tests below settle them).
+    slope = np.empty(k)
+    inv = np.empty(k)
+    c0 = np.empty(k)
+    c1 = np.empty(k)
+    for m in range(k):
+        xj, yj = positions[near[m], 0], positions[near[m], 1]
+        slope[m] = 2.0 * (yi - yj)
+        inv[m] = 1.0 / slope[m] if slope[m] != 0.0 else 0.0
+        c0[m] = xj * xj - xi * xi + yj * yj - yi * yi
+        c1[m] = -2.0 * (xj - xi)
     for a in range(size_x):
         row = out[a]
         row[:] = 0
         cx = x0 + a + 0.5
-        # robot j does not beat i at (cx, y) iff  2 y (yi - yj) + c_j >= 0
         lo_y, hi_y = -np.inf, np.inf
         for m in range(k):
-            j = near[m]
-            xj, yj = positions[j, 0], positions[j, 1]
-            slope = 2.0 * (yi - yj)
-            c = (cx - xj) ** 2 - (cx - xi) ** 2 + yj * yj - yi * yi
-            if slope > 0.0:
-                lo_y = max(lo_y, -c / slope)
-            elif slope < 0.0:
-                hi_y = min(hi_y, -c / slope)
+            c = c0[m] + c1[m] * cx
+            if slope[m] > 0.0:
+                lo_y = max(lo_y, -c * inv[m])
+            elif slope[m] < 0.0:
+                hi_y = min(hi_y, -c * inv[m])
             elif c < 0.0:
                 lo_y, hi_y = np.inf, -np.inf
         fl = min(max(lo_y - y0 - 0.5, -2.0), size_y + 2.0)

@@ -1,16 +1,20 @@
 """Mine layouts: uniform over free cells, or Gaussian clusters (docs/controllers.md §2 and 9.10)."""
 
+import functools
+
 import numpy as np
 from numba import njit
 
+from mrcov_env.core.generation import obstacle_mask
 from mrcov_env.scenario import Scenario
 
 _CLUSTER_ROUNDS = 50  # rounds of 2 * n_mines cluster draws before the rest are placed uniformly
 _CLUSTER_DRAWS = 2**24  # ... and at most this many draws in all (but always one round): a few s
 
 
-def place_mines(scenario: Scenario, free: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Distinct free cells holding a mine, int64 (n_mines, 2) as (ix, iy).
+def place_mines(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
+    """Distinct free cells (``generation.obstacle_mask``'s) holding a mine, int64 (n_mines, 2) as
+    (ix, iy).
 
     Clustered mines are drawn around ``mine_clusters`` centres with standard deviation
     ``mine_cluster_sigma``; draws outside the map, on obstacles or on a taken cell are redrawn, and if
@@ -20,8 +24,9 @@ def place_mines(scenario: Scenario, free: np.ndarray, rng: np.random.Generator) 
     if n == 0:
         return np.zeros((0, 2), np.int64)
     if scenario.mine_layout == "uniform":
-        chosen = rng.choice(np.flatnonzero(free.ravel()), size=n, replace=False)
+        chosen = rng.choice(_free_cells(scenario), size=n, replace=False)
     else:
+        free = ~obstacle_mask(scenario)
         chosen = _clustered(scenario, free, rng)
         if len(chosen) < n:
             rest = free.ravel().copy()
@@ -30,6 +35,15 @@ def place_mines(scenario: Scenario, free: np.ndarray, rng: np.random.Generator) 
             chosen = np.concatenate([chosen, rng.choice(rest, size=n - len(chosen), replace=False)])
     h = scenario.height
     return np.stack([chosen // h, chosen % h], axis=1).astype(np.int64)
+
+
+@functools.lru_cache(maxsize=16)
+def _free_cells(scenario: Scenario) -> np.ndarray:
+    """Flat indices of the free cells, cached: a world resets every episode, and scanning the map
+    took a third of a reset."""
+    cells = np.flatnonzero(~obstacle_mask(scenario).ravel())
+    cells.flags.writeable = False
+    return cells
 
 
 def _clustered(scenario: Scenario, free: np.ndarray, rng: np.random.Generator) -> np.ndarray:

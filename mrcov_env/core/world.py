@@ -121,33 +121,42 @@ class World:
     # ------------------------------------------------------------------ lifecycle
     def reset(self, rng: np.random.Generator) -> StepRecord:
         """Start a new episode (start poses, mines) from ``rng`` and sense from the start poses."""
+        self.begin_episode(rng)
+        return self._sense()
+
+    def begin_episode(self, rng: np.random.Generator, clear: bool = True) -> None:
+        """``reset`` up to the first sensing: the draws from ``rng`` and the cleared state.
+        ``clear=False`` leaves the map-sized arrays to :func:`clear_maps` (``core.batch``
+        clears and senses many worlds' starts in one parallel call)."""
         s = self.scenario
         self.rng = rng
         self.positions[:], self.headings[:] = start_poses(s, rng)
         self.mine_grid[self.mine_cells[:, 0], self.mine_cells[:, 1]] = -1  # the last episode's
-        self.mine_cells[:] = place_mines(s, self.free, rng)
+        self.mine_cells[:] = place_mines(s, rng)
         self.mine_grid[self.mine_cells[:, 0], self.mine_cells[:, 1]] = np.arange(
             len(self.mine_cells)
         )
         self.mine_finder.fill(-1)
         self.mine_step.fill(-1)
-        for p in (K.EXPLORED, K.FRONTIER, K.MINES):
-            self.planes[p] = 0
-            self.gplanes[p] = 0
-        self.gcounts[:] = 0
-        self.quality[:] = 0.0
-        self.gain.reset()
-        self.interior(K.GAIN)[:] = self._static_gain_planes[0]
-        self.gplanes[K.GAIN] = self._static_gain_planes[1]
+        self.gain.n_gaussians[0] = 0
         self.distance[:] = 0.0
         self.wheel_speeds[:] = 0.0
         self.collisions[:] = 0
         self._counts[:] = 0
         self._dist[:] = 0.0
         self._blocked[:] = False
+        if clear:
+            clear_maps(0, *(a[None] for a in self.map_arrays()), *self.map_templates())
         if self.knowledge is not None:
             self.knowledge.reset()
-        return self._sense()
+
+    def map_arrays(self) -> tuple:
+        """The map-sized state that :func:`clear_maps` clears (arrays of this world)."""
+        return self.planes, self.gplanes, self.gcounts, self.quality, self.gain.total
+
+    def map_templates(self) -> tuple:
+        """What :func:`clear_maps` copies in: Phi_static and its two observation images."""
+        return (self.gain.static, *self._static_gain_planes, self.pad)
 
     def step(self, controls: np.ndarray) -> StepRecord:
         """Move all robots (``controls``: (N, 2) turn [rad], speed [m], or holonomic (N, 3)
@@ -292,6 +301,21 @@ class World:
         """The map part of a padded plane (a view)."""
         p = self.pad
         return self.planes[plane, p : p + self.width, p : p + self.height]
+
+
+@njit(cache=True, nogil=True)
+def clear_maps(k, planes, gplanes, gcounts, quality, total, static, gain_plane, gain_gplane, pad):
+    """World k's maps at the start of an episode: nothing explored, no frontier, no mine found,
+    Phi = Phi_static (and its images), no sector coverage; the obstacle planes stay."""
+    for p in (K.EXPLORED, K.FRONTIER, K.MINES):
+        planes[k, p] = 0
+        gplanes[k, p] = 0
+    gcounts[k] = 0
+    quality[k] = 0.0
+    total[k] = static
+    w, h = gain_plane.shape
+    planes[k, K.GAIN, pad : pad + w, pad : pad + h] = gain_plane
+    gplanes[k, K.GAIN] = gain_gplane
 
 
 def _fresh(name: str, shape: tuple, dtype) -> np.ndarray:
