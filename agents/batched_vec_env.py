@@ -45,6 +45,9 @@ class BatchedVecEnv(VecEnv):
     :param monitor: add SB3 ``Monitor``-style ``episode`` infos at episode ends.
     :param critic: add the centralised critic's ``critic`` key (``agents.critic_obs``).
     :param max_episode_steps: truncate episodes after this many steps, sooner than ``max_steps``.
+    :param parallel: step the worlds on numba's threads. Off by default: SB3 trains in this
+        process, and numba's OpenMP threads fight torch's for the cores (a short ``train.py`` run
+        took 71 s with them against 9 s without; BENCHMARKS.md §8).
     """
 
     def __init__(
@@ -56,8 +59,12 @@ class BatchedVecEnv(VecEnv):
         monitor: bool = True,
         critic: bool = False,
         max_episode_steps: int | None = None,
+        parallel: bool = False,
     ):
-        env = BatchedEnv(scenario, n_envs, max_episode_steps=max_episode_steps, **(overrides or {}))
+        env = BatchedEnv(
+            scenario, n_envs, max_episode_steps=max_episode_steps, parallel=parallel,
+            **(overrides or {}),
+        )  # fmt: skip
         if critic and env.scenario.obs_mode != "dict":
             env.close()
             raise ValueError(

@@ -69,10 +69,13 @@ class MrcovTorchRLEnv(EnvBase):
         group: str = "agents",
         max_episode_steps: int | None = None,
         device: Any = "cpu",
+        parallel: bool = False,
         **overrides: Any,
     ):
+        # parallel: numba's threads for the worlds; off by default, as in agents.batched_vec_env
+        # (they fight torch's threads for the cores when this process also trains)
         self._env = env = BatchedEnv(
-            scenario, n_envs, max_episode_steps=max_episode_steps, **overrides
+            scenario, n_envs, max_episode_steps=max_episode_steps, parallel=parallel, **overrides
         )
         super().__init__(batch_size=torch.Size([env.n_envs]), device=device)
         self.n_envs, self.n_robots, self.group = env.n_envs, env.n_robots, group

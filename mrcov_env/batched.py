@@ -32,7 +32,9 @@ Layout: slot ``k * N + i`` is ``robot_i`` of world ``k``. ``reset(seed)`` / ``st
 Seeds: ``reset(seed=s)`` starts world k from ``s + k`` (or ``seed`` a sequence of K ints), so world
 k equals ``parallel_env(...).reset(seed=s + k)`` step by step, to the bit (``tests/test_batched.py``).
 ``max_episode_steps`` truncates episodes sooner than the scenario's ``max_steps`` (what robots
-observe, ``time_left``, still counts down to ``max_steps``). Limited communication
+observe, ``time_left``, still counts down to ``max_steps``). ``parallel=False`` keeps every kernel
+in the calling thread: numba's OpenMP threads would fight torch's for the cores when one process
+also trains (SB3 ``make_vec_env`` and the TorchRL front end pass it; measured in BENCHMARKS.md §8). Limited communication
 (``comm_range``) steps each world in Python: the same results, without the speed.
 """
 
@@ -47,7 +49,7 @@ from numba import njit, prange
 
 from mrcov_env.actions import ActionCodec
 from mrcov_env.core import WorldView
-from mrcov_env.core.batch import PARALLEL_WORLDS, WorldBatch, account, move_and_sense
+from mrcov_env.core.batch import WorldBatch, account, move_and_sense
 from mrcov_env.env import check_seed, resolve_scenario
 from mrcov_env.observations import (
     CHANNELS,
@@ -79,6 +81,7 @@ class BatchedEnv:
         n_envs: int = 1,
         *,
         max_episode_steps: int | None = None,
+        parallel: bool = True,
         **overrides: Any,
     ):
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
@@ -103,7 +106,9 @@ class BatchedEnv:
         self.single_observation_space: spaces.Space = self._encoder.space
         self.single_action_space: spaces.Space = self._codec.space
         self.state_space = state_space(s)
-        self._batch = WorldBatch(s, k, pad=s.obs_local_size // 2, global_size=s.obs_global_size)
+        self._batch = WorldBatch(
+            s, k, pad=s.obs_local_size // 2, global_size=s.obs_global_size, parallel=parallel
+        )
         size, g = s.obs_local_size, s.obs_global_size
         self._buffers = [
             {
@@ -165,9 +170,7 @@ class BatchedEnv:
         else:  # one kernel call: each world is observed while its planes are still in cache
             rec, buffers = batch.record, self._buffers[self._turn]
             self._turn ^= 1
-            fused = (
-                _step_and_observe if self.n_envs >= PARALLEL_WORLDS else _step_and_observe_serial
-            )
+            fused = _step_and_observe if batch.threads(self.n_envs) else _step_and_observe_serial
             fused(controls, batch.sense_args, batch.account_args, *self._obs_args(buffers))
             obs = self._encode(buffers)
         fill_batch_rewards(
@@ -277,14 +280,14 @@ class BatchedEnv:
                 built = ObservationBuilder(self._batch.worlds[k]).build()
                 local[rows], glob[rows], state[rows] = built
             return
-        observe = observe_worlds if len(worlds) >= PARALLEL_WORLDS else observe_worlds_serial
+        observe = observe_worlds if self._batch.threads(len(worlds)) else observe_worlds_serial
         observe(worlds, *self._obs_args(buffers))
 
     def _states(self, worlds: np.ndarray) -> np.ndarray:
         a, w = self._batch.arrays, self._batch.worlds[0]
         out = np.empty((len(worlds), self.state_space.shape[0]), np.float32)
         pick = (lambda x: x) if len(worlds) == self.n_envs else (lambda x: x[worlds])
-        fill = fill_states if len(worlds) >= PARALLEL_WORLDS else fill_state_serial
+        fill = fill_states if self._batch.threads(len(worlds)) else fill_state_serial
         fill(pick(a["positions"]), pick(a["headings"]), pick(a["gplanes"]), w.width,
                     w.height, out)  # fmt: skip
         return out

@@ -48,10 +48,19 @@ class BatchRecord:
 class WorldBatch:
     """``n_worlds`` worlds of ``scenario``; ``worlds[k]`` is world k (a ``World`` on slice k)."""
 
-    def __init__(self, scenario: Scenario, n_worlds: int, pad: int = 0, global_size: int = 32):
+    def __init__(
+        self,
+        scenario: Scenario,
+        n_worlds: int,
+        pad: int = 0,
+        global_size: int = 32,
+        parallel: bool = True,
+    ):
+        """``parallel=False`` runs every kernel in the calling thread: numba's thread pool then
+        never starts (a process that also runs torch needs the cores for torch's threads)."""
         self.scenario = scenario
         self.n_worlds = n_worlds
-        self.pad, self.global_size = pad, global_size
+        self.pad, self.global_size, self.parallel = pad, global_size, parallel
         self.arrays: dict[str, np.ndarray] = {}
         self.worlds: list[World] = []
         for k in range(n_worlds):
@@ -93,7 +102,7 @@ class WorldBatch:
         # The worlds' arrays are views of ``arrays``: pickle the (K, ...) arrays once and rebuild
         # the views, rather than each view as a copy of its own (which would unlink the worlds).
         return {
-            "args": (self.scenario, self.n_worlds, self.pad, self.global_size),
+            "args": (self.scenario, self.n_worlds, self.pad, self.global_size, self.parallel),
             "arrays": self.arrays,
             "rngs": [w.rng for w in self.worlds],
             "knowledge": [w.knowledge for w in self.worlds],
@@ -112,6 +121,10 @@ class WorldBatch:
         last = (self.mines_found, self.min_spacing, self.n_found)
         for mine, saved in zip(last, state["last_step"], strict=True):
             mine[...] = saved
+
+    def threads(self, n_worlds: int) -> bool:
+        """Whether a kernel over ``n_worlds`` worlds runs on numba's threads."""
+        return self.parallel and n_worlds >= PARALLEL_WORLDS
 
     def _allocator(self, k: int):
         def array(name: str, shape: tuple, dtype) -> np.ndarray:
@@ -139,7 +152,7 @@ class WorldBatch:
         for k, rng in zip(worlds, rngs, strict=True):
             self.worlds[k].begin_episode(rng, clear=False)
         worlds = np.asarray(worlds, np.int64)
-        sense = _sense_starts if len(worlds) >= PARALLEL_WORLDS else _sense_starts_serial
+        sense = _sense_starts if self.threads(len(worlds)) else _sense_starts_serial
         sense(worlds, self.clear_args, self.sense_args, self.account_args)
 
     def step(self, controls: np.ndarray) -> BatchRecord:
@@ -152,8 +165,10 @@ class WorldBatch:
                 self.min_spacing[k] = rec.min_spacing
             return self.record
         if not self.sector:
-            step_worlds(controls, self.sense_args, self.account_args)
+            step = step_worlds if self.threads(self.n_worlds) else _step_worlds_serial
+            step(controls, self.sense_args, self.account_args)
             return self.record
+        # the sector sensor: kernels in this thread around each world's draws (which dominate)
         _move_and_sense_worlds(controls, self.sense_args)
         for k, world in enumerate(self.worlds):  # chance detections from each world's generator
             self.n_found[k] += world._detect_mines_sector()
@@ -261,13 +276,21 @@ def _sense_starts_serial(worlds, clear_args, sense_args, account_args):
         account(worlds[j], *account_args)
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True)
+def _step_worlds_serial(controls, sense_args, account_args):
+    """:func:`step_worlds` in the calling thread."""
+    for k in range(controls.shape[0]):
+        move_and_sense(k, controls, *sense_args)
+        account(k, *account_args)
+
+
+@njit(cache=True, nogil=True)
 def _move_and_sense_worlds(controls, sense_args):
-    for k in prange(controls.shape[0]):
+    for k in range(controls.shape[0]):
         move_and_sense(k, controls, *sense_args)
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _account_worlds(account_args):
-    for k in prange(account_args[0].shape[0]):
+    for k in range(account_args[0].shape[0]):
         account(k, *account_args)
