@@ -14,13 +14,29 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["EnvCopies", "EnvFactory", "obs_keys", "shared_views", "worker"]
+__all__ = ["EnvCopies", "EnvFactory", "obs_keys", "shared_views", "slot_actions", "worker"]
 
 
 def obs_keys(space) -> dict:
     """``{key: space}`` of a ``Dict`` space, ``{None: space}`` of any other (obs_mode "flat" or
     "image"), as SB3's ``obs_space_info`` keys them."""
     return dict(space.spaces) if isinstance(space, spaces.Dict) else {None: space}
+
+
+def slot_actions(actions, action_space, num_envs: int, layout: str) -> np.ndarray:
+    """SB3's batch of actions as ``(num_envs, *shape)``: a flat ``(num_envs,)`` batch of a
+    ``(1,)`` space is reshaped; any other shape is refused naming ``layout`` (how the slots are
+    made, e.g. "4 worlds x 5 robots")."""
+    actions = np.asarray(actions)
+    shape = getattr(action_space, "shape", None) or ()
+    if shape == (1,) and actions.shape == (num_envs,):
+        actions = actions.reshape(num_envs, 1)
+    if actions.shape != (num_envs, *shape):
+        raise ValueError(
+            f"actions have shape {actions.shape}, expected {(num_envs, *shape)} "
+            f"({layout}, action shape {shape})"
+        )
+    return actions
 
 
 class EnvFactory:

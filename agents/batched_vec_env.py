@@ -29,6 +29,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
+from agents._worker import slot_actions
 from agents.critic_obs import CRITIC_KEY, CriticObservation
 from mrcov_env.batched import BatchedEnv
 
@@ -146,16 +147,8 @@ class BatchedVecEnv(VecEnv):
 
     def step_async(self, actions: np.ndarray) -> None:
         self._check_open("step_async")
-        actions = np.asarray(actions)
-        shape = getattr(self.action_space, "shape", None) or ()
-        if shape == (1,) and actions.shape == (self.num_envs,):
-            actions = actions.reshape(self.num_envs, 1)
-        if actions.shape != (self.num_envs, *shape):
-            raise ValueError(
-                f"actions have shape {actions.shape}, expected {(self.num_envs, *shape)} "
-                f"({self.n_copies} worlds x {self.n_robots} robots, action shape {shape})"
-            )
-        self._actions = actions
+        layout = f"{self.n_copies} worlds x {self.n_robots} robots"
+        self._actions = slot_actions(actions, self.action_space, self.num_envs, layout)
 
     def step_wait(self):
         self._check_open("step_wait")

@@ -51,7 +51,7 @@ import cloudpickle
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from agents._worker import EnvCopies, EnvFactory, obs_keys, shared_views, worker
+from agents._worker import EnvCopies, EnvFactory, obs_keys, shared_views, slot_actions, worker
 
 __all__ = ["EnvFactory", "MultiAgentVecEnv", "make_vec_env"]
 
@@ -255,15 +255,8 @@ class MultiAgentVecEnv(VecEnv):
 
     def step_async(self, actions: np.ndarray) -> None:
         self._check_ready("step_async")
-        actions = np.asarray(actions)
-        shape = getattr(self.action_space, "shape", None) or ()
-        if shape == (1,) and actions.shape == (self.num_envs,):
-            actions = actions.reshape(self.num_envs, 1)
-        if actions.shape != (self.num_envs, *shape):
-            raise ValueError(
-                f"actions have shape {actions.shape}, expected {(self.num_envs, *shape)} "
-                f"({self.n_copies} env copies x {self.n_robots} robots, action shape {shape})"
-            )
+        layout = f"{self.n_copies} env copies x {self.n_robots} robots"
+        actions = slot_actions(actions, self.action_space, self.num_envs, layout)
         if self._local is not None:
             self._actions = actions
         else:
