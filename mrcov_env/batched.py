@@ -11,8 +11,8 @@ Layout: slot ``k * N + i`` is ``robot_i`` of world ``k``. ``reset(seed)`` / ``st
 
 - observations: ``obs_mode="dict"``: ``{"local": (K N, 7, S, S) uint8, "global": (K N, 7, G, G)
   uint8, "state": (K N, 7) float32}``; ``"flat"`` / ``"image"``: one array ``(K N, *shape)``. Row
-  ``k N + i`` is what ``parallel_env`` gives ``robot_i`` of world k. The dict mode's arrays are two
-  sets of buffers used in turn: an observation stays valid until the step after next (what
+  ``k N + i`` is what ``parallel_env`` gives ``robot_i`` of world k. The arrays are two sets of
+  preallocated buffers used in turn: an observation stays valid until the step after next (what
   SB3's algorithms need: they store the previous observation after the next step); copy it to keep
   it longer.
 - actions: ``(K N, *A)`` or ``(K, N, *A)`` (Discrete: integers), checked before anything changes;
@@ -118,6 +118,10 @@ class BatchedEnv:
             }
             for _ in range(2)
         ]
+        if s.obs_mode != "dict":  # the parts, then the mode's one array, per buffer set
+            space = self.single_observation_space
+            for b in self._buffers:
+                b["encoded"] = np.zeros((k * n, *space.shape), space.dtype)
         self._turn = 0
         self._all = np.arange(k, dtype=np.int64)
         self._weights = reward_weights(s)
@@ -303,7 +307,8 @@ class BatchedEnv:
     def _encode(self, buffers: dict):
         if self.scenario.obs_mode == "dict":
             return dict(buffers)
-        return self._encoder.encode(buffers["local"], buffers["global"], buffers["state"])
+        parts = buffers["local"], buffers["global"], buffers["state"]
+        return self._encoder.encode(*parts, out=buffers["encoded"])
 
     def _info(self) -> dict[str, np.ndarray]:
         a, w = self._batch.arrays, self._batch.worlds[0]

@@ -66,22 +66,25 @@ class ObservationEncoder:
         else:  # "image"; Scenario.validate checks the mode and G <= S
             self.space = spaces.Box(0, 255, (c + cg + f, s, s), np.uint8)
 
-    def encode(self, local: np.ndarray, glob: np.ndarray, state: np.ndarray):
-        """Batches (K, ...) of the parts -> ``{key: (K, ...)}`` or one (K, ...) array (fresh)."""
+    def encode(self, local: np.ndarray, glob: np.ndarray, state: np.ndarray, out=None):
+        """Batches (K, ...) of the parts -> ``{key: (K, ...)}`` or one (K, ...) array, fresh or
+        written into ``out`` (a (K, ...) array of the mode's space: the batched env's buffers)."""
         if self.mode == "dict":
             return {"local": local, "global": glob, "state": state}
         k = len(local)
+        if out is None:
+            out = np.empty((k, *self.space.shape), self.space.dtype)
         if self.mode == "flat":
             a, b = self._split
-            out = np.empty((k, *self.space.shape), np.float32)
             np.divide(local.reshape(k, -1), np.float32(255.0), out=out[:, :a])
             np.divide(glob.reshape(k, -1), np.float32(255.0), out=out[:, a:b])
             out[:, b:] = state
             return out
         c, cs, g = self._corner
-        out = np.zeros((k, *self.space.shape), np.uint8)
         out[:, :c] = local
         out[:, c:cs, :g, :g] = glob
+        out[:, c:cs, g:] = 0  # the map's channels outside its top-left corner
+        out[:, c:cs, :g, g:] = 0
         q = np.clip(np.rint((state - self._low) * self._scale), 0, 255).astype(np.uint8)
         out[:, cs:] = q[:, :, None, None]
         return out

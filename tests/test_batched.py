@@ -166,15 +166,22 @@ def test_max_episode_steps_truncates_sooner_and_keeps_time_left():
     assert (info["episode_step"] == 0).all() and np.allclose(obs["state"][:, 5], 1.0)
 
 
-def test_observations_stay_valid_until_the_step_after_next():
-    batch = BatchedEnv("thesis-multi5", n_envs=2)
-    first, _ = batch.reset(seed=1)
+@pytest.mark.parametrize("mode", ["dict", "flat", "image"])
+def test_observations_are_two_buffers_valid_until_the_step_after_next(mode):
+    batch = BatchedEnv("thesis-multi5", n_envs=2, obs_mode=mode, obs_global_size=36)
+
+    def parts(obs):
+        return obs if isinstance(obs, dict) else {None: obs}
+
+    first = parts(batch.reset(seed=1)[0])
     kept = {k: v.copy() for k, v in first.items()}
     acts = np.ones((10, 1), np.float32)
-    second, *_ = batch.step(acts)
+    second = parts(batch.step(acts)[0])
+    third = parts(batch.step(acts)[0])
     for key in kept:
         assert np.array_equal(first[key], kept[key])  # not overwritten by the next step
-        assert second[key] is not first[key]
+        assert not np.shares_memory(second[key], first[key])
+        assert np.shares_memory(third[key], first[key])  # the buffers are reused in turn
 
 
 def test_seed_sequences_and_continuing_generators():
