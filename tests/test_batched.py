@@ -177,11 +177,11 @@ def test_observations_are_two_buffers_valid_until_the_step_after_next(mode):
     kept = {k: v.copy() for k, v in first.items()}
     acts = np.ones((10, 1), np.float32)
     second = parts(batch.step(acts)[0])
-    third = parts(batch.step(acts)[0])
     for key in kept:
         assert np.array_equal(first[key], kept[key])  # not overwritten by the next step
         assert not np.shares_memory(second[key], first[key])
-        assert np.shares_memory(third[key], first[key])  # the buffers are reused in turn
+    third = parts(batch.step(acts)[0])
+    assert all(np.shares_memory(third[k], first[k]) for k in kept)  # the buffers in turn
 
 
 def test_seed_sequences_and_continuing_generators():
