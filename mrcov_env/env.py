@@ -196,22 +196,25 @@ class MrcovParallelEnv(ParallelEnv):
     def _infos(self) -> dict:
         w = self._world
         coverage, found = w.coverage, w.n_mines_found
+        distance, collisions = w.distance.tolist(), w.collisions.tolist()  # Python floats, ints
         infos = {
             a: {
                 "coverage": coverage,
                 "mines_found": found,
-                "distance": float(w.distance[i]),
-                "collisions": int(w.collisions[i]),
+                "distance": distance[i],
+                "collisions": collisions[i],
             }
             for a, i in ((a, self._index[a]) for a in self.agents)
         }
         k = w.knowledge
         if k is not None:  # limited communication: what each robot knows, and who it talked to
             names = self.possible_agents
+            known = (k.count / w.n_free).tolist()
+            mines = k.mine_n.tolist()
             for a, info in infos.items():
                 i = self._index[a]
-                info["known_coverage"] = k.coverage(i)
-                info["known_mines"] = int(k.mine_n[i])
+                info["known_coverage"] = known[i]
+                info["known_mines"] = mines[i]
                 info["neighbours"] = [names[j] for j in k.neighbours(i)]
         return infos
 

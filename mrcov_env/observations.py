@@ -122,6 +122,23 @@ def _robots_and_own_cells(known, origins, width, height, out):
 
 
 @njit(cache=True, nogil=True)
+def _copy_crop(planes, x0, y0, out):
+    """The shared planes' S x S window at padded cell (x0, y0) into ``out``'s first channels, row
+    by row (contiguous slices: numba's copy of a 3-D slice is slower)."""
+    size = out.shape[1]
+    for c in range(K.N_SHARED_PLANES):
+        for a in range(size):
+            out[c, a, :] = planes[c, x0 + a, y0 : y0 + size]
+
+
+@njit(cache=True, nogil=True)
+def _own_crops(planes, origins, pad, local):
+    """Robot i's crop from its own planes ``planes[i]`` (limited communication)."""
+    for i in range(local.shape[0]):
+        _copy_crop(planes[i], origins[i, 0] + pad, origins[i, 1] + pad, local[i])
+
+
+@njit(cache=True, nogil=True)
 def _same_rows(known, i, j):
     for k in range(known.shape[1]):
         if known[i, k, 0] != known[j, k, 0] or known[i, k, 1] != known[j, k, 1]:
@@ -240,10 +257,7 @@ def observe_world(
         ox = _crop_origin(positions[k, i, 0], width, size)
         oy = _crop_origin(positions[k, i, 1], height, size)
         origins[i, 0], origins[i, 1] = ox, oy
-        dst = local[k * n + i]
-        for c in range(K.N_SHARED_PLANES):
-            for a in range(size):
-                dst[c, a, :] = planes[k, c, ox + pad + a, oy + pad : oy + pad + size]
+        _copy_crop(planes[k], ox + pad, oy + pad, local[k * n + i])
     known = np.empty((n, n, 2))
     for i in range(n):
         known[i] = positions[k]
@@ -323,10 +337,7 @@ class ObservationBuilder:
         s = w.scenario
         k, n, size = w.knowledge, self.n, self.local_size
         origins = crop_origins(w.positions, w.width, w.height, size)
-        corners = origins + w.pad
-        for i in range(n):  # numpy's strided copy beats a numba loop here by 3x
-            x, y = corners[i]
-            local[i, : K.N_SHARED_PLANES] = k.planes[i, :, x : x + size, y : y + size]
+        _own_crops(k.planes, origins, w.pad, local)
         _robots_and_own_cells(k.positions, origins, w.width, w.height, local)
         _global(k.positions, k.gplanes, w.factor, glob)
         found = k.mine_n / s.n_mines if s.n_mines else np.zeros(n)
