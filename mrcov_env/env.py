@@ -211,11 +211,12 @@ class MrcovParallelEnv(ParallelEnv):
             names = self.possible_agents
             known = (k.count / w.n_free).tolist()
             mines = k.mine_n.tolist()
+            links = k.links.tolist()  # row i: whom robot i exchanged with (Knowledge.neighbours)
             for a, info in infos.items():
                 i = self._index[a]
                 info["known_coverage"] = known[i]
                 info["known_mines"] = mines[i]
-                info["neighbours"] = [names[j] for j in k.neighbours(i)]
+                info["neighbours"] = [names[j] for j, linked in enumerate(links[i]) if linked]
         return infos
 
     def _controls(self, actions) -> np.ndarray:

@@ -132,13 +132,6 @@ def _copy_crop(planes, x0, y0, out):
 
 
 @njit(cache=True, nogil=True)
-def _own_crops(planes, origins, pad, local):
-    """Robot i's crop from its own planes ``planes[i]`` (limited communication)."""
-    for i in range(local.shape[0]):
-        _copy_crop(planes[i], origins[i, 0] + pad, origins[i, 1] + pad, local[i])
-
-
-@njit(cache=True, nogil=True)
 def _same_rows(known, i, j):
     for k in range(known.shape[1]):
         if known[i, k, 0] != known[j, k, 0] or known[i, k, 1] != known[j, k, 1]:
@@ -337,7 +330,10 @@ class ObservationBuilder:
         s = w.scenario
         k, n, size = w.knowledge, self.n, self.local_size
         origins = crop_origins(w.positions, w.width, w.height, size)
-        _own_crops(k.planes, origins, w.pad, local)
+        corners = origins + w.pad
+        for i in range(n):  # each robot's own planes: numpy's strided copy is faster here
+            x, y = corners[i]
+            local[i, : K.N_SHARED_PLANES] = k.planes[i, :, x : x + size, y : y + size]
         _robots_and_own_cells(k.positions, origins, w.width, w.height, local)
         _global(k.positions, k.gplanes, w.factor, glob)
         found = k.mine_n / s.n_mines if s.n_mines else np.zeros(n)
