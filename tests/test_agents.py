@@ -27,12 +27,7 @@ COVERED = dict(SMALL, width=20, height=20, vision_radius=30.0, n_mines=0)  # ter
 FAST_PPO = dict(n_steps=64, batch_size=64, n_epochs=2)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    n = th.get_num_threads()
-    th.set_num_threads(1)  # a shared 2-core machine; small nets gain nothing from more
-    yield
-    th.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def ref_envs(kw, n, seed):

@@ -24,12 +24,7 @@ TINY = dict(width=40, height=40, n_robots=2, n_mines=5, obs_local_size=16, obs_g
             max_steps=30)  # fmt: skip
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    n = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def trained(overrides=TINY, **ppo):

@@ -19,12 +19,7 @@ SMALL = dict(width=60, height=60, n_robots=2, obs_local_size=16, obs_global_size
 TINY = dict(SMALL, n_mines=10, max_steps=8)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    n = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def headings(demos):

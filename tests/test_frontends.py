@@ -53,12 +53,7 @@ SB3_CASES = {
 }
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    n = th.get_num_threads()
-    th.set_num_threads(1)  # a shared 2-core machine; small nets gain nothing from more
-    yield
-    th.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def random_actions(space, rng, n):
