@@ -14,6 +14,8 @@ PUBLIC = [
     ("mrcov_env.SCENARIOS", "mrcov_env.presets"),
     ("mrcov_env.get_scenario", "mrcov_env.presets"),
     ("mrcov_env.WorldView", "mrcov_env.core.view"),
+    ("mrcov_env.batched_env", "mrcov_env.batched"),
+    ("mrcov_env.BatchedEnv", "mrcov_env.batched"),
     ("mrcov_env.CentralisedCoverageEnv", "mrcov_env.wrappers.centralised"),
     ("mrcov_env.wrappers.env_factory", "mrcov_env.wrappers.centralised"),
     ("mrcov_env.actions.ActionCodec", "mrcov_env.actions"),
