@@ -34,8 +34,8 @@ k equals ``parallel_env(...).reset(seed=s + k)`` step by step, to the bit (``tes
 ``max_episode_steps`` truncates episodes sooner than the scenario's ``max_steps`` (what robots
 observe, ``time_left``, still counts down to ``max_steps``). ``parallel=False`` keeps every kernel
 in the calling thread: numba's OpenMP threads would fight torch's for the cores when one process
-also trains (SB3 ``make_vec_env`` and the TorchRL front end pass it; measured in BENCHMARKS.md §8). Limited communication
-(``comm_range``) steps each world in Python: the same results, without the speed.
+also trains (SB3 ``make_vec_env`` and the TorchRL front end pass it; BENCHMARKS.md §8). Limited
+communication (``comm_range``) steps each world in Python: the same results, without the speed.
 """
 
 from __future__ import annotations
