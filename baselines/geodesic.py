@@ -119,6 +119,17 @@ def _visible(codes, hp, px, py, mark, token, queue, seen):
 
 
 @njit(cache=True, nogil=True)
+def _push(c, v, node, nxt, head, n_entries, top):
+    """Put cell c at distance v into bucket int(v) (a linked list through ``node``/``nxt``);
+    returns the new entry count and the highest bucket in use."""
+    b = int(v)
+    node[n_entries] = c
+    nxt[n_entries] = head[b]
+    head[b] = n_entries
+    return n_entries + 1, max(top, b)
+
+
+@njit(cache=True, nogil=True)
 def field_kernel(codes, positions, sources, targets, n_targets, wall_cost, dist, label, parent,
                  via, mark, stamp, queue, seen, head, nxt, node):  # fmt: skip
     """The multi-source field of the robots with ``sources[i]`` (module docstring) over the padded
@@ -153,13 +164,7 @@ def field_kernel(codes, positions, sources, targets, n_targets, wall_cost, dist,
                 label[c] = i
                 parent[c] = -1
                 via[c] = c
-                b = int(v)
-                node[n_entries] = c
-                nxt[n_entries] = head[b]
-                head[b] = n_entries
-                n_entries += 1
-                if b > top:
-                    top = b
+                n_entries, top = _push(c, v, node, nxt, head, n_entries, top)
     stamp += 2
     done = stamp
     left = n_targets
@@ -201,13 +206,7 @@ def field_kernel(codes, positions, sources, targets, n_targets, wall_cost, dist,
                 label[n2] = lab
                 parent[n2] = c
                 via[n2] = vc
-                b2 = int(v)
-                node[n_entries] = n2
-                nxt[n_entries] = head[b2]
-                head[b2] = n_entries
-                n_entries += 1
-                if b2 > top:
-                    top = b2
+                n_entries, top = _push(n2, v, node, nxt, head, n_entries, top)
     # cells left unsettled read as unreached; empty the buckets for the next call
     for c in range(nc):
         if mark[c] != done:

@@ -55,8 +55,8 @@ from mrcov_env.observations import (
     CHANNELS,
     STATE_FIELDS,
     ObservationBuilder,
-    fill_state_serial,
     fill_states,
+    fill_states_serial,
     observe_world,
     observe_worlds,
     observe_worlds_serial,
@@ -291,7 +291,7 @@ class BatchedEnv:
         a, w = self._batch.arrays, self._batch.worlds[0]
         out = np.empty((len(worlds), self.state_space.shape[0]), np.float32)
         pick = (lambda x: x) if len(worlds) == self.n_envs else (lambda x: x[worlds])
-        fill = fill_states if self._batch.threads(len(worlds)) else fill_state_serial
+        fill = fill_states if self._batch.threads(len(worlds)) else fill_states_serial
         fill(pick(a["positions"]), pick(a["headings"]), pick(a["gplanes"]), w.width,
                     w.height, out)  # fmt: skip
         return out

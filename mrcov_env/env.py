@@ -13,7 +13,7 @@ from mrcov_env.actions import ActionCodec
 from mrcov_env.core import World, WorldView
 from mrcov_env.observations import (
     ObservationBuilder,
-    fill_state_serial,
+    fill_states_serial,
     robot_encoder,
     state_space,
 )
@@ -161,7 +161,7 @@ class MrcovParallelEnv(ParallelEnv):
         if w.rng is None:
             raise RuntimeError("state() called before reset(): call reset() first")
         out = np.empty((1, self.state_space.shape[0]), np.float32)
-        fill_state_serial(
+        fill_states_serial(
             w.positions[None], w.headings[None], w.gplanes[None], w.width, w.height, out
         )
         return out[0]

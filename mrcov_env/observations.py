@@ -224,7 +224,7 @@ def fill_states(positions, headings, gplanes, width, height, out):
 
 
 @njit(cache=True, nogil=True)
-def fill_state_serial(positions, headings, gplanes, width, height, out):
+def fill_states_serial(positions, headings, gplanes, width, height, out):
     """:func:`fill_states` in the calling thread (as ``observe_worlds_serial``)."""
     for k in range(out.shape[0]):
         _fill_state_row(k, positions, headings, gplanes, width, height, out)

@@ -138,9 +138,8 @@ class WorldBatch:
     @property
     def nbytes(self) -> int:
         """Bytes of the worlds' state arrays (the shared read-only grids counted once)."""
-        shared = {id(w.free): w.free.nbytes for w in self.worlds[:1]}
-        shared[id(self.worlds[0].gain.static)] = self.worlds[0].gain.static.nbytes
-        return sum(a.nbytes for a in self.arrays.values()) + sum(shared.values())
+        w = self.worlds[0]
+        return sum(a.nbytes for a in self.arrays.values()) + w.free.nbytes + w.gain.static.nbytes
 
     def reset(self, worlds: np.ndarray, rngs: list[np.random.Generator]) -> None:
         """Start the next episode of each world ``worlds[j]`` from ``rngs[j]`` (``World.reset``):

@@ -195,10 +195,6 @@ class Knowledge:
         log counts the cells it explored without knowing of them, the truth counts each once."""
         return int(self.log_len.sum()) - self.world.explored_count
 
-    def neighbours(self, i: int) -> np.ndarray:
-        """Robots that robot i exchanged with this step (directly), ascending."""
-        return np.flatnonzero(self.links[i])
-
     @property
     def nbytes(self) -> int:
         """Memory held for the per-robot knowledge, in bytes."""
