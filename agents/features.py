@@ -10,7 +10,8 @@ Any image side >= 4 works. 1-D keys (``state``) go through a two-layer MLP.
 
 The training pipeline pools the images before they reach the network (``agents.obs_pool``: the
 crop 4x to 16x16, the 36x36 map 2x to 18x18), so by default no pooling happens here; channels
-default to (16, 16, 32). ``python benchmarks/bench_training.py`` measures the options (BENCHMARKS.md §5).
+default to (16, 16, 32), and training's actor uses (8, 16, 16) (``agents.ppo.default_ppo_kwargs``).
+``python benchmarks/bench_training.py`` measures the options (BENCHMARKS.md §5).
 
 Inputs arrive preprocessed by SB3 (``preprocess_obs``). With the policy's ``normalize_images=True``
 (SB3's default) uint8 images are cast to float and divided by 255 there and this module does not
@@ -187,6 +188,10 @@ class CriticExtractor(BaseFeaturesExtractor):
 
     :param planes: the planes' shape (C, G, G) inside the flat vector.
     :param features_dim: output size (the actor's, so SB3's MLP heads fit both).
+    :param pool: average over ``pool`` x ``pool`` blocks of the planes first (less where the
+        result would be below 4 x 4). The planes hold
+        fractions (explored, frontier, gain, ...), which an average keeps; at 36 x 36 the
+        unpooled critic was the largest network of PPO's update (BENCHMARKS.md §5.4).
     """
 
     def __init__(
@@ -195,6 +200,7 @@ class CriticExtractor(BaseFeaturesExtractor):
         planes: tuple[int, int, int],
         features_dim: int,
         cnn_channels: tuple[int, ...] = (8, 16, 16),
+        pool: int = 1,
     ):
         space = observation_space.spaces.get(CRITIC_KEY)
         if space is None or len(space.shape) != 1:
@@ -205,10 +211,15 @@ class CriticExtractor(BaseFeaturesExtractor):
         if rest < 1:
             raise ValueError(f"{CRITIC_KEY!r} has {space.shape[0]} values, fewer than the planes "
                              f"{planes}")  # fmt: skip
+        if not isinstance(pool, int) or pool < 1:
+            raise ValueError(f"critic pool = {pool!r}: expected an integer >= 1")
+        pool = min(pool, max(1, g // _POOLED))  # small planes are pooled less, as the actor's
+        self.pool = pool
         super().__init__(observation_space, features_dim=features_dim)
         self.planes = planes
         image = features_dim // 2
-        self.cnn = image_cnn(c, g, image, tuple(cnn_channels))
+        cnn = image_cnn(c, -(-g // pool), image, tuple(cnn_channels))
+        self.cnn = nn.Sequential(nn.AvgPool2d(pool, ceil_mode=True), cnn) if pool > 1 else cnn
         self.mlp = _mlp(rest, features_dim - image)
 
     takes_raw_observations = True

@@ -17,7 +17,9 @@ team reward ~ ``reward_explore`` x new cells): ``n_steps=256`` per slot; ``batch
 ``n_epochs=3`` (the updates are the expensive part on a CPU: 3 instead of 4 epochs took PPO from
 2.4x to 3.4x mrcov 0.1's samples/s, and PPO after imitation takes small steps anyway); ``gamma=0.99``,
 ``gae_lambda=0.95``, ``clip_range=0.2``, ``lr=3e-4``, ``max_grad_norm=0.5``, ``ent_coef=0.005``,
-``log_std_init=-0.5`` (sigma ~0.6 on the action; with sigma = 1 most samples are clipped). Rewards
+``log_std_init=-0.5`` (sigma ~0.6 on the action; with sigma = 1 most samples are clipped); the
+actor's convolutions (8, 16, 16) and the critic's map planes averaged 2 x 2 (together 875 -> 1,170
+samples/s, BENCHMARKS.md §5.4; the critic's 36 x 36 planes were PPO's largest network). Rewards
 are normalised by ``VecNormalize(norm_obs=False, norm_reward=True)`` in ``agents.training``.
 """
 
@@ -53,17 +55,21 @@ class MappoPolicy(MultiInputActorCriticPolicy):
     """Actor and critic with their own features extractors; a centralised critic when the
     observation has the ``critic`` key (``critic_planes`` gives the map planes' shape in it).
     ``observation_pools``: how the observations it was trained on were pooled from the env's
-    (``agents.obs_pool``); ``LearnedPolicy`` pools the same way."""
+    (``agents.obs_pool``); ``LearnedPolicy`` pools the same way. ``critic_pool``: the critic
+    averages its map planes over blocks of this side (1, the default here, for checkpoints
+    written before it existed; :func:`default_ppo_kwargs` trains with 2)."""
 
     def __init__(
         self,
         *args,
         critic_planes: tuple[int, int, int] | None = None,
+        critic_pool: int = 1,
         observation_pools: dict[str, int] | None = None,
         **kwargs,
     ):
         kwargs["share_features_extractor"] = False
         self._critic_planes = critic_planes  # read by _build, which SB3 calls from __init__
+        self._critic_pool = critic_pool
         self.observation_pools = dict(observation_pools or {})  # agents.obs_pool, saved with it
         super().__init__(*args, **kwargs)
 
@@ -72,7 +78,8 @@ class MappoPolicy(MultiInputActorCriticPolicy):
             if self._critic_planes is None:
                 raise ValueError(f"the observation has a {CRITIC_KEY!r} key: give critic_planes")
             self.vf_features_extractor = CriticExtractor(
-                self.observation_space, tuple(self._critic_planes), self.features_dim
+                self.observation_space, tuple(self._critic_planes), self.features_dim,
+                pool=self._critic_pool,
             )
         super()._build(lr_schedule)
 
@@ -94,7 +101,7 @@ class MappoPolicy(MultiInputActorCriticPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.pop("share_features_extractor", None)
-        return {**data, "critic_planes": self._critic_planes,
+        return {**data, "critic_planes": self._critic_planes, "critic_pool": self._critic_pool,
                 "observation_pools": self.observation_pools}  # fmt: skip
 
 
@@ -245,10 +252,11 @@ def default_ppo_kwargs() -> dict[str, Any]:
         "device": "cpu",
         "policy_kwargs": {
             "features_extractor_class": MrcovExtractor,
-            "features_extractor_kwargs": {"scale_images": True},
+            "features_extractor_kwargs": {"scale_images": True, "cnn_channels": (8, 16, 16)},
             "normalize_images": False,  # the extractor scales after pooling
             "net_arch": {"pi": [128, 128], "vf": [128, 128]},
             "log_std_init": -0.5,
+            "critic_pool": 2,
         },
     }
 

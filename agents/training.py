@@ -113,7 +113,7 @@ class TrainConfig:
     )
     eval_episodes: int = _field(20, "seeds of the final learned-vs-scripted table")
     eval_every: int = _field(50_000, "PPO timesteps between learning-curve points")
-    curve_episodes: int = _field(10, "episodes (own seeds) per learning-curve point")
+    curve_episodes: int = _field(20, "episodes (own seeds) per learning-curve point")
     baselines: tuple[str, ...] = _field(
         ("discoverage", "vig", "lawnmower", "random"),
         "scripted controllers in the final table, on the same seeds",

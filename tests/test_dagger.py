@@ -214,3 +214,37 @@ def test_labels_come_from_the_evaluation_rollout():
     ]  # fmt: skip
     assert [r.steps for r in runs] == [30, 30] and not any(r.terminated for r in runs)
     assert np.bincount(alone.episode).tolist() == [30 * 2, 30 * 2]  # steps x robots per episode
+
+
+def test_the_critic_averages_its_map_planes_over_blocks():
+    venv = make_vec_env("thesis-multi5", 1, 0, dict(SMALL, obs_global_size=16), critic=True)
+    obs_space = venv.observation_space
+    venv.close()
+    planes = (5, 16, 16)
+    critic = CriticExtractor(obs_space, planes, 64, pool=2)
+    assert critic.pool == 2
+    x = th.rand(3, obs_space[CRITIC_KEY].shape[0])
+    n = 5 * 16 * 16
+    # the reference: each 2x2 block of every plane (channel, row, column) averaged by hand
+    img = x[:, :n].reshape(3, 5, 8, 2, 8, 2).mean(dim=(3, 5))
+    inner = critic.cnn[1]  # the CNN after the pooling, on 8x8 planes
+    expected = th.cat([inner(img), critic.mlp(x[:, n:])], dim=1)
+    assert th.allclose(critic({CRITIC_KEY: x}), expected, atol=1e-6)
+    assert CriticExtractor(obs_space, planes, 64, pool=8).pool == 4  # never below 4x4
+    for bad in (0, 1.5, "2"):
+        with pytest.raises(ValueError, match="critic pool"):
+            CriticExtractor(obs_space, planes, 64, pool=bad)
+
+
+def test_ppo_trains_a_pooled_critic_and_checkpoints_keep_its_pool(tmp_path):
+    from agents.checkpoint import load_checkpoint, save_checkpoint
+
+    venv = make_vec_env("thesis-multi5", 1, 0, dict(SMALL, obs_global_size=16), critic=True)
+    model = make_ppo(venv, seed=0, n_steps=16, batch_size=16)
+    assert model.policy.vf_features_extractor.pool == 2  # the training default
+    save_checkpoint(model, tmp_path / "m.zip")
+    back = load_checkpoint(tmp_path / "m.zip", device="cpu")
+    assert back.policy.vf_features_extractor.pool == 2
+    older = make_ppo(venv, seed=0, n_steps=16, batch_size=16, policy_kwargs={"critic_pool": 1})
+    assert older.policy.vf_features_extractor.pool == 1
+    venv.close()
