@@ -78,7 +78,9 @@ class MappoPolicy(MultiInputActorCriticPolicy):
             if self._critic_planes is None:
                 raise ValueError(f"the observation has a {CRITIC_KEY!r} key: give critic_planes")
             self.vf_features_extractor = CriticExtractor(
-                self.observation_space, tuple(self._critic_planes), self.features_dim,
+                self.observation_space,
+                tuple(self._critic_planes),
+                self.features_dim,
                 pool=self._critic_pool,
             )
         super()._build(lr_schedule)
