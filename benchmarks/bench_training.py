@@ -1,14 +1,15 @@
 """Training throughput: today's PPO setup against mrcov 0.1's, in one run, and the network options.
 
-    python benchmarks/bench_training.py                 # all three parts, ~4 minutes
+    python benchmarks/bench_training.py                 # all three parts, ~5 minutes
     python benchmarks/bench_training.py --timesteps 20000
 
 1. Network options: forward + backward samples/s of the actor's features extractor at batch 256
    (one torch thread) for several observation poolings (``agents.obs_pool``) and channel widths.
 2. PPO samples/s on thesis-multi5 (2 env copies x 5 robots, in-process), side by side:
    mrcov 0.1's setup (its 32 x 32 map, one shared full-resolution extractor, SB3's ``PPO``,
-   5 epochs, torch's default threads) and today's (``train.py``'s: observations pooled once, separate actor and
-   centralised critic, the imitation term on, 3 epochs, one thread).
+   5 epochs, torch's default threads), today's pipeline with its earlier, wider networks, and
+   today's (``train.py``'s: observations pooled once, separate actor and centralised critic, the
+   imitation term on, 3 epochs, one thread).
 3. A learned policy's evaluation speed (env steps/s with 5 robots through the harness), with one
    torch thread and with torch's default.
 """
@@ -24,6 +25,8 @@ import torch as th
 DEFAULT_THREADS = th.get_num_threads()
 OLD_MAP = 32  # mrcov 0.1's obs_global_size (36 since: SB3's stock CNN needs 36)
 OLD_SCENARIO = {"obs_global_size": OLD_MAP}
+# the default networks until the actor narrowed and the critic pooled its planes (BENCHMARKS §5.4)
+BEFORE_NARROWING = {"critic_pool": 1, "features_extractor_kwargs": {"cnn_channels": (16, 16, 32)}}
 
 
 def network_options(seconds: float) -> list[tuple[str, float, int]]:
@@ -41,9 +44,9 @@ def network_options(seconds: float) -> list[tuple[str, float, int]]:
          {"scale_images": True}),
         (f"crop pooled 4x ({crop // 4}x{crop // 4}), map {side}x{side}", {"local": 4},
          {"scale_images": True}),
-        (f"crop 4x, map 2x ({side // 2}x{side // 2}) [default]", {"local": 4, "global": 2},
+        (f"crop 4x, map 2x ({side // 2}x{side // 2}), (16, 16, 32)", {"local": 4, "global": 2},
          {"scale_images": True}),
-        ("crop 4x, map 2x, channels (8, 16, 16)", {"local": 4, "global": 2},
+        ("crop 4x, map 2x, channels (8, 16, 16) [default]", {"local": 4, "global": 2},
          {"scale_images": True, "cnn_channels": (8, 16, 16)}),
     ]  # fmt: skip
     rng = np.random.default_rng(0)
@@ -72,7 +75,8 @@ def network_options(seconds: float) -> list[tuple[str, float, int]]:
     return rows
 
 
-def ppo_throughput(timesteps: int, old: bool) -> float:
+def ppo_throughput(timesteps: int, old: bool, policy_kwargs: dict | None = None) -> float:
+    """PPO samples/s: mrcov 0.1's setup (``old``) or today's, its ``policy_kwargs`` overridden."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -97,7 +101,7 @@ def ppo_throughput(timesteps: int, old: bool) -> float:
         inner = make_vec_env("thesis-multi5", 2, 0, critic=True, max_episode_steps=400)
         venv = PooledObservationVecEnv(inner, DEFAULT_POOLS)
         venv = VecNormalize(HeadingVectorVecEnv(venv, np.pi), norm_obs=False)
-        model = make_ppo(venv, 0)
+        model = make_ppo(venv, 0, policy_kwargs=policy_kwargs)
         demos = collect_demonstrations(make_policy("discoverage"), "thesis-multi5", (0,),
                                        max_steps=100)  # fmt: skip
         obs = pool_observations(demos.observations, DEFAULT_POOLS)
@@ -145,12 +149,15 @@ def main(argv=None) -> None:
 
     print("\n## PPO samples/s on thesis-multi5 (2 copies x 5 robots), same run\n")
     old = ppo_throughput(args.timesteps, old=True)
+    before = ppo_throughput(args.timesteps, old=False, policy_kwargs=BEFORE_NARROWING)
     new = ppo_throughput(args.timesteps, old=False)
     print("| setup | samples/s | ratio |\n|---|---:|---:|")
     print(f"| mrcov 0.1 (shared full-resolution extractor, 5 epochs, {DEFAULT_THREADS} threads) "
           f"| {old:,.0f} | 1.00x |")  # fmt: skip
-    print(f"| today (actor + centralised critic, imitation term, 3 epochs, 1 thread) | {new:,.0f} "
-          f"| {new / old:.2f}x |")  # fmt: skip
+    print(f"| today's pipeline with the earlier networks (actor (16, 16, 32), critic on 36 x 36) "
+          f"| {before:,.0f} | {before / old:.2f}x |")  # fmt: skip
+    print(f"| today (actor (8, 16, 16) + centralised critic on 18 x 18, imitation term, 3 epochs, "
+          f"1 thread) | {new:,.0f} | {new / old:.2f}x |")  # fmt: skip
 
     print("\n## A learned policy's evaluation speed (5 robots, episodes of up to 300 steps)\n")
     print("| torch threads | env steps/s |\n|---|---:|")

@@ -42,8 +42,10 @@ def main(argv=None) -> None:
                 print(f"| {run.name} | {seed} | {row['against']} | {row['pairs']} | "
                       f"{c:+.1f} ± {cse:.1f} | {t:+.1f} ± {tse:.1f} | {m:+.1f} ± {mse:.1f} | {goal} |")  # fmt: skip
 
-    print("\n| run | curve: coverage@200 % (mean ± s.e., 10 episodes) at PPO step | selected step "
-          "| DAgger s | PPO s | PPO samples/s |")  # fmt: skip
+    episodes = {json.loads((r / "report.json").read_text())["config"]["curve_episodes"]
+                for r in args.runs}  # fmt: skip
+    print(f"\n| run | curve: coverage@200 % (mean ± s.e., {'/'.join(map(str, sorted(episodes)))} "
+          "episodes) at PPO step | selected step | DAgger s | PPO s | PPO samples/s |")  # fmt: skip
     print("|---|---|---:|---:|---:|---:|")
     for run in args.runs:
         rep = json.loads((run / "report.json").read_text())
