@@ -12,7 +12,8 @@ The teacher is any scripted controller by name and parameters. Its labels must b
 what a robot observes: DisCoverage's default ``idle_mode="stop"`` reverses an idle robot in place
 at constant speed, which nothing in the observation predicts, so the default teachers idle with
 ``"global"`` (DisCoverage over every frontier cell) instead. :data:`DEFAULT_TEACHERS` holds each
-preset's teacher, chosen by the measurement in BENCHMARKS.md §5.
+preset's teacher, chosen on seeds of their own (``TEACHER_SELECTION_SEEDS``, apart from every
+seed range of training and evaluation) by the measurement in BENCHMARKS.md §5.2.
 """
 
 from __future__ import annotations
@@ -31,16 +32,26 @@ from mrcov_env.actions import turn_to_vector
 __all__ = [
     "DEFAULT_TEACHER",
     "DEFAULT_TEACHERS",
+    "TEACHER_SELECTION_SEEDS",
     "DaggerRound",
     "betas",
     "default_teacher",
     "dagger",
 ]
 
-DEFAULT_TEACHER: tuple[str, dict[str, Any]] = ("discoverage", {"idle_mode": "global"})
-# Presets whose measured best teacher differs from DEFAULT_TEACHER (BENCHMARKS.md §5).
+# What the default teachers were chosen on (BENCHMARKS.md §5.2): none of training's, DAgger's, the
+# learning curve's or the final table's seeds (agents.training).
+TEACHER_SELECTION_SEEDS = range(30_000, 30_040)
+# sigma_theta = 1 (the thesis: 0.5) weighs the frontier over a wider spread of headings: on the
+# teacher-selection seeds it reached 90 % 13 steps sooner than the thesis's DisCoverage on
+# thesis-multi5 and 9 on obstacles-5 (BENCHMARKS.md §5.2).
+DEFAULT_TEACHER: tuple[str, dict[str, Any]] = (
+    "discoverage",
+    {"idle_mode": "global", "sigma_theta": 1.0},
+)
+# Presets whose measured best teacher differs from DEFAULT_TEACHER (BENCHMARKS.md §5.2).
 DEFAULT_TEACHERS: dict[str, tuple[str, dict[str, Any]]] = {
-    "clustered-5": ("vig", {"idle_mode": "global"}),
+    "clustered-5": ("vig", {"idle_mode": "global", "sigma_theta": 1.0}),
 }
 
 

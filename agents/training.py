@@ -116,7 +116,7 @@ class TrainConfig:
     curve_episodes: int = _field(20, "episodes (own seeds) per learning-curve point")
     baselines: tuple[str, ...] = _field(
         ("discoverage", "vig", "lawnmower", "random"),
-        "scripted controllers in the final table, on the same seeds",
+        "scripted controllers in the final table, on the same seeds (the teacher joins them)",
     )
     start_jitter: float = _field(
         DEFAULT_START_JITTER, "±metres of start jitter per seed, training and evaluation"
@@ -458,6 +458,10 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     if chosen != model.num_timesteps:
         policies.append((f"{LEARNED} (PPO last, step {model.num_timesteps})", LearnedPolicy(model)))
     report["selected"] = curve.best
+    if spec:  # what imitation started from, on the same seeds: learned - teacher is its cost
+        name, params = spec
+        teacher = name + (":" if params else "") + ",".join(f"{k}={v}" for k, v in params.items())
+        policies.append((f"{teacher} (teacher)", baselines.make_policy(name, **params)))
     policies += [(name, baselines.make_policy(name)) for name in config.baselines]
     results = []
     for name, policy in tqdm(policies, desc=f"final table ({len(seeds)} seeds)", unit="policy",

@@ -77,10 +77,19 @@ def test_dagger_aggregates_every_round_and_fits_the_teacher():
 
 def test_default_teachers_idle_on_observable_targets():
     name, params = default_teacher("thesis-multi5")
-    assert name == "discoverage" and params == {"idle_mode": "global"}
-    assert default_teacher("clustered-5")[0] == "vig"
+    assert name == "discoverage" and params == {"idle_mode": "global", "sigma_theta": 1.0}
+    assert default_teacher("clustered-5") == ("vig", {"idle_mode": "global", "sigma_theta": 1.0})
     params["idle_mode"] = "stop"  # a copy: the table is not changed through it
-    assert default_teacher("thesis-multi5")[1] == {"idle_mode": "global"}
+    assert default_teacher("thesis-multi5")[1]["idle_mode"] == "global"
+
+
+def test_teachers_are_chosen_on_seeds_no_training_or_evaluation_uses():
+    from agents import training
+    from agents.dagger import TEACHER_SELECTION_SEEDS
+
+    bases = (training.DAGGER_SEED_BASE, training.EVAL_SEED_BASE, training.CURVE_SEED_BASE)
+    # each range holds far fewer than 10,000 seeds in any run of train.py's defaults
+    assert all(not b <= TEACHER_SELECTION_SEEDS[0] < b + 10_000 for b in bases)
 
 
 # ---------------------------------------------------------------------- critic
