@@ -42,16 +42,14 @@ __all__ = [
 # What the default teachers were chosen on (BENCHMARKS.md §5.2): none of training's, DAgger's, the
 # learning curve's or the final table's seeds (agents.training).
 TEACHER_SELECTION_SEEDS = range(30_000, 30_040)
-# sigma_theta = 1 (the thesis: 0.5) weighs the frontier over a wider spread of headings: on the
-# teacher-selection seeds it reached 90 % 13 steps sooner than the thesis's DisCoverage on
-# thesis-multi5 and 9 on obstacles-5 (BENCHMARKS.md §5.2).
-DEFAULT_TEACHER: tuple[str, dict[str, Any]] = (
-    "discoverage",
-    {"idle_mode": "global", "sigma_theta": 1.0},
-)
-# Presets whose measured best teacher differs from DEFAULT_TEACHER (BENCHMARKS.md §5.2).
+# Chosen on TEACHER_SELECTION_SEEDS: "global" beats the thesis's "stop" everywhere. A wider
+# heading spread (sigma_theta = 1, the thesis 0.5) makes a faster teacher (T90 13 steps sooner on
+# thesis-multi5), but the learned policy does not follow it there: it ends where the 0.5 teacher's
+# does (BENCHMARKS.md §5.2), so the defaults keep 0.5.
+DEFAULT_TEACHER: tuple[str, dict[str, Any]] = ("discoverage", {"idle_mode": "global"})
+# Presets whose measured best teacher differs from DEFAULT_TEACHER.
 DEFAULT_TEACHERS: dict[str, tuple[str, dict[str, Any]]] = {
-    "clustered-5": ("vig", {"idle_mode": "global", "sigma_theta": 1.0}),
+    "clustered-5": ("vig", {"idle_mode": "global"}),
 }
 
 
