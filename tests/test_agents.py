@@ -311,7 +311,9 @@ def test_ppo_smoke_save_load_and_learned_policy(tmp_path):
             trace.append(np.concatenate(list(actions.values())))
             obs, _, term, trunc, infos = env.step(actions)
         traces.append(np.stack(trace))
-    assert len(traces[0]) == SMALL["max_steps"] and np.array_equal(traces[0], traces[1])
+    # the whole episode: to the step limit, or earlier where the robots finished the map
+    assert len(traces[0]) == SMALL["max_steps"] or all(term.values())
+    assert np.array_equal(traces[0], traces[1])
 
     stochastic = LearnedPolicy(loaded, deterministic=False)
     obs, _ = env.reset(seed=3)
