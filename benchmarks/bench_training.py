@@ -4,7 +4,8 @@
     python benchmarks/bench_training.py --timesteps 20000
 
 1. Network options: forward + backward samples/s of the actor's features extractor at batch 256
-   (one torch thread) for several observation poolings (``agents.obs_pool``) and channel widths.
+   (one torch thread) for several observation poolings (``agents.obs_pool``) and channel widths,
+   and of the centralised critic's, on the full and the averaged state planes.
 2. PPO samples/s on thesis-multi5 (2 env copies x 5 robots, in-process), side by side:
    mrcov 0.1's setup (its 32 x 32 map, one shared full-resolution extractor, SB3's ``PPO``,
    5 epochs, torch's default threads), today's pipeline with its earlier, wider networks, and
@@ -30,7 +31,10 @@ BEFORE_NARROWING = {"critic_pool": 1, "features_extractor_kwargs": {"cnn_channel
 
 
 def network_options(seconds: float) -> list[tuple[str, float, int]]:
-    from agents.features import MrcovExtractor
+    from gymnasium import spaces
+
+    from agents.critic_obs import CRITIC_KEY
+    from agents.features import CriticExtractor, MrcovExtractor
     from agents.obs_pool import pool_observations, pooled_space
     from mrcov_env import parallel_env
 
@@ -50,8 +54,8 @@ def network_options(seconds: float) -> list[tuple[str, float, int]]:
          {"scale_images": True, "cnn_channels": (8, 16, 16)}),
     ]  # fmt: skip
     rng = np.random.default_rng(0)
-    rows = []
     th.set_num_threads(1)
+    nets = []
     for name, pools, kwargs in options:
         obs_space = old_space if kwargs is old else space
         raw = {k: rng.integers(0, 256, (256, *s.shape)).astype(s.dtype)
@@ -60,17 +64,32 @@ def network_options(seconds: float) -> list[tuple[str, float, int]]:
         batch = {k: th.as_tensor(v) for k, v in pool_observations(raw, pools).items()}
         if not kwargs.get("scale_images"):  # SB3's preprocessing, part of the cost
             batch = {k: v.float() / 255.0 if v.dtype == th.uint8 else v for k, v in batch.items()}
+        nets.append((name, net, batch))
+    # the centralised critic: state() (5 map planes, every robot's pose) + the robot's index
+    planes = (5, side, side)
+    n = 5 * side * side + 4 * 5 + 5
+    critic_space = spaces.Dict({CRITIC_KEY: spaces.Box(-1.0, 1.0, (n,), np.float32)})
+    critic_batch = {CRITIC_KEY: th.as_tensor(rng.random((256, n), np.float32))}
+    features = nets[-1][1].features_dim  # the critic's output matches the actor's
+    for pool, label in (
+        (1, f"{side}x{side}"),
+        (2, f"averaged to {side // 2}x{side // 2} [default]"),
+    ):
+        net = CriticExtractor(critic_space, planes, features, pool=pool)
+        nets.append((f"critic: state planes {label}", net, critic_batch))
+    rows = []
+    for name, net, batch in nets:
         opt = th.optim.Adam(net.parameters())
-        n, t0 = -256, time.perf_counter()  # the first update warms up
-        while n < 0 or time.perf_counter() - t0 < seconds:
-            if n == 0:
+        done, t0 = -256, time.perf_counter()  # the first update warms up
+        while done < 0 or time.perf_counter() - t0 < seconds:
+            if done == 0:
                 t0 = time.perf_counter()
             opt.zero_grad()
             net(batch).sum().backward()
             opt.step()
-            n += 256
+            done += 256
         rows.append(
-            (name, n / (time.perf_counter() - t0), sum(p.numel() for p in net.parameters()))
+            (name, done / (time.perf_counter() - t0), sum(p.numel() for p in net.parameters()))
         )
     return rows
 
@@ -142,7 +161,7 @@ def main(argv=None) -> None:
     args = p.parse_args(argv)
 
     print("## Network options (forward + backward, batch 256, one torch thread)\n")
-    print("| actor features extractor | samples/s | parameters |\n|---|---:|---:|")
+    print("| features extractor | samples/s | parameters |\n|---|---:|---:|")
     rows = network_options(args.seconds)
     for name, rate, params in rows:
         print(f"| {name} | {rate:,.0f} | {params:,} |")
