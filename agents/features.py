@@ -189,9 +189,9 @@ class CriticExtractor(BaseFeaturesExtractor):
     :param planes: the planes' shape (C, G, G) inside the flat vector.
     :param features_dim: output size (the actor's, so SB3's MLP heads fit both).
     :param pool: average over ``pool`` x ``pool`` blocks of the planes first (less where the
-        result would be below 4 x 4). The planes hold
-        fractions (explored, frontier, gain, ...), which an average keeps; at 36 x 36 the
-        unpooled critic was the largest network of PPO's update (BENCHMARKS.md §5.4).
+        result would be below 4 x 4). The planes hold fractions (explored, frontier, gain, ...),
+        which an average keeps; on the unpooled 36 x 36 planes the critic was as slow as the
+        actor's whole extractor (BENCHMARKS.md §5.4).
     """
 
     def __init__(
