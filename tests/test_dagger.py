@@ -80,7 +80,7 @@ def test_default_teachers_idle_on_observable_targets():
     assert name == "discoverage" and params == {"idle_mode": "global"}
     assert default_teacher("clustered-5") == ("vig", {"idle_mode": "global"})
     params["idle_mode"] = "stop"  # a copy: the table is not changed through it
-    assert default_teacher("thesis-multi5")[1]["idle_mode"] == "global"
+    assert default_teacher("thesis-multi5")[1] == {"idle_mode": "global"}
 
 
 def test_teachers_are_chosen_on_seeds_no_training_or_evaluation_uses():
@@ -245,7 +245,7 @@ def test_the_critic_averages_its_map_planes_over_blocks():
             CriticExtractor(obs_space, planes, 64, pool=bad)
 
 
-def test_ppo_trains_a_pooled_critic_and_checkpoints_keep_its_pool(tmp_path):
+def test_ppo_builds_a_pooled_critic_and_checkpoints_keep_its_pool(tmp_path):
     from agents.checkpoint import load_checkpoint, save_checkpoint
 
     venv = make_vec_env("thesis-multi5", 1, 0, dict(SMALL, obs_global_size=16), critic=True)
