@@ -38,7 +38,8 @@ def network_options(seconds: float) -> list[tuple[str, float, int]]:
     from agents.obs_pool import pool_observations, pooled_space
     from mrcov_env import parallel_env
 
-    space = parallel_env("thesis-multi5").observation_space("robot_0")
+    env = parallel_env("thesis-multi5")
+    space = env.observation_space("robot_0")
     old_space = parallel_env("thesis-multi5", **OLD_SCENARIO).observation_space("robot_0")
     crop, side = space["local"].shape[-1], space["global"].shape[-1]
     old = {"pools": {}, "cnn_channels": (16, 32, 32)}
@@ -67,7 +68,7 @@ def network_options(seconds: float) -> list[tuple[str, float, int]]:
         nets.append((name, net, batch))
     # the centralised critic: state() (5 map planes, every robot's pose) + the robot's index
     planes = (5, side, side)
-    n = 5 * side * side + 4 * 5 + 5
+    n = env.state_space.shape[0] + len(env.possible_agents)  # as agents.critic_obs builds it
     critic_space = spaces.Dict({CRITIC_KEY: spaces.Box(-1.0, 1.0, (n,), np.float32)})
     critic_batch = {CRITIC_KEY: th.as_tensor(rng.random((256, n), np.float32))}
     features = nets[-1][1].features_dim  # the critic's output matches the actor's
