@@ -25,7 +25,6 @@ from typing import Any
 import numpy as np
 
 from agents.imitation import Demonstrations, collect_labelled, pretrain_bc
-from agents.obs_pool import pool_observations
 from agents.policy import LearnedPolicy
 from mrcov_env.actions import turn_to_vector
 
@@ -46,7 +45,10 @@ TEACHER_SELECTION_SEEDS = range(30_000, 30_040)
 # heading spread (sigma_theta = 1, the thesis 0.5) makes a faster teacher (T90 13 steps sooner on
 # thesis-multi5), but the learned policy does not follow it there: it ends where the 0.5 teacher's
 # does (BENCHMARKS.md §5.2), so the defaults keep 0.5.
-DEFAULT_TEACHER: tuple[str, dict[str, Any]] = ("discoverage", {"idle_mode": "global"})
+DEFAULT_TEACHER: tuple[str, dict[str, Any]] = (
+    "discoverage",
+    {"idle_mode": "global", "sigma_theta": 1.0},
+)
 # Presets whose measured best teacher differs from DEFAULT_TEACHER.
 DEFAULT_TEACHERS: dict[str, tuple[str, dict[str, Any]]] = {
     "clustered-5": ("vig", {"idle_mode": "global"}),
@@ -115,11 +117,11 @@ def dagger(
             scenario,
             seeds,
             overrides,
-            learner=learner if beta < 1.0 else None,
+            learner=learner,  # reset in every episode, so its view knows the env
             beta=beta,
             max_steps=max_steps,
             rng_seed=seed_base + r,
-            transform=lambda batch: pool_observations(batch, learner.pools),
+            transform=learner.view,
         )
         if turn_rate is not None:  # the labels are env actions: heading changes
             new = dataclasses.replace(

@@ -92,7 +92,7 @@ class _Labeller:
         self.episode, self.step = -1, 0
         self.space: spaces.Space | None = None
         self.keys: list[str] = []
-        self.obs_parts: dict[str, list[np.ndarray]] = {}
+        self.obs_parts: dict[str, list[np.ndarray]] = {}  # by key, filled as steps are recorded
         self.act_parts: list[np.ndarray] = []
         self.ep_parts: list[np.ndarray] = []
 
@@ -100,7 +100,6 @@ class _Labeller:
         if self.space is None:
             self.space = env.action_space(env.possible_agents[0])
             self.keys = list(env.observation_space(env.possible_agents[0]).spaces)
-            self.obs_parts = {k: [] for k in self.keys}
         self.teacher.reset(env, seed)
         if self.learner is not None:
             self.learner.reset(env, seed)
@@ -118,9 +117,9 @@ class _Labeller:
         if self.step % self.stride == 0:
             batch = {k: np.stack([obs[a][k] for a in live]) for k in self.keys}
             if self.transform is not None:
-                batch = self.transform(batch)
-            for k in self.keys:
-                self.obs_parts[k].append(batch[k])
+                batch = self.transform(batch)  # may add keys (the learner's view)
+            for k, v in batch.items():
+                self.obs_parts.setdefault(k, []).append(v)
             self.act_parts.append(np.stack([_as_action(self.space, a, labels[a]) for a in live]))
             self.ep_parts.append(np.full(len(live), self.episode, np.int64))
         self.step += 1

@@ -19,6 +19,8 @@ from gymnasium import spaces
 from numba import njit
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from agents.frontier_features import FRONTIER_KEY, FRONTIER_SPACE, frontier_features
+
 __all__ = [
     "DEFAULT_POOLS",
     "PooledObservationVecEnv",
@@ -56,8 +58,11 @@ def fit_pools(space: spaces.Dict, wanted: Mapping[str, int] = DEFAULT_POOLS) -> 
     return out
 
 
-def pooled_space(space: spaces.Dict, pools: Mapping[str, int]) -> spaces.Dict:
-    """``space`` with each pooled image key's sides divided by its pool."""
+def pooled_space(
+    space: spaces.Dict, pools: Mapping[str, int], frontier: bool = False
+) -> spaces.Dict:
+    """``space`` with each pooled image key's sides divided by its pool (and, with ``frontier``,
+    the ``frontier`` key of ``agents.frontier_features``)."""
     _check(space, pools)
     out = {}
     for key, sub in space.spaces.items():
@@ -66,6 +71,8 @@ def pooled_space(space: spaces.Dict, pools: Mapping[str, int]) -> spaces.Dict:
             c, h, w = sub.shape
             sub = spaces.Box(0, 255, (c, h // p, w // p), sub.dtype)
         out[key] = sub
+    if frontier:
+        out[FRONTIER_KEY] = FRONTIER_SPACE
     return spaces.Dict(out)
 
 
@@ -87,10 +94,16 @@ def _block_max(x: np.ndarray, p: int) -> np.ndarray:
     return out
 
 
-def pool_observations(obs: Mapping[str, np.ndarray], pools: Mapping[str, int]) -> dict:
+def pool_observations(
+    obs: Mapping[str, np.ndarray], pools: Mapping[str, int], geometry: tuple | None = None
+) -> dict:
     """A batch ``{key: (K, *shape)}`` with the pooled keys block-max-pooled (others as they are,
-    not copied). A numba loop: numpy's ``max`` over the strided block axes was 10x slower."""
+    not copied). A numba loop: numpy's ``max`` over the strided block axes was 10x slower.
+    ``geometry`` (``agents.frontier_features.geometry``): also add the ``frontier`` key, computed
+    from the unpooled images."""
     out = dict(obs)
+    if geometry is not None:
+        out[FRONTIER_KEY] = frontier_features(obs["local"], obs["global"], obs["state"], geometry)
     for key, p in pools.items():
         if p > 1:
             out[key] = _block_max(np.ascontiguousarray(obs[key]), int(p))
@@ -98,24 +111,28 @@ def pool_observations(obs: Mapping[str, np.ndarray], pools: Mapping[str, int]) -
 
 
 class PooledObservationVecEnv(VecEnvWrapper):
-    """A VecEnv whose observations (and ``terminal_observation`` infos) are pooled."""
+    """A VecEnv whose observations (and ``terminal_observation`` infos) are pooled; with a
+    ``geometry`` (the scenario's, ``agents.frontier_features.geometry``) they gain the
+    ``frontier`` key."""
 
-    def __init__(self, venv, pools: Mapping[str, int]):
+    def __init__(self, venv, pools: Mapping[str, int], geometry: tuple | None = None):
         self.observation_pools = dict(pools)
-        super().__init__(
-            venv, observation_space=pooled_space(venv.observation_space, self.observation_pools)
-        )
+        self.geometry = geometry
+        self.frontier_features = geometry is not None
+        space = pooled_space(venv.observation_space, self.observation_pools, self.frontier_features)
+        super().__init__(venv, observation_space=space)
+
+    def _view(self, obs):
+        return pool_observations(obs, self.observation_pools, self.geometry)
 
     def reset(self):
-        return pool_observations(self.venv.reset(), self.observation_pools)
+        return self._view(self.venv.reset())
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
         for info in infos:
             last = info.get("terminal_observation")
             if last is not None:
-                batch = pool_observations(
-                    {k: v[None] for k, v in last.items()}, self.observation_pools
-                )
+                batch = self._view({k: v[None] for k, v in last.items()})
                 info["terminal_observation"] = {k: v[0] for k, v in batch.items()}
-        return pool_observations(obs, self.observation_pools), rewards, dones, infos
+        return self._view(obs), rewards, dones, infos

@@ -19,6 +19,7 @@ from gymnasium import spaces
 from agents import heading_vector
 from agents.checkpoint import load_checkpoint
 from agents.critic_obs import CRITIC_KEY
+from agents.frontier_features import FRONTIER_KEY, geometry
 from agents.obs_pool import pool_observations, pooled_space
 from mrcov_env.actions import vector_to_turn
 
@@ -37,7 +38,10 @@ class LearnedPolicy:
         self._rng_state: th.Tensor | None = None
         self._turn_rate: float | None = None  # set when the model acts with direction vectors
         self.keys = [k for k in model.observation_space.spaces if k != CRITIC_KEY]
+        self.env_keys = [k for k in self.keys if k != FRONTIER_KEY]  # what the env gives
         self.pools = dict(getattr(model.policy, "observation_pools", None) or {})
+        self.frontier = bool(getattr(model.policy, "frontier_features", False))
+        self._geometry: tuple | None = None  # the env's, set in reset, when the model reads it
 
     def reset(self, env: Any, seed: int | None) -> None:
         env = getattr(env, "unwrapped", env)
@@ -52,8 +56,10 @@ class LearnedPolicy:
                     f"obs_mode={mode!r} ({theirs})"
                 )
             theirs = spaces.Dict({k: v for k, v in theirs.spaces.items() if k != CRITIC_KEY})
+            if self.frontier:
+                self._geometry = geometry(env.scenario)
             try:
-                theirs = pooled_space(theirs, self.pools)
+                theirs = pooled_space(theirs, self.pools, self.frontier)
             except ValueError:
                 pass  # an image side the pool does not divide: the comparison below says so
             if mine != theirs:
@@ -79,6 +85,13 @@ class LearnedPolicy:
                 gen.manual_seed(int(seed))
             self._rng_state = gen.get_state()
 
+    def view(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """A batch of the env's observations as the model reads them: pooled, and with the
+        ``frontier`` key where the model was trained with it (after :meth:`reset`)."""
+        if self.frontier and self._geometry is None:
+            raise ValueError("this model reads the frontier key: call reset(env, seed) first")
+        return pool_observations(batch, self.pools, self._geometry)
+
     def _forward(self, batch: dict[str, np.ndarray]) -> np.ndarray:
         policy = self.model.policy
         obs = {k: th.as_tensor(batch[k], device=policy.device) for k in self.keys}
@@ -90,8 +103,7 @@ class LearnedPolicy:
         agents = list(observations)
         if not agents:
             return {}
-        batch = {k: np.stack([observations[a][k] for a in agents]) for k in self.keys}
-        batch = pool_observations(batch, self.pools)
+        batch = self.view({k: np.stack([observations[a][k] for a in agents]) for k in self.env_keys})
         if self.deterministic or self._rng_state is None:
             actions = self._forward(batch)
         else:

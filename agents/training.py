@@ -26,6 +26,7 @@ from agents import heading_vector
 from agents.callbacks import TeamMetricsCallback
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.dagger import dagger, default_teacher
+from agents.frontier_features import geometry as frontier_geometry
 from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools
 from agents.policy import LearnedPolicy
 from agents.ppo import actor_parameters, make_ppo
@@ -110,6 +111,12 @@ class TrainConfig:
         "the learned policy acts with a target direction (cos, sin), turned into the env's "
         "heading change with the observed heading (agents/heading_vector.py). "
         "--no-heading-vector: act with the heading change itself",
+    )
+    frontier_features: bool = _field(
+        True,
+        "the policy also reads where the nearest frontier of its own Voronoi cell and of the whole "
+        "map are (bearing, distance), computed from its observation (agents/frontier_features.py). "
+        "--no-frontier-features: the images and the state only",
     )
     eval_episodes: int = _field(20, "seeds of the final learned-vs-scripted table")
     eval_every: int = _field(50_000, "PPO timesteps between learning-curve points")
@@ -389,7 +396,8 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
                          critic=True, max_episode_steps=config.train_max_steps)  # fmt: skip
     turn_rate = scenario.max_turn_rate
     vector = config.heading_vector and heading_vector.supports(inner.action_space)
-    venv = PooledObservationVecEnv(inner, fit_pools(inner.observation_space, DEFAULT_POOLS))
+    geom = frontier_geometry(scenario) if config.frontier_features else None
+    venv = PooledObservationVecEnv(inner, fit_pools(inner.observation_space, DEFAULT_POOLS), geom)
     venv = heading_vector.HeadingVectorVecEnv(venv, turn_rate) if vector else venv
     venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
     model = make_ppo(venv, config.seed, tensorboard_log=str(out / "tb"))

@@ -77,10 +77,11 @@ def test_dagger_aggregates_every_round_and_fits_the_teacher():
 
 def test_default_teachers_idle_on_observable_targets():
     name, params = default_teacher("thesis-multi5")
-    assert name == "discoverage" and params == {"idle_mode": "global"}
+    wanted = {"idle_mode": "global", "sigma_theta": 1.0}
+    assert name == "discoverage" and params == wanted
     assert default_teacher("clustered-5") == ("vig", {"idle_mode": "global"})
     params["idle_mode"] = "stop"  # a copy: the table is not changed through it
-    assert default_teacher("thesis-multi5")[1] == {"idle_mode": "global"}
+    assert default_teacher("thesis-multi5")[1] == wanted
 
 
 def test_teachers_are_chosen_on_seeds_no_training_or_evaluation_uses():

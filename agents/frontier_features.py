@@ -1,0 +1,92 @@
+"""Where the nearest frontier is, as numbers: the learned policy's ``frontier`` observation key,
+computed from the robot's own observation (its crop, its whole-map image and its pose).
+
+Why: DisCoverage weighs each frontier cell by ``exp(-d^2 / 2 rho^2)`` (rho = 10 m), so a robot
+whose crop shows no frontier of its own Voronoi cell heads, in effect, for the nearest one on the
+map (in its cell, or anywhere when idle). On the 4x-pooled crop the imitated policy followed its
+teacher within 3-5 degrees (median) where the crop showed such a frontier, but was 58 degrees off
+(median) on the states where it did not -- 38-47 % of the states the learner visits -- because
+finding the nearest lit pixel of the 18 x 18 map and its bearing from the robot's own pixel is a
+search a small CNN fit on some 60k correlated labels does not learn (BENCHMARKS.md §5.2). This
+module does that search and hands the network its result.
+
+For each of two targets -- the nearest frontier cell of the robot's own Voronoi cell, and the
+nearest frontier cell at all -- four values: the unit vector towards it (x, y), its distance over
+the map's diagonal (clipped to 1), and 1 if there is one (all four 0 if not). The search runs on the
+1 m crop first and, only where the crop has no such cell, on the whole-map image (its blocks'
+centres). Everything read is in the observation; the map's size (to turn ``state``'s x / width into
+metres) and the whole-map block side are the scenario's (:func:`geometry`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from gymnasium import spaces
+from numba import njit
+
+__all__ = ["FRONTIER_KEY", "FRONTIER_SPACE", "frontier_features", "geometry"]
+
+FRONTIER_KEY = "frontier"
+FRONTIER_SPACE = spaces.Box(-1.0, 1.0, (8,), np.float32)
+_FRONTIER, _OWN_CELL = 1, 6  # mrcov_env.observations.CHANNELS
+
+
+def geometry(scenario) -> tuple[float, float, float]:
+    """``(width, height, block side)`` in metres: what :func:`frontier_features` needs beyond the
+    observation (the block side as ``mrcov_env.core.World`` sizes the whole-map image)."""
+    w, h = float(scenario.width), float(scenario.height)
+    return w, h, float(math.ceil(max(w, h) / scenario.obs_global_size))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _nearest(image, own, x0, y0, side, px, py):
+    """(distance, dx, dy) from (px, py) to the centre of the nearest cell of ``image`` with a
+    frontier (and on the own cell with ``own``); cell (a, b) is centred at ``(x0 + (a + 0.5) *
+    side, y0 + (b + 0.5) * side)``. Distance inf if there is none."""
+    best, bx, by = np.inf, 0.0, 0.0
+    n, m = image.shape[1], image.shape[2]
+    for a in range(n):
+        for b in range(m):
+            if image[_FRONTIER, a, b] == 0 or (own and image[_OWN_CELL, a, b] == 0):
+                continue
+            dx = x0 + (a + 0.5) * side - px
+            dy = y0 + (b + 0.5) * side - py
+            d = dx * dx + dy * dy
+            if d < best:
+                best, bx, by = d, dx, dy
+    return math.sqrt(best), bx, by
+
+
+@njit(cache=True, nogil=True)
+def _features(local, glob, state, width, height, block, out):
+    size = local.shape[2]
+    diag = math.hypot(width, height)
+    for k in range(local.shape[0]):
+        px, py = float(state[k, 0]) * width, float(state[k, 1]) * height
+        x0 = min(max(math.floor(px), 0.0), width - 1.0) - size // 2  # the crop's corner cell
+        y0 = min(max(math.floor(py), 0.0), height - 1.0) - size // 2
+        for t in range(2):
+            own = t == 0
+            d, dx, dy = _nearest(local[k], own, x0, y0, 1.0, px, py)
+            if d == np.inf:
+                d, dx, dy = _nearest(glob[k], own, 0.0, 0.0, block, px, py)
+            o = 4 * t
+            if d == np.inf:
+                out[k, o : o + 4] = 0.0
+                continue
+            out[k, o] = dx / d if d > 0 else 0.0
+            out[k, o + 1] = dy / d if d > 0 else 0.0
+            out[k, o + 2] = min(d / diag, 1.0)
+            out[k, o + 3] = 1.0
+
+
+def frontier_features(
+    local: np.ndarray, glob: np.ndarray, state: np.ndarray, geom: tuple[float, float, float]
+) -> np.ndarray:
+    """(K, 8) float32 for a batch of the env's (unpooled) ``local``, ``global`` and ``state``."""
+    out = np.empty((len(state), FRONTIER_SPACE.shape[0]), np.float32)
+    _features(np.ascontiguousarray(local), np.ascontiguousarray(glob), state, *map(float, geom),
+              out)  # fmt: skip
+    return out
