@@ -9,7 +9,9 @@
   the centralised critic's (``agents.features``; its input: ``agents.critic_obs``);
 * ``default_ppo_kwargs`` / ``make_ppo`` / ``MappoPolicy`` / ``RegularisedPPO`` -- PPO with separate
   actor and centralised critic and an annealed imitation term (``agents.ppo``);
-* ``PooledObservationVecEnv`` -- images block-max-pooled once for the network (``agents.obs_pool``);
+* ``PooledObservationVecEnv`` -- images block-max-pooled once for the network (``agents.obs_pool``),
+  with the ``frontier`` key: where the nearest frontier of the robot's own cell and of the map is,
+  from its observation (``frontier_features``, ``agents.frontier_features``);
 * ``LearnedPolicy`` / ``load_policy`` -- a saved model as an ``mrcov_env.evaluation.Policy``;
 * ``save_checkpoint`` / ``load_checkpoint`` -- SB3's zip plus a JSON description, loaded without
   unpickling anything from the file (``agents.checkpoint``);
@@ -38,6 +40,7 @@ _EXPORTS = {
     "MappoPolicy": "agents.ppo",
     "RegularisedPPO": "agents.ppo",
     "PooledObservationVecEnv": "agents.obs_pool",
+    "frontier_features": "agents.frontier_features",
     "dagger": "agents.dagger",
     "default_teacher": "agents.dagger",
     "collect_labelled": "agents.imitation",

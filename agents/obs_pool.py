@@ -7,7 +7,9 @@ sample, in numpy on the uint8 bytes, instead of inside the network on every PPO 
 imitation minibatch, is what makes the default PPO several times faster than mrcov 0.1's
 (BENCHMARKS.md §5); the rollout buffer and the DAgger data shrink by the same factor. The pools
 travel with the model (``MappoPolicy(observation_pools=...)``), so a checkpoint pools the env's
-observation the way it was trained.
+observation the way it was trained. The same view adds the ``frontier`` key
+(``agents.frontier_features``) for a model trained with it (``MappoPolicy(frontier_features=True)``),
+computed from the unpooled images.
 """
 
 from __future__ import annotations

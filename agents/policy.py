@@ -103,7 +103,9 @@ class LearnedPolicy:
         agents = list(observations)
         if not agents:
             return {}
-        batch = self.view({k: np.stack([observations[a][k] for a in agents]) for k in self.env_keys})
+        batch = self.view(
+            {k: np.stack([observations[a][k] for a in agents]) for k in self.env_keys}
+        )
         if self.deterministic or self._rng_state is None:
             actions = self._forward(batch)
         else:

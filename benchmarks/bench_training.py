@@ -8,8 +8,9 @@
    and of the centralised critic's, on the full and the averaged state planes.
 2. PPO samples/s on thesis-multi5 (2 env copies x 5 robots, in-process), side by side:
    mrcov 0.1's setup (its 32 x 32 map, one shared full-resolution extractor, SB3's ``PPO``,
-   5 epochs, torch's default threads), today's pipeline with its earlier, wider networks, and
-   today's (``train.py``'s: observations pooled once, separate actor and centralised critic, the
+   5 epochs, torch's default threads), today's pipeline with its earlier, wider networks, today's
+   without the ``frontier`` key (``agents.frontier_features``), and today's (``train.py``'s:
+   observations pooled once, the frontier key, separate actor and centralised critic, the
    imitation term on, 3 epochs, one thread).
 3. A learned policy's evaluation speed (env steps/s with 5 robots through the harness), with one
    torch thread and with torch's default.
@@ -95,12 +96,16 @@ def network_options(seconds: float) -> list[tuple[str, float, int]]:
     return rows
 
 
-def ppo_throughput(timesteps: int, old: bool, policy_kwargs: dict | None = None) -> float:
-    """PPO samples/s: mrcov 0.1's setup (``old``) or today's, its ``policy_kwargs`` overridden."""
+def ppo_throughput(
+    timesteps: int, old: bool, policy_kwargs: dict | None = None, frontier: bool = True
+) -> float:
+    """PPO samples/s: mrcov 0.1's setup (``old``) or today's, its ``policy_kwargs`` overridden,
+    with or without the ``frontier`` key (``agents.frontier_features``)."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
     from agents.features import MrcovExtractor
+    from agents.frontier_features import geometry
     from agents.heading_vector import HeadingVectorVecEnv
     from agents.imitation import collect_demonstrations
     from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, pool_observations
@@ -108,6 +113,7 @@ def ppo_throughput(timesteps: int, old: bool, policy_kwargs: dict | None = None)
     from agents.vec_env import make_vec_env
     from baselines import make_policy
     from mrcov_env.actions import turn_to_vector
+    from mrcov_env.presets import get_scenario
 
     th.set_num_threads(DEFAULT_THREADS if old else 1)
     if old:
@@ -119,12 +125,13 @@ def ppo_throughput(timesteps: int, old: bool, policy_kwargs: dict | None = None)
                     policy_kwargs=kwargs, seed=0, device="cpu")  # fmt: skip
     else:
         inner = make_vec_env("thesis-multi5", 2, 0, critic=True, max_episode_steps=400)
-        venv = PooledObservationVecEnv(inner, DEFAULT_POOLS)
+        geom = geometry(get_scenario("thesis-multi5")) if frontier else None
+        venv = PooledObservationVecEnv(inner, DEFAULT_POOLS, geom)
         venv = VecNormalize(HeadingVectorVecEnv(venv, np.pi), norm_obs=False)
         model = make_ppo(venv, 0, policy_kwargs=policy_kwargs)
         demos = collect_demonstrations(make_policy("discoverage"), "thesis-multi5", (0,),
                                        max_steps=100)  # fmt: skip
-        obs = pool_observations(demos.observations, DEFAULT_POOLS)
+        obs = pool_observations(demos.observations, DEFAULT_POOLS, geom)
         vectors = turn_to_vector(demos.actions, demos.observations["state"], np.pi)
         model.set_imitation(obs, vectors, 1.0, 10 * timesteps)
     model.learn(2560)  # warm-up: one rollout and update
@@ -136,15 +143,18 @@ def ppo_throughput(timesteps: int, old: bool, policy_kwargs: dict | None = None)
 
 
 def evaluation_speed(threads: int, episodes: int) -> float:
+    from agents.frontier_features import geometry
     from agents.heading_vector import HeadingVectorVecEnv
     from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv
     from agents.policy import LearnedPolicy
     from agents.ppo import make_ppo
     from agents.vec_env import make_vec_env
     from mrcov_env.evaluation import evaluate
+    from mrcov_env.presets import get_scenario
 
     th.set_num_threads(threads)
-    venv = PooledObservationVecEnv(make_vec_env("thesis-multi5", 1, 0, critic=True), DEFAULT_POOLS)
+    inner = make_vec_env("thesis-multi5", 1, 0, critic=True)
+    venv = PooledObservationVecEnv(inner, DEFAULT_POOLS, geometry(get_scenario("thesis-multi5")))
     model = make_ppo(HeadingVectorVecEnv(venv, np.pi), 0)
     venv.close()
     t = time.perf_counter()
@@ -169,15 +179,17 @@ def main(argv=None) -> None:
 
     print("\n## PPO samples/s on thesis-multi5 (2 copies x 5 robots), same run\n")
     old = ppo_throughput(args.timesteps, old=True)
-    before = ppo_throughput(args.timesteps, old=False, policy_kwargs=BEFORE_NARROWING)
+    before = ppo_throughput(args.timesteps, False, BEFORE_NARROWING, frontier=False)
+    plain = ppo_throughput(args.timesteps, old=False, frontier=False)
     new = ppo_throughput(args.timesteps, old=False)
     print("| setup | samples/s | ratio |\n|---|---:|---:|")
     print(f"| mrcov 0.1 (shared full-resolution extractor, 5 epochs, {DEFAULT_THREADS} threads) "
           f"| {old:,.0f} | 1.00x |")  # fmt: skip
     print(f"| today's pipeline with the earlier networks (actor (16, 16, 32), critic on 36 x 36) "
           f"| {before:,.0f} | {before / old:.2f}x |")  # fmt: skip
-    print(f"| today (actor (8, 16, 16) + centralised critic on 18 x 18, imitation term, 3 epochs, "
-          f"1 thread) | {new:,.0f} | {new / old:.2f}x |")  # fmt: skip
+    print(f"| today without the frontier key (actor (8, 16, 16) + centralised critic on 18 x 18, "
+          f"imitation term, 3 epochs, 1 thread) | {plain:,.0f} | {plain / old:.2f}x |")  # fmt: skip
+    print(f"| today (the same with the frontier key) | {new:,.0f} | {new / old:.2f}x |")
 
     print("\n## A learned policy's evaluation speed (5 robots, episodes of up to 300 steps)\n")
     print("| torch threads | env steps/s |\n|---|---:|")

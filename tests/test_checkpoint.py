@@ -15,6 +15,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 import mrcov_env
 from agents.checkpoint import DESCRIPTION, _decode_space, _encode_space, save_checkpoint
+from agents.frontier_features import FRONTIER_KEY, geometry
 from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools
 from agents.policy import LearnedPolicy, load_policy
 from agents.ppo import RegularisedPPO, make_ppo
@@ -27,11 +28,12 @@ TINY = dict(width=40, height=40, n_robots=2, n_mines=5, obs_local_size=16, obs_g
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def trained(overrides=TINY, **ppo):
-    """A model made as ``agents.training.train`` makes it (critic key, pooled observations,
-    normalised rewards), after two PPO updates."""
+def trained(overrides=TINY, frontier=False, **ppo):
+    """A model made as ``agents.training.train`` makes it (critic key, pooled observations, the
+    frontier key with ``frontier``, normalised rewards), after two PPO updates."""
     inner = make_vec_env("thesis-multi5", 1, 0, overrides, critic=True)
-    venv = PooledObservationVecEnv(inner, fit_pools(inner.observation_space, DEFAULT_POOLS))
+    geom = geometry(mrcov_env.get_scenario("thesis-multi5", **overrides)) if frontier else None
+    venv = PooledObservationVecEnv(inner, fit_pools(inner.observation_space, DEFAULT_POOLS), geom)
     venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99)
     model = make_ppo(venv, 0, n_steps=16, batch_size=16, **ppo)
     model.learn(64)
@@ -83,9 +85,14 @@ def payload(marker):
     return {":type:": "<class 'dict'>", ":serialized:": blob}
 
 
-@pytest.mark.parametrize("overrides", [TINY, dict(TINY, discrete_turns=3)], ids=["box", "discrete"])
-def test_a_training_checkpoint_loads_and_acts_as_before(tmp_path, overrides):
-    model = trained(overrides)
+@pytest.mark.parametrize(
+    "overrides, frontier",
+    [(TINY, False), (dict(TINY, discrete_turns=3), False), (TINY, True)],
+    ids=["box", "discrete", "frontier-key"],
+)
+def test_a_training_checkpoint_loads_and_acts_as_before(tmp_path, overrides, frontier):
+    model = trained(overrides, frontier)
+    assert (FRONTIER_KEY in model.observation_space.spaces) == frontier
     path = tmp_path / "model.zip"
     save_checkpoint(model, path)
     with zipfile.ZipFile(path) as archive:
@@ -104,6 +111,7 @@ def test_a_training_checkpoint_loads_and_acts_as_before(tmp_path, overrides):
     assert loaded.model.observation_space == model.observation_space
     assert loaded.model.action_space == model.action_space
     assert loaded.model.policy.observation_pools == model.policy.observation_pools
+    assert loaded.model.policy.frontier_features == model.policy.frontier_features == frontier
     assert loaded.model.policy_kwargs["features_extractor_class"] is type(
         model.policy.features_extractor
     )

@@ -75,6 +75,25 @@ def test_dagger_aggregates_every_round_and_fits_the_teacher():
     venv.close()
 
 
+def test_dagger_records_the_frontier_key_of_a_model_that_reads_it():
+    from agents.frontier_features import FRONTIER_KEY, geometry
+    from agents.obs_pool import PooledObservationVecEnv
+
+    inner = make_vec_env("thesis-multi5", 1, 0, TINY, critic=True)
+    geom = geometry(mrcov_env.get_scenario("thesis-multi5", **TINY))
+    model = make_ppo(PooledObservationVecEnv(inner, {"local": 2}, geom), 0, n_steps=16,
+                     batch_size=16)  # fmt: skip
+    assert model.policy.frontier_features
+    with pytest.raises(ValueError, match="reset"):  # the view needs the env's geometry
+        LearnedPolicy(model).view({k: v[:1] for k, v in inner.reset().items()})
+    data, _ = dagger(model, Turn(0.3), "thesis-multi5", TINY, rounds=1, episodes=1, epochs=1,
+                     seed_base=100)  # fmt: skip
+    got = data.observations[FRONTIER_KEY]
+    assert got.shape == (len(data), 8) and got[:, 7].all()  # the map has a frontier early on
+    assert data.observations["local"].shape[1:] == (7, 8, 8)  # recorded as the model reads them
+    inner.close()
+
+
 def test_default_teachers_idle_on_observable_targets():
     name, params = default_teacher("thesis-multi5")
     wanted = {"idle_mode": "global", "sigma_theta": 1.0}
