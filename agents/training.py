@@ -407,7 +407,8 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     spec = config.teacher_spec()
     if spec:
         name, params = spec
-        label = name + "".join(f" {k}={v}" for k, v in params.items())
+        # as evaluate.py --policies spells it, in the bar, the report and the table
+        label = name + (":" if params else "") + ",".join(f"{k}={v}" for k, v in params.items())
         bar = tqdm(total=config.dagger_rounds + 1, desc=f"DAgger from {label}", unit="round",
                    disable=not config.progress)  # fmt: skip
 
@@ -468,8 +469,7 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     report["selected"] = curve.best
     if spec:  # what imitation started from, on the same seeds: learned - teacher is its cost
         name, params = spec
-        teacher = name + (":" if params else "") + ",".join(f"{k}={v}" for k, v in params.items())
-        policies.append((f"{teacher} (teacher)", baselines.make_policy(name, **params)))
+        policies.append((f"{label} (teacher)", baselines.make_policy(name, **params)))
     policies += [(name, baselines.make_policy(name)) for name in config.baselines]
     results = []
     for name, policy in tqdm(policies, desc=f"final table ({len(seeds)} seeds)", unit="policy",

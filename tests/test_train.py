@@ -44,7 +44,7 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
     covs = [p["coverage_200"] or 0.0 for p in report["curve"]]
     assert chosen == report["curve"][covs.index(max(covs))]["timesteps"]
     extra = [] if chosen == last else [f"learned (PPO last, step {last})"]
-    teacher = "discoverage:idle_mode=global (teacher)"
+    teacher = "discoverage:idle_mode=global,sigma_theta=1.0 (teacher)"
     assert [row["policy"] for row in rows] == ["learned", *extra, teacher, "random", "lawnmower"]
     assert all("n_robots=2" in row["scenario"] and "width=40" in row["scenario"] for row in rows)
     with open(out / "paired.csv") as f:
@@ -53,7 +53,7 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
     assert "Paired differences" in (out / "results.md").read_text()
     rounds = report["dagger"]["rounds"]
     assert [r["beta"] for r in rounds] == [1.0, 0.0] and rounds[1]["total_labels"] > 0
-    assert report["dagger"]["teacher"] == "discoverage idle_mode=global"
+    assert report["dagger"]["teacher"] == "discoverage:idle_mode=global,sigma_theta=1.0"
     assert report["throughput"]["samples_per_s"] > 0
     assert 0.0 < report["throughput"]["env_share"] < 1.0
     curve = (out / "learning_curve.csv").read_text().splitlines()
