@@ -41,10 +41,10 @@ __all__ = [
 # What the default teachers were chosen on (BENCHMARKS.md §5.2): none of training's, DAgger's, the
 # learning curve's or the final table's seeds (agents.training).
 TEACHER_SELECTION_SEEDS = range(30_000, 30_040)
-# Chosen on TEACHER_SELECTION_SEEDS: "global" beats the thesis's "stop" everywhere. A wider
+# Chosen on TEACHER_SELECTION_SEEDS: "global" beats the thesis's "stop" everywhere, and a wider
 # heading spread (sigma_theta = 1, the thesis 0.5) makes a faster teacher (T90 13 steps sooner on
-# thesis-multi5), but the learned policy does not follow it there: it ends where the 0.5 teacher's
-# does (BENCHMARKS.md §5.2), so the defaults keep 0.5.
+# thesis-multi5, 9 on obstacles-5). The learned policy follows it once it reads the frontier key
+# (agents.frontier_features); without it, it ended where the 0.5 teacher's did (BENCHMARKS.md §5.2).
 DEFAULT_TEACHER: tuple[str, dict[str, Any]] = (
     "discoverage",
     {"idle_mode": "global", "sigma_theta": 1.0},

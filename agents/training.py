@@ -73,7 +73,7 @@ class TrainConfig:
         None,
         "scripted controller DAgger imitates (a baselines name), or 'none' for PPO from scratch; "
         "default: the scenario's measured best (agents.dagger.DEFAULT_TEACHERS; DisCoverage "
-        "with idle_mode=global for most)",
+        "with idle_mode=global and sigma_theta=1.0 for most)",
         flags=("--teacher", "--bc-from"),
     )
     teacher_param: dict[str, Any] = _field(
