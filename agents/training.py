@@ -286,6 +286,16 @@ def _curve_point(model, config: TrainConfig, scenario: Scenario, timesteps: int)
     return point
 
 
+def selection_key(point: dict[str, Any]) -> tuple[float, float]:
+    """How curve points are ranked (lower is better): the mean T90 on the curve's seeds (a level
+    never reached counts as the episode's length), then the mean coverage after 200 steps. T90
+    first because coverage after 200 steps sits at its ceiling on thesis-multi5 (99.4-99.9 %, one
+    standard error 0.1-0.2 points), where it cannot tell policies apart that T90 separates by
+    several steps (BENCHMARKS.md §5.5)."""
+    t90 = point["T90"]
+    return (math.inf if t90 is None else t90, -(point["coverage_200"] or 0.0))
+
+
 class _Curve(BaseCallback):
     """The learning curve: the current policy through the harness after the first update past
     every ``eval_every`` steps (the final policy is evaluated after ``learn``); also advances the
@@ -316,10 +326,10 @@ class _Curve(BaseCallback):
             self.bar.set_postfix_str(f"curve: coverage@200 {100 * (cov or 0):.1f} %")
 
     def add(self, point: dict[str, Any]) -> None:
-        """Record a point; save the policy if it is the best so far (highest mean coverage after
-        200 steps on the curve's seeds; the first of equals)."""
+        """Record a point; save the policy if it is the best so far (:func:`selection_key`; the
+        first of equals)."""
         self.points.append(point)
-        if self.best is None or (point["coverage_200"] or 0.0) > (self.best["coverage_200"] or 0.0):
+        if self.best is None or selection_key(point) < selection_key(self.best):
             self.best = point
             save_checkpoint(self.model, self.best_path)
 
@@ -482,8 +492,9 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     paired_table = paired_markdown(paired)
     (out / "results.md").write_text(
         f"# {config.scenario_name}: learned vs scripted ({config.eval_episodes} seeds)\n\n"
-        f"`{LEARNED}`: the policy with the highest mean coverage after 200 steps on the learning "
-        f"curve's own seeds, at PPO step {chosen} (0: right after DAgger).\n\n{table}\n"
+        f"`{LEARNED}`: the policy with the lowest mean T90 on the learning curve's own seeds "
+        f"(then the highest coverage after 200 steps), at PPO step {chosen} (0: right after "
+        f"DAgger).\n\n{table}\n"
         f"## Paired differences (mean ± standard error over the same seeds)\n\n{paired_table}"
     )
     to_csv(rows, out / "results.csv")

@@ -6,6 +6,7 @@ import re
 
 import pytest
 
+from agents.training import selection_key
 from mrcov_cli import train
 from mrcov_env.presets import DEFAULT_START_JITTER
 
@@ -40,9 +41,8 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
         rows = list(csv.DictReader(f))
     report = json.loads((out / "report.json").read_text())
     chosen, last = report["selected"]["timesteps"], report["curve"][-1]["timesteps"]
-    # the selected policy: the curve's highest mean coverage after 200 steps (the first of equals)
-    covs = [p["coverage_200"] or 0.0 for p in report["curve"]]
-    assert chosen == report["curve"][covs.index(max(covs))]["timesteps"]
+    # the selected policy: the curve's lowest mean T90, then highest coverage (the first of equals)
+    assert chosen == min(report["curve"], key=selection_key)["timesteps"]
     extra = [] if chosen == last else [f"learned (PPO last, step {last})"]
     teacher = "discoverage:idle_mode=global,sigma_theta=1.0 (teacher)"
     assert [row["policy"] for row in rows] == ["learned", *extra, teacher, "random", "lawnmower"]
@@ -195,3 +195,11 @@ def test_heading_vector_round_trip_and_wrapper_drive_the_same_world():
         assert np.array_equal(obs["local"], np.stack([o["local"] for o in [
             twin._observations()[a] for a in twin.agents]]))  # fmt: skip
     wrapped.close()
+
+
+def test_curve_points_are_ranked_by_t90_then_coverage():
+    fast = {"T90": 124.0, "coverage_200": 0.994}
+    slow = {"T90": 131.0, "coverage_200": 0.997}  # more coverage after 200 steps, later to 90 %
+    tie = {"T90": 124.0, "coverage_200": 0.996}
+    never = {"T90": None, "coverage_200": 0.999}  # no episodes reached the curve
+    assert sorted([slow, never, fast, tie], key=selection_key) == [tie, fast, slow, never]
