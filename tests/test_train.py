@@ -59,6 +59,23 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
     curve = (out / "learning_curve.csv").read_text().splitlines()
     assert curve[0].startswith("timesteps,coverage_200,coverage_200_se")
     assert len(curve) == 4  # after DAgger, after the first update, the end
+    from agents.policy import load_policy
+
+    assert "frontier" in load_policy(str(out / "model.zip")).model.observation_space.spaces
+
+
+def test_without_the_frontier_key_the_policy_reads_the_images_and_state_only(tmp_path):
+    from agents.policy import load_policy
+
+    out = tmp_path / "run"
+    argv = ["--set", *TINY, "--total-timesteps", "256", "--n-envs", "1", "--dagger-rounds", "0",
+            "--dagger-episodes", "1", "--dagger-epochs", "1", "--eval-episodes", "1",
+            "--curve-episodes", "1", "--baselines", "random", "--no-frontier-features",
+            "--out", str(out), "--no-progress"]  # fmt: skip
+    assert train.main(argv) == 0
+    model = load_policy(str(out / "model.zip")).model
+    assert set(model.observation_space.spaces) == {"local", "global", "state", "critic"}
+    assert not model.policy.frontier_features
 
 
 def test_bad_options_exit_with_a_message(capsys):
