@@ -19,9 +19,9 @@ team reward ~ ``reward_explore`` x new cells): ``n_steps=256`` per slot; ``batch
 ``gae_lambda=0.95``, ``clip_range=0.2``, ``lr=3e-4``, ``max_grad_norm=0.5``, ``ent_coef=0.005``,
 ``log_std_init=-0.5`` (sigma ~0.6 on the action; with sigma = 1 most samples are clipped); the
 actor's convolutions (8, 16, 16) and the critic's map planes averaged 2 x 2 (together 2.4-2.8x ->
-3.0-3.7x mrcov 0.1's samples/s, 3.2-3.3x with the frontier key, BENCHMARKS.md §5.4; the critic on the 36 x 36 planes was as slow
-as the actor's whole extractor). Rewards
-are normalised by ``VecNormalize(norm_obs=False, norm_reward=True)`` in ``agents.training``.
+3.0-3.7x mrcov 0.1's samples/s, 3.2-3.3x with the frontier key, BENCHMARKS.md §5.4; the critic
+on the 36 x 36 planes was as slow as the actor's whole extractor). Rewards are normalised by
+``VecNormalize(norm_obs=False, norm_reward=True)`` in ``agents.training``.
 """
 
 from __future__ import annotations
