@@ -26,6 +26,8 @@ import numpy as np
 from gymnasium import spaces
 from numba import njit
 
+from mrcov_env.core.world import block_side
+
 __all__ = ["FRONTIER_KEY", "FRONTIER_SPACE", "frontier_features", "geometry"]
 
 FRONTIER_KEY = "frontier"
@@ -36,48 +38,52 @@ _FRONTIER, _OWN_CELL = 1, 6  # mrcov_env.observations.CHANNELS
 def geometry(scenario) -> tuple[float, float, float]:
     """``(width, height, block side)`` in metres: what :func:`frontier_features` needs beyond the
     observation (the block side as ``mrcov_env.core.World`` sizes the whole-map image)."""
-    w, h = float(scenario.width), float(scenario.height)
-    return w, h, float(math.ceil(max(w, h) / scenario.obs_global_size))
+    side = block_side(scenario.width, scenario.height, scenario.obs_global_size)
+    return float(scenario.width), float(scenario.height), float(side)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _nearest(image, own, x0, y0, side, px, py):
-    """(distance, dx, dy) from (px, py) to the centre of the nearest cell of ``image`` with a
-    frontier (and on the own cell with ``own``); cell (a, b) is centred at ``(x0 + (a + 0.5) *
-    side, y0 + (b + 0.5) * side)``. Distance inf if there is none."""
-    best, bx, by = np.inf, 0.0, 0.0
-    n, m = image.shape[1], image.shape[2]
-    for a in range(n):
-        for b in range(m):
-            if image[_FRONTIER, a, b] == 0 or (own and image[_OWN_CELL, a, b] == 0):
+def _nearest(image, x0, y0, side, px, py, best):
+    """One pass over ``image``: ``best[t] = (squared distance, dx, dy)`` from (px, py) to the
+    centre of the nearest frontier cell on the own cell (t = 0) and of any (t = 1), where this
+    image beats what ``best`` holds; cell (a, b) is centred at ``(x0 + (a + 0.5) * side,
+    y0 + (b + 0.5) * side)``."""
+    for a in range(image.shape[1]):
+        for b in range(image.shape[2]):
+            if image[_FRONTIER, a, b] == 0:
                 continue
             dx = x0 + (a + 0.5) * side - px
             dy = y0 + (b + 0.5) * side - py
             d = dx * dx + dy * dy
-            if d < best:
-                best, bx, by = d, dx, dy
-    return math.sqrt(best), bx, by
+            for t in range(2):
+                if d < best[t, 0] and (t == 1 or image[_OWN_CELL, a, b] != 0):
+                    best[t, 0], best[t, 1], best[t, 2] = d, dx, dy
 
 
 @njit(cache=True, nogil=True)
 def _features(local, glob, state, width, height, block, out):
     size = local.shape[2]
     diag = math.hypot(width, height)
+    in_crop = np.empty((2, 3))
+    on_map = np.empty((2, 3))
     for k in range(local.shape[0]):
         px, py = float(state[k, 0]) * width, float(state[k, 1]) * height
         x0 = min(max(math.floor(px), 0.0), width - 1.0) - size // 2  # the crop's corner cell
         y0 = min(max(math.floor(py), 0.0), height - 1.0) - size // 2
+        in_crop[:, 0] = np.inf
+        on_map[:, 0] = np.inf
+        _nearest(local[k], x0, y0, 1.0, px, py, in_crop)
+        if in_crop[0, 0] == np.inf:  # the own cell's frontier (so any) may be off the crop
+            _nearest(glob[k], 0.0, 0.0, block, px, py, on_map)
         for t in range(2):
-            own = t == 0
-            d, dx, dy = _nearest(local[k], own, x0, y0, 1.0, px, py)
-            if d == np.inf:
-                d, dx, dy = _nearest(glob[k], own, 0.0, 0.0, block, px, py)
+            src = in_crop if in_crop[t, 0] < np.inf else on_map  # the crop first
             o = 4 * t
-            if d == np.inf:
+            if in_crop[t, 0] == np.inf and on_map[t, 0] == np.inf:
                 out[k, o : o + 4] = 0.0
                 continue
-            out[k, o] = dx / d if d > 0 else 0.0
-            out[k, o + 1] = dy / d if d > 0 else 0.0
+            d = math.sqrt(src[t, 0])
+            out[k, o] = src[t, 1] / d if d > 0 else 0.0
+            out[k, o + 1] = src[t, 2] / d if d > 0 else 0.0
             out[k, o + 2] = min(d / diag, 1.0)
             out[k, o + 3] = 1.0
 

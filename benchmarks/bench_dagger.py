@@ -50,7 +50,7 @@ def main(argv=None) -> None:
     from agents.training import CURVE_SEED_BASE, DAGGER_SEED_BASE, TrainConfig
     from agents.vec_env import make_vec_env
     from baselines import make_policy
-    from mrcov_cli.args import parse_value
+    from mrcov_cli.args import parse_assignment
     from mrcov_env.actions import turn_to_vector
     from mrcov_env.evaluation import evaluate, summarise
     from mrcov_env.presets import get_scenario
@@ -100,9 +100,7 @@ def main(argv=None) -> None:
         HeadingVectorVecEnv(PooledObservationVecEnv(inner, pools, geom), turn_rate), args.seed
     )
     name, params = default_teacher(args.scenario)
-    for item in args.teacher_param:
-        key, _, value = item.partition("=")
-        params[key] = parse_value(value)
+    params.update(parse_assignment(item) for item in args.teacher_param)
     print(f"teacher: {name} {params}, frontier key: {args.frontier}\n")
     t = time.perf_counter()
     print(

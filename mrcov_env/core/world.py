@@ -23,6 +23,12 @@ from mrcov_env.core.walls import stop_at_walls
 from mrcov_env.scenario import Scenario
 
 
+def block_side(width: int, height: int, global_size: int) -> int:
+    """Cells (metres) per side of one block of the whole-map image: ``global_size`` blocks per
+    side cover the longer of the map's sides."""
+    return math.ceil(max(width, height) / global_size)
+
+
 @dataclass(frozen=True)
 class StepRecord:
     """What one step changed, per robot: the input of rewards and metrics."""
@@ -73,7 +79,7 @@ class World:
 
         # Whole-map observation: blocks of factor x factor cells.
         self.global_size = g = global_size
-        self.factor = f = math.ceil(max(w, h) / g)
+        self.factor = f = block_side(w, h, g)
         free_padded = np.zeros((f * g, f * g), bool)
         free_padded[:w, :h] = self.free
         self.block_free = free_padded.reshape(g, f, g, f).sum(axis=(1, 3)).astype(np.int64)
