@@ -49,6 +49,7 @@ DAGGER_SEED_BASE = 5_000
 EVAL_SEED_BASE = 10_000
 CURVE_SEED_BASE = 20_000
 LEARNED = "learned"
+SELECTION_METRICS = ("T90", "coverage_200", "mines_100")  # the curve's columns a run may select by
 FINETUNE_TARGET_KL = 0.02
 # What a run writes into its folder: a folder holding any of them is a previous run's.
 RUN_FILES = ("model.zip", "last_model.zip", "results.md", "results.csv", "paired.csv",
@@ -94,6 +95,11 @@ class TrainConfig:
         0.2, "PPO's action noise after imitation (std on each action component)"
     )
     finetune_lr: float = _field(5e-5, "PPO's learning rate after imitation")
+    anneal_lr: bool = _field(
+        False,
+        "PPO's learning rate (--finetune-lr after imitation) falls linearly to 0 by the last "
+        "timestep (cleanrl's --anneal-lr); --no-anneal-lr: constant",
+    )
     critic_warmup: int = _field(
         10_000, "after imitation: timesteps in which only the critic learns (0: none)"
     )
@@ -120,6 +126,13 @@ class TrainConfig:
     )
     eval_episodes: int = _field(20, "seeds of the final learned-vs-scripted table")
     eval_every: int = _field(50_000, "PPO timesteps between learning-curve points")
+    select_by: str = _field(
+        "T90",
+        "the curve's metric that picks the reported policy (model.zip): T90 (lowest, then the "
+        "highest coverage after 200 steps), coverage_200 or mines_100 (highest, then the lowest "
+        "T90)",
+        choices=SELECTION_METRICS,
+    )
     curve_episodes: int = _field(20, "episodes (own seeds) per learning-curve point")
     baselines: tuple[str, ...] = _field(
         ("discoverage", "vig", "lawnmower", "random"),
@@ -225,6 +238,11 @@ class TrainConfig:
                 raise ValueError(
                     f"{name} = {value!r} is invalid: expected a number in ({lo}, {hi}]"
                 )
+        if self.select_by not in SELECTION_METRICS:
+            raise ValueError(
+                f"select_by = {self.select_by!r} is invalid: expected one of "
+                f"{', '.join(SELECTION_METRICS)}"
+            )
         if not isinstance(self.imitation_coef, (int, float)) or not 0 <= self.imitation_coef < 1e6:
             raise ValueError(f"imitation_coef = {self.imitation_coef!r} is invalid: expected >= 0")
         import baselines
@@ -286,14 +304,27 @@ def _curve_point(model, config: TrainConfig, scenario: Scenario, timesteps: int)
     return point
 
 
-def selection_key(point: dict[str, Any]) -> tuple[float, float]:
-    """How curve points are ranked (lower is better): the mean T90 on the curve's seeds (a level
-    never reached counts as the episode's length), then the mean coverage after 200 steps. T90
-    first because coverage after 200 steps sits at its ceiling on thesis-multi5 (99.4-99.9 %, one
-    standard error 0.1-0.2 points), where it cannot tell policies apart that T90 separates by
-    several steps (BENCHMARKS.md §5.5)."""
-    t90 = point["T90"]
-    return (math.inf if t90 is None else t90, -(point["coverage_200"] or 0.0))
+_SELECTION_TEXT = {
+    "T90": "the lowest mean T90 (then the highest coverage after 200 steps)",
+    "coverage_200": "the highest mean coverage after 200 steps (then the lowest T90)",
+    "mines_100": "the most mines found in 100 steps, on average (then the lowest T90)",
+}
+
+
+def selection_key(point: dict[str, Any], metric: str = "T90") -> tuple[float, float]:
+    """How curve points are ranked (lower is better) by ``metric`` (:data:`SELECTION_METRICS`):
+    by default the mean T90 on the curve's seeds (a level never reached counts as the episode's
+    length), then the mean coverage after 200 steps; ``"coverage_200"`` or ``"mines_100"``: the
+    highest mean of that metric, then the lowest T90. T90 is the default because coverage after
+    200 steps sits at its ceiling on thesis-multi5 (99.4-99.9 %, one standard error 0.1-0.2
+    points), where it cannot tell policies apart that T90 separates by several steps
+    (BENCHMARKS.md §5.5); mines_100 is for a mission that is about mines (clustered-5)."""
+    if metric not in SELECTION_METRICS:
+        raise ValueError(f"metric = {metric!r} is invalid: expected one of {SELECTION_METRICS}")
+    t90 = math.inf if point["T90"] is None else point["T90"]
+    if metric == "T90":
+        return (t90, -(point["coverage_200"] or 0.0))
+    return (-(point[metric] or 0.0), t90)
 
 
 class _Curve(BaseCallback):
@@ -329,7 +360,8 @@ class _Curve(BaseCallback):
         """Record a point; save the policy if it is the best so far (:func:`selection_key`; the
         first of equals)."""
         self.points.append(point)
-        if self.best is None or selection_key(point) < selection_key(self.best):
+        metric = self.config.select_by
+        if self.best is None or selection_key(point, metric) < selection_key(self.best, metric):
             self.best = point
             save_checkpoint(self.model, self.best_path)
 
@@ -375,15 +407,21 @@ def _fine_tuning(model: Any, config: TrainConfig) -> None:
     steps). An update also stops early once its KL divergence from the rollout's policy passes
     ``FINETUNE_TARGET_KL``: the deterministic policy's coverage swung by 5 points from one update
     to the next without it."""
-    from stable_baselines3.common.utils import ConstantSchedule
-
     model.target_kl = FINETUNE_TARGET_KL
     if isinstance(getattr(model.policy, "log_std", None), th.nn.Parameter):  # Gaussian actions
         with th.no_grad():
             model.policy.log_std.fill_(math.log(config.finetune_std))
     model.learning_rate = config.finetune_lr
-    model.lr_schedule = ConstantSchedule(config.finetune_lr)
     model.ent_coef = 0.0
+
+
+def _learning_rate_schedule(model: Any, config: TrainConfig) -> None:
+    """Constant, or with ``anneal_lr`` falling linearly to 0 over ``learn``'s timesteps (SB3 calls
+    the schedule with the fraction of them remaining)."""
+    from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule
+
+    lr = float(model.learning_rate)
+    model.lr_schedule = LinearSchedule(lr, 0.0, 1.0) if config.anneal_lr else ConstantSchedule(lr)
 
 
 def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, Any]:
@@ -441,6 +479,7 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
             model.set_imitation(data.observations, data.actions.reshape(len(data), -1),
                                 config.imitation_coef, anneal)  # fmt: skip
         _fine_tuning(model, config)
+    _learning_rate_schedule(model, config)
 
     say("learning curve: the imitated policy before PPO")
     start = _curve_point(model, config, scenario, 0)
@@ -492,9 +531,8 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     paired_table = paired_markdown(paired)
     (out / "results.md").write_text(
         f"# {config.scenario_name}: learned vs scripted ({config.eval_episodes} seeds)\n\n"
-        f"`{LEARNED}`: the policy with the lowest mean T90 on the learning curve's own seeds "
-        f"(then the highest coverage after 200 steps), at PPO step {chosen} (0: right after "
-        f"DAgger).\n\n{table}\n"
+        f"`{LEARNED}`: the learning curve's best policy by {_SELECTION_TEXT[config.select_by]} "
+        f"on the curve's own seeds, at PPO step {chosen} (0: right after DAgger).\n\n{table}\n"
         f"## Paired differences (mean ± standard error over the same seeds)\n\n{paired_table}"
     )
     to_csv(rows, out / "results.csv")

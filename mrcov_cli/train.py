@@ -11,8 +11,8 @@ scripted controllers on the same seeds, with paired differences and their standa
 
 Writes into one run folder (--out; by default a fresh
 runs/<scenario>__<exp_name>__<seed>__<unix time>, cleanrl's naming; a folder that holds a previous
-run is refused unless --overwrite): model.zip (the learning curve's best policy by T90, then coverage
-after 200 steps, the post-DAgger one included), last_model.zip (PPO's last), results.md/.csv (learned vs
+run is refused unless --overwrite): model.zip (the learning curve's best policy by --select-by, T90
+by default, the post-DAgger one included), last_model.zip (PPO's last), results.md/.csv (learned vs
 scripted), paired.csv (learned minus each controller, per metric), learning_curve.png/.csv
 (coverage after 200 steps with its standard error over the curve's own seeds), report.json (DAgger
 rounds, throughput, curve) and TensorBoard logs (tb/). The closing line names the run folder and
@@ -56,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
                            help=help_text)  # fmt: skip
         else:
             p.add_argument(*flags, type=hints[f.name], default=f.default, dest=f.name,
-                           help=help_text)  # fmt: skip
+                           choices=f.metadata.get("choices"), help=help_text)  # fmt: skip
     return p
 
 
