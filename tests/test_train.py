@@ -95,6 +95,13 @@ def test_bad_options_exit_with_a_message(capsys):
     with pytest.raises(SystemExit):
         train.main(["--scenario", "missing.toml"])
     assert "missing.toml" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train.main(["--select-by", "mines"])
+    assert "mines_100" in capsys.readouterr().err  # argparse lists the choices
+    from agents.training import TrainConfig
+
+    with pytest.raises(ValueError, match="select_by = 'mines' is invalid.*mines_100"):
+        TrainConfig(select_by="mines").validate()
 
 
 def test_a_directory_named_like_a_scenario_file_is_named_as_such(tmp_path, capsys):
@@ -220,3 +227,38 @@ def test_curve_points_are_ranked_by_t90_then_coverage():
     tie = {"T90": 124.0, "coverage_200": 0.996}
     never = {"T90": None, "coverage_200": 0.999}  # no episodes reached the curve
     assert sorted([slow, never, fast, tie], key=selection_key) == [tie, fast, slow, never]
+
+
+def test_curve_points_can_be_ranked_by_mines_or_coverage_then_t90():
+    many = {"T90": 150.0, "coverage_200": 0.98, "mines_100": 121.0}
+    fewer = {"T90": 140.0, "coverage_200": 0.99, "mines_100": 118.0}
+    tie = {"T90": 145.0, "coverage_200": 0.97, "mines_100": 121.0}
+    never = {"T90": None, "coverage_200": 0.99, "mines_100": 121.0}
+    points = [fewer, never, many, tie]
+    assert sorted(points, key=lambda p: selection_key(p, "mines_100")) == [tie, many, never, fewer]
+    by_coverage = sorted(points, key=lambda p: selection_key(p, "coverage_200"))
+    assert by_coverage == [fewer, never, many, tie]
+    with pytest.raises(ValueError, match="metric = 'T100'"):
+        selection_key(many, "T100")
+
+
+@pytest.mark.parametrize("anneal", [True, False])
+def test_anneal_lr_takes_ppo_learning_rate_linearly_to_zero(anneal):
+    from agents.ppo import make_ppo
+    from agents.training import TrainConfig, _learning_rate_schedule
+    from agents.vec_env import make_vec_env
+    from mrcov_cli.args import parse_assignment
+
+    venv = make_vec_env("thesis-multi5", 1, 0, dict(parse_assignment(a) for a in TINY))
+    model = make_ppo(venv, 0, n_steps=32, batch_size=32, n_epochs=1, learning_rate=1e-3)
+    _learning_rate_schedule(model, TrainConfig(anneal_lr=anneal))
+    rates = []
+    lr = lambda *_: rates.append(model.policy.optimizer.param_groups[0]["lr"]) or True  # noqa: E731
+    model.learn(128, callback=lr)  # a callback that returns True goes on
+    # two rollouts of 32 steps x 2 robots; SB3 updates with half, then none of them remaining
+    if anneal:
+        assert rates[0] == 1e-3 and rates[-1] == pytest.approx(5e-4)  # set by the first update
+        assert model.policy.optimizer.param_groups[0]["lr"] == 0.0
+    else:
+        assert set(rates) == {1e-3} and model.policy.optimizer.param_groups[0]["lr"] == 1e-3
+    venv.close()
