@@ -96,7 +96,7 @@ class TrainConfig:
     )
     finetune_lr: float = _field(5e-5, "PPO's learning rate after imitation")
     anneal_lr: bool = _field(
-        False,
+        True,
         "PPO's learning rate (--finetune-lr after imitation) falls linearly to 0 by the last "
         "timestep (cleanrl's --anneal-lr); --no-anneal-lr: constant",
     )
