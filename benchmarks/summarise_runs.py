@@ -5,7 +5,9 @@ of the learned policy against each controller, the learning curve and the time o
     python benchmarks/summarise_runs.py runs/seed0 runs/seed1 runs/seed2
 
 A goal is met when the learned policy is not worse than the controller by more than two standard
-errors: coverage difference + 2 SE >= 0 and T90 difference - 2 SE <= 0.
+errors: coverage difference + 2 SE >= 0 and T90 difference - 2 SE <= 0. PPO improves on its start
+when, on the learning curve, no point's coverage after 200 steps is more than 1 point below the
+start's (the post-DAgger policy's) and the final point's is above it.
 """
 
 from __future__ import annotations
@@ -45,16 +47,30 @@ def main(argv=None) -> None:
     episodes = {json.loads((r / "report.json").read_text())["config"]["curve_episodes"]
                 for r in args.runs}  # fmt: skip
     print(f"\n| run | curve: coverage@200 % (mean ± s.e., {'/'.join(map(str, sorted(episodes)))} "
-          "episodes) at PPO step | selected step | DAgger s | PPO s | PPO samples/s |")  # fmt: skip
-    print("|---|---|---:|---:|---:|---:|")
+          "episodes) at PPO step | curve: T90 | curve: mines@100 | PPO improves on its start? "
+          "| selected step | DAgger s | PPO s | PPO samples/s |")  # fmt: skip
+    print("|---|---|---|---|---|---:|---:|---:|---:|")
     for run in args.runs:
         rep = json.loads((run / "report.json").read_text())
         curve = ", ".join(f"{p['timesteps'] // 1000}k: {100 * p['coverage_200']:.1f} ± "
                           f"{100 * (p['coverage_200_se'] or 0):.1f}" for p in rep["curve"])  # fmt: skip
+        t90 = " → ".join("–" if p["T90"] is None else f"{p['T90']:.1f}" for p in rep["curve"])
+        mines = " → ".join(f"{p['mines_100']:.1f}" for p in rep["curve"])
         dagger_s = sum(r["seconds"] for r in rep.get("dagger", {}).get("rounds", []))
         t = rep["throughput"]
-        print(f"| {run.name} | {curve} | {rep['selected']['timesteps']} | {dagger_s:.0f} | "
+        print(f"| {run.name} | {curve} | {t90} | {mines} | {ppo_improves(rep['curve'])} | "
+              f"{rep['selected']['timesteps']} | {dagger_s:.0f} | "
               f"{t['learn_seconds']:.0f} | {t['samples_per_s']:.0f} |")  # fmt: skip
+
+
+def ppo_improves(curve: list[dict]) -> str:
+    """Yes or no, with the figures: no point more than 1 point of coverage@200 below the start,
+    and the final point above it."""
+    cov = [100 * p["coverage_200"] for p in curve]
+    lowest = min(cov[1:]) - cov[0]
+    ok = lowest >= -1.0 and cov[-1] > cov[0]
+    return (f"{'yes' if ok else 'no'}: lowest point {lowest:+.2f}, final {cov[-1] - cov[0]:+.2f} "
+            "points vs the start")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -1,0 +1,51 @@
+"""benchmarks/summarise_runs.py: the goal and PPO-improves columns from runs' files."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "summarise_runs.py"
+spec = importlib.util.spec_from_file_location("summarise_runs", SCRIPT)
+summarise_runs = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(summarise_runs)
+
+
+def _point(step, cov, t90=130.0):
+    return {"timesteps": step, "coverage_200": cov, "coverage_200_se": 0.001, "T90": t90,
+            "mines_100": 110.0}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("covs", "verdict"),
+    [
+        ((0.995, 0.996, 0.997), "yes"),
+        ((0.995, 0.994, 0.994), "no"),  # never 1 point below, but the final is below the start
+        ((0.995, 0.980, 0.998), "no"),  # 1.5 points below on the way
+        ((0.995, 0.986, 0.996), "yes"),  # 0.9 below on the way: within the 1 point allowed
+    ],
+)
+def test_ppo_improves_needs_every_point_within_1_point_and_the_final_above(covs, verdict):
+    curve = [_point(i * 1000, c) for i, c in enumerate(covs)]
+    assert summarise_runs.ppo_improves(curve).startswith(verdict + ":")
+
+
+def test_the_tables_read_each_run_folder(tmp_path, capsys):
+    run = tmp_path / "seed0"
+    run.mkdir()
+    curve = [_point(0, 0.995, 128.6), _point(51200, 0.998, None)]
+    report = {"config": {"seed": 0, "curve_episodes": 20}, "curve": curve,
+              "selected": curve[0], "dagger": {"rounds": [{"seconds": 10.0}]},
+              "throughput": {"learn_seconds": 100.0, "samples_per_s": 1200.0}}  # fmt: skip
+    (run / "report.json").write_text(json.dumps(report))
+    (run / "paired.csv").write_text(
+        "against,pairs,coverage_200_diff,coverage_200_se,T90_diff,T90_se,mines_100_diff,"
+        "mines_100_se\ndiscoverage,20,0.5,0.4,-5.4,4.4,5.1,2.3\n"
+        "vig,20,-3.0,1.0,2.0,1.0,0.0,1.0\n"  # coverage in points, as train.py writes it
+    )
+    summarise_runs.main([str(run)])
+    out = capsys.readouterr().out
+    assert "| seed0 | 0 | discoverage | 20 | +0.5 ± 0.4 | -5.4 ± 4.4 | +5.1 ± 2.3 | met |" in out
+    assert "| seed0 | 0 | vig | 20 |" in out and "| met |" not in out.split("vig")[1].split("\n")[0]
+    assert "128.6 → –" in out and "yes: lowest point +0.30, final +0.30" in out
