@@ -105,3 +105,33 @@ def test_rollout_identical_across_processes_and_hash_seeds():
 
 if __name__ == "__main__" and "--digest" in sys.argv:
     print(rollout_digest())
+
+
+def test_reward_weights_change_the_rewards_and_never_the_world():
+    """Training may weight the rewards differently (``--set reward_mine=10``) and still be compared
+    with the controllers on the same worlds: the weights enter no draw of the seeded generator and
+    no step of the world, so a controller's episode is the same under any weights."""
+    import baselines
+    from mrcov_env.evaluation import evaluate
+
+    base = dict(mrcov_env.get_scenario("clustered-5").to_dict(), max_steps=120, start_jitter=5.0)
+    plain = mrcov_env.Scenario(**base)
+    weighted = plain.replace(reward_mine=10.0, reward_explore=0.5, penalty_time=0.2)
+    runs = []
+    for scenario in (plain, weighted):
+        res = evaluate(baselines.make_policy("vig"), scenario, [3, 4], policy_name="vig")
+        runs.append([(r.steps, r.t50, r.mines_at_100, r.coverage_at_200, r.total_distance,
+                      r.final_coverage) for r in res])  # fmt: skip
+    assert runs[0] == runs[1]
+    env = mrcov_env.parallel_env(weighted)
+    obs, _ = env.reset(seed=3)
+    twin = mrcov_env.parallel_env(plain)
+    twin_obs, _ = twin.reset(seed=3)
+    rewards = []
+    for _ in range(30):
+        actions = {a: np.float32([0.3]) for a in env.agents}
+        obs, rew, *_ = env.step(actions)
+        twin_obs, twin_rew, *_ = twin.step(actions)
+        assert all(np.array_equal(obs[a]["global"], twin_obs[a]["global"]) for a in env.agents)
+        rewards.append((rew["robot_0"], twin_rew["robot_0"]))
+    assert any(a != b for a, b in rewards)  # the weights do reach the rewards
