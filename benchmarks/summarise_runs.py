@@ -5,7 +5,8 @@ of the learned policy against each controller, the learning curve and the time o
     python benchmarks/summarise_runs.py runs/seed0 runs/seed1 runs/seed2
 
 A goal is met when the learned policy is not worse than the controller by more than two standard
-errors: coverage difference + 2 SE >= 0 and T90 difference - 2 SE <= 0. PPO improves on its start
+errors: coverage difference + 2 SE >= 0 and T90 difference - 2 SE <= 0 (``--goal at-least``), or
+with ``--goal more-mines`` when it finds more mines in 100 steps by more than two standard errors. PPO improves on its start
 when, on the learning curve, no point's coverage after 200 steps is more than 1 point below the
 start's (the post-DAgger policy's) and the final point's is above it.
 """
@@ -17,6 +18,13 @@ import csv
 import json
 from pathlib import Path
 
+# name: (what the goal column says, whether a paired row meets it)
+GOALS = {
+    "at-least": ("cov + 2 SE >= 0, T90 - 2 SE <= 0",
+                 lambda c, cse, t, tse, m, mse: c + 2 * cse >= 0 and t - 2 * tse <= 0),
+    "more-mines": ("mines@100 - 2 SE > 0", lambda c, cse, t, tse, m, mse: m - 2 * mse > 0),
+}  # fmt: skip
+
 
 def _f(x: str) -> float | None:
     return float(x) if x not in ("", None) else None
@@ -26,11 +34,16 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     p.add_argument("runs", nargs="+", type=Path, help="output folders of train.py")
-    p.add_argument("--against", default="discoverage", help="controller the goal is checked on")
+    p.add_argument("--against", nargs="+", default=["discoverage"],
+                   help="controllers the goal is checked on")  # fmt: skip
+    p.add_argument("--goal", choices=tuple(GOALS), default="at-least",
+                   help="at-least: coverage + 2 SE >= 0 and T90 - 2 SE <= 0 (issue 8's goal (a)); "
+                        "more-mines: mines@100 - 2 SE > 0 (goal (b) on clustered-5)")  # fmt: skip
     args = p.parse_args(argv)
+    text, check = GOALS[args.goal]
 
     print("| run | seed | vs | pairs | Δ coverage@200 (points) | Δ T90 (steps) | Δ mines@100 "
-          "| goal (cov + 2 SE >= 0, T90 - 2 SE <= 0) |")  # fmt: skip
+          f"| goal ({text}) |")  # fmt: skip
     print("|---|---:|---|---:|---:|---:|---:|---|")
     for run in args.runs:
         seed = json.loads((run / "report.json").read_text())["config"]["seed"]
@@ -39,8 +52,8 @@ def main(argv=None) -> None:
                 c, cse = _f(row["coverage_200_diff"]), _f(row["coverage_200_se"])
                 t, tse = _f(row["T90_diff"]), _f(row["T90_se"])
                 m, mse = _f(row["mines_100_diff"]), _f(row["mines_100_se"])
-                ok = c is not None and t is not None and c + 2 * cse >= 0 and t - 2 * tse <= 0
-                goal = ("met" if ok else "missed") if row["against"] == args.against else ""
+                ok = None not in (c, t, m) and check(c, cse, t, tse, m, mse)
+                goal = ("met" if ok else "missed") if row["against"] in args.against else ""
                 print(f"| {run.name} | {seed} | {row['against']} | {row['pairs']} | "
                       f"{c:+.1f} ± {cse:.1f} | {t:+.1f} ± {tse:.1f} | {m:+.1f} ± {mse:.1f} | {goal} |")  # fmt: skip
 

@@ -49,3 +49,23 @@ def test_the_tables_read_each_run_folder(tmp_path, capsys):
     assert "| seed0 | 0 | discoverage | 20 | +0.5 ± 0.4 | -5.4 ± 4.4 | +5.1 ± 2.3 | met |" in out
     assert "| seed0 | 0 | vig | 20 |" in out and "| met |" not in out.split("vig")[1].split("\n")[0]
     assert "128.6 → –" in out and "yes: lowest point +0.30, final +0.30" in out
+
+
+def test_the_more_mines_goal_needs_two_standard_errors_against_each_controller(tmp_path, capsys):
+    run = tmp_path / "clustered"
+    run.mkdir()
+    curve = [_point(0, 0.98), _point(1000, 0.99)]
+    report = {"config": {"seed": 1, "curve_episodes": 40}, "curve": curve, "selected": curve[1],
+              "throughput": {"learn_seconds": 1.0, "samples_per_s": 1.0}}  # fmt: skip
+    (run / "report.json").write_text(json.dumps(report))
+    (run / "paired.csv").write_text(
+        "against,pairs,coverage_200_diff,coverage_200_se,T90_diff,T90_se,mines_100_diff,"
+        "mines_100_se\ndiscoverage,40,0.0,0.3,10.0,3.0,9.0,3.9\nvig,40,0.8,0.4,-6.7,2.8,7.2,3.8\n"
+        "random,40,20.0,1.0,-150.0,9.0,50.0,6.0\n"
+    )
+    summarise_runs.main([str(run), "--against", "discoverage", "vig", "--goal", "more-mines"])
+    rows = {line.split(" | ")[2]: line for line in capsys.readouterr().out.splitlines()
+            if line.startswith("| clustered | 1 |")}  # fmt: skip
+    assert rows["discoverage"].endswith("| met |")  # 9.0 > 2 x 3.9
+    assert rows["vig"].endswith("| missed |")  # 7.2 < 2 x 3.8
+    assert rows["random"].endswith("|  |")  # not one of --against
