@@ -49,7 +49,13 @@ DAGGER_SEED_BASE = 5_000
 EVAL_SEED_BASE = 10_000
 CURVE_SEED_BASE = 20_000
 LEARNED = "learned"
-SELECTION_METRICS = ("T90", "coverage_200", "mines_100")  # the curve's columns a run may select by
+# The curve's columns a run may select its reported policy by, and how each ranks the points.
+SELECTION_RULES = {
+    "T90": "the lowest mean T90 (then the highest coverage after 200 steps)",
+    "coverage_200": "the highest mean coverage after 200 steps (then the lowest T90)",
+    "mines_100": "the most mines found in 100 steps, on average (then the lowest T90)",
+}
+SELECTION_METRICS = tuple(SELECTION_RULES)
 FINETUNE_TARGET_KL = 0.02
 # What a run writes into its folder: a folder holding any of them is a previous run's.
 RUN_FILES = ("model.zip", "last_model.zip", "results.md", "results.csv", "paired.csv",
@@ -128,9 +134,8 @@ class TrainConfig:
     eval_every: int = _field(50_000, "PPO timesteps between learning-curve points")
     select_by: str = _field(
         "T90",
-        "the curve's metric that picks the reported policy (model.zip): T90 (lowest, then the "
-        "highest coverage after 200 steps), coverage_200 or mines_100 (highest, then the lowest "
-        "T90)",
+        "the curve's metric that picks the reported policy (model.zip): "
+        + "; ".join(f"{k}: {v}" for k, v in SELECTION_RULES.items()),
         choices=SELECTION_METRICS,
     )
     curve_episodes: int = _field(20, "episodes (own seeds) per learning-curve point")
@@ -302,13 +307,6 @@ def _curve_point(model, config: TrainConfig, scenario: Scenario, timesteps: int)
             float(vals.std(ddof=1) / math.sqrt(len(vals))) if len(vals) > 1 else None
         )
     return point
-
-
-_SELECTION_TEXT = {
-    "T90": "the lowest mean T90 (then the highest coverage after 200 steps)",
-    "coverage_200": "the highest mean coverage after 200 steps (then the lowest T90)",
-    "mines_100": "the most mines found in 100 steps, on average (then the lowest T90)",
-}
 
 
 def selection_key(point: dict[str, Any], metric: str = "T90") -> tuple[float, float]:
@@ -531,7 +529,7 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     paired_table = paired_markdown(paired)
     (out / "results.md").write_text(
         f"# {config.scenario_name}: learned vs scripted ({config.eval_episodes} seeds)\n\n"
-        f"`{LEARNED}`: the learning curve's best policy by {_SELECTION_TEXT[config.select_by]} "
+        f"`{LEARNED}`: the learning curve's best policy by {SELECTION_RULES[config.select_by]} "
         f"on the curve's own seeds, at PPO step {chosen} (0: right after DAgger).\n\n{table}\n"
         f"## Paired differences (mean ± standard error over the same seeds)\n\n{paired_table}"
     )

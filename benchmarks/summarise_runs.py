@@ -5,10 +5,11 @@ of the learned policy against each controller, the learning curve and the time o
     python benchmarks/summarise_runs.py runs/seed0 runs/seed1 runs/seed2
 
 A goal is met when the learned policy is not worse than the controller by more than two standard
-errors: coverage difference + 2 SE >= 0 and T90 difference - 2 SE <= 0 (``--goal at-least``), or
-with ``--goal more-mines`` when it finds more mines in 100 steps by more than two standard errors. PPO improves on its start
-when, on the learning curve, no point's coverage after 200 steps is more than 1 point below the
-start's (the post-DAgger policy's) and the final point's is above it.
+errors: coverage difference + 2 SE >= 0 and T90 difference - 2 SE <= 0 (``--goal at-least``),
+or with ``--goal more-mines`` when it finds more mines in 100 steps by more than two standard
+errors. PPO improves on its start when, on the learning curve, no point's coverage after 200
+steps is more than 1 point below the start's (the post-DAgger policy's) and the final point's is
+above it.
 """
 
 from __future__ import annotations
