@@ -63,6 +63,28 @@ NO_CANDIDATE = -2  # frontier cells, but every candidate was dropped (map edge)
 SKIPPED = -3
 
 
+@njit(cache=True, nogil=True)
+def add_mine_gain(logphi, cells, found, amplitude, inv2s2):
+    """``log(Phi(q) + A sum_m exp(-|q - m|^2 inv2s2))`` for the frontier cells ``cells`` (their
+    centres are ``cells + 0.5``) and found mines ``found`` (metres), from ``logphi = log Phi``:
+    a fresh array, as a log-sum-exp (Phi and the sum both underflow far from their peaks)."""
+    out = np.empty(logphi.shape[0])
+    log_a = math.log(amplitude)
+    for j in range(cells.shape[0]):
+        qx = cells[j, 0] + 0.5
+        qy = cells[j, 1] + 0.5
+        s = 0.0
+        for m in range(found.shape[0]):
+            dx = qx - found[m, 0]
+            dy = qy - found[m, 1]
+            s += math.exp(-(dx * dx + dy * dy) * inv2s2)
+        a = logphi[j]
+        b = log_a + math.log(s) if s > 0.0 else -np.inf
+        hi = max(a, b)
+        out[j] = hi if hi == -np.inf else hi + math.log(math.exp(a - hi) + math.exp(b - hi))
+    return out
+
+
 def candidate_headings(n: int) -> np.ndarray:
     """``theta_k = -pi + 2 pi k / n``, k = 0 .. n-1 (docs/controllers.md §0)."""
     return -PI + TWO_PI * np.arange(n) / n
@@ -352,6 +374,10 @@ class DisCoverage(ScriptedPolicy):
         evaluation: "fast" (histogram bounds + exact refinement; same choice) or "exact".
         n_bins: bearing bins of the fast evaluation (720).
         tie_tol: relative difference of ``H`` below which two candidates tie (1e-9).
+        mine_gain, mine_gain_radius: A (0, off) and s (10 m) of an extra term of Phi around every
+            found mine, ``Phi(q) + A sum_m exp(-|q - m|^2 / 2 s^2)``: a narrow, strong pull to the
+            frontier beside the finds, which finds clustered mines sooner than VIG's gated, unit
+            Gaussians (BENCHMARKS.md §5.2; ``docs/controllers.md`` §2a).
         geodesic: obstacle-aware variant (docs/controllers.md §4a): the Voronoi cell, the distance
             term and the bearings are geodesic (``baselines.geodesic``), and the robot follows the
             path to the frontier cell that weighs most at the best heading. Not with
@@ -376,6 +402,8 @@ class DisCoverage(ScriptedPolicy):
         evaluation: str = "fast",
         n_bins: int = 720,
         tie_tol: float = 1e-9,
+        mine_gain: float = 0.0,
+        mine_gain_radius: float = 10.0,
         geodesic: bool = False,
     ):
         gain = self.default_gain if gain is None else gain
@@ -402,6 +430,9 @@ class DisCoverage(ScriptedPolicy):
         check_positive("sigma_theta", sigma_theta)
         check_positive("rho", rho)
         check_positive("tie_tol", tie_tol)
+        check_positive("mine_gain_radius", mine_gain_radius)
+        if isinstance(mine_gain, (bool, np.bool_)) or mine_gain != 0:  # 0: off
+            check_positive("mine_gain", mine_gain)
         if not isinstance(obstacle_margin, (int, float)) or not obstacle_margin >= 0:
             raise ValueError(
                 f"obstacle_margin = {obstacle_margin!r} is invalid: expected a number >= 0"
@@ -420,6 +451,8 @@ class DisCoverage(ScriptedPolicy):
         self.evaluation = evaluation
         self.n_bins = int(n_bins)
         self.tie_tol = float(tie_tol)
+        self.mine_gain = float(mine_gain)
+        self.mine_gain_radius = float(mine_gain_radius)
         self.geodesic = bool(geodesic)
         self.thetas = candidate_headings(self.n_headings)
         self.kernels = bin_kernels(self.n_headings, self.n_bins, self.sigma_theta)
@@ -596,12 +629,20 @@ class DisCoverage(ScriptedPolicy):
 
     # ------------------------------------------------------------------ geodesic variant
     def _frontier_logphi(self, world) -> tuple[np.ndarray, np.ndarray]:
-        """The frontier cells the robot's view holds and log Phi on them (static or dynamic)."""
+        """The frontier cells the robot's view holds and log Phi on them (static or dynamic, plus
+        the found mines' term when ``mine_gain`` is set)."""
         cells, flat = frontier_cells(world)
         if self.gain == "static":
-            return cells, self.log_static[flat]
-        with np.errstate(divide="ignore"):
-            return cells, np.log(world.gain.ravel()[flat])
+            logphi = self.log_static[flat]
+        else:
+            with np.errstate(divide="ignore"):
+                logphi = np.log(world.gain.ravel()[flat])
+        if self.mine_gain > 0:
+            found = world.mines[world.mines_found]
+            logphi = add_mine_gain(
+                logphi, cells, found, self.mine_gain, 1.0 / (2.0 * self.mine_gain_radius**2)
+            )
+        return cells, logphi
 
     def _geodesic_actions(self, observations, world):
         """§4a: per robot, DisCoverage over its geodesic cell's frontier with geodesic distances

@@ -8,7 +8,13 @@ import pytest
 
 import mrcov_env
 from baselines import POLICIES, make_policy
-from baselines.discoverage import NO_CANDIDATE, NO_CELLS, candidate_headings, segment_distance
+from baselines.discoverage import (
+    NO_CANDIDATE,
+    NO_CELLS,
+    add_mine_gain,
+    candidate_headings,
+    segment_distance,
+)
 from baselines.discoverage_reference import (
     choose_heading,
     exact_log_scores,
@@ -100,6 +106,9 @@ def test_unknown_parameter_lists_valid_ones():
         ("discoverage", {"n_headings": 0}),
         ("discoverage", {"sigma_theta": -1.0}),
         ("discoverage", {"evaluation": "approx"}),
+        ("discoverage", {"mine_gain": -1.0}),
+        ("discoverage", {"mine_gain": float("inf")}),
+        ("vig", {"mine_gain_radius": 0.0}),
         ("vig", {"rho": float("nan")}),
         ("gradient", {"sensor": "cone"}),
         ("random", {"mode": "brownian"}),
@@ -341,6 +350,49 @@ def test_vig_reads_the_dynamic_gain():
     assert not np.array_equal(a, b)
     no_mines = {**kw, "n_mines": 0}
     assert np.array_equal(rollout("vig", **no_mines)[3], rollout("discoverage", **no_mines)[3])
+
+
+def test_mine_gain_matches_the_direct_sum_on_random_frontiers():
+    """log(Phi + A sum exp(-d^2 / 2 s^2)) computed directly (no log-sum-exp) where it does not
+    underflow; -inf (Phi = 0) stays -inf only where no found mine is near."""
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        cells = rng.integers(0, 100, size=(rng.integers(1, 40), 2))
+        found = rng.uniform(0, 100, size=(rng.integers(0, 10), 2))
+        phi = rng.uniform(0.0, 1.0, len(cells)) * (rng.uniform(size=len(cells)) > 0.2)
+        a, s = rng.uniform(1, 1000), rng.uniform(3, 30)
+        with np.errstate(divide="ignore"):
+            got = add_mine_gain(np.log(phi), cells, found, a, 1.0 / (2 * s * s))
+        d2 = (((cells[:, None] + 0.5) - found[None]) ** 2).sum(-1)
+        with np.errstate(divide="ignore"):
+            want = np.log(phi + a * np.exp(-d2 / (2 * s * s)).sum(1))
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-12, equal_nan=False)
+    # Phi = e^-10000 and the term e^-40.5 * 1000: the term, though a direct sum would round
+    far = add_mine_gain(np.array([-1e4]), np.array([[0, 0]]), np.array([[5.0, 5.0]]), 1e3, 1.0)
+    assert far[0] == pytest.approx(math.log(1e3) - 40.5, abs=1e-12)
+
+
+def test_mine_gain_turns_a_robot_to_the_frontier_beside_a_find():
+    """Two frontier cells 20 m west and east of a robot heading north, equal Phi: a tie, settled
+    by the lowest index (west, k = 0); a found mine beside the east one turns it east (k = 36)."""
+    cells = np.array([[29, 49], [69, 49]])  # centres (29.5, 49.5) and (69.5, 49.5)
+    flat = np.zeros(2)
+    assert choose_heading([49.5, 49.5], math.pi / 2, cells, flat)[0] == 0
+    pulled = add_mine_gain(flat, cells, np.array([[72.5, 49.5]]), 1000.0, 1.0 / 200.0)
+    assert choose_heading([49.5, 49.5], math.pi / 2, cells, pulled)[0] == 36
+
+
+def test_mine_gain_pulls_to_the_finds_and_is_off_at_zero():
+    kw = dict(seed=0, until=150, record=True, **{**SMALL, "n_mines": 200}, mine_layout="clustered")
+    plain = rollout("discoverage", **kw)[3]
+    assert np.array_equal(rollout("discoverage", params={"mine_gain": 0}, **kw)[3], plain)
+    env, _, _, pulled = rollout("discoverage", params={"mine_gain": 1000.0}, **kw)
+    assert not np.array_equal(pulled, plain)
+    no_mines = {**kw, "n_mines": 0}
+    assert np.array_equal(
+        rollout("discoverage", params={"mine_gain": 1000.0}, **no_mines)[3],
+        rollout("discoverage", **no_mines)[3],
+    )
 
 
 def test_idle_stop_stands_still_under_speed_control():
