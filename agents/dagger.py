@@ -49,9 +49,11 @@ DEFAULT_TEACHER: tuple[str, dict[str, Any]] = (
     "discoverage",
     {"idle_mode": "global", "sigma_theta": 1.0},
 )
-# Presets whose measured best teacher differs from DEFAULT_TEACHER.
+# Presets whose measured best teacher differs from DEFAULT_TEACHER. On clustered-5 a strong pull to
+# the frontier beside every find (mine_gain, docs/controllers.md §2a) finds more mines in 100 steps
+# than VIG; its learner reads the mine_frontier key (agents.frontier_features, by default).
 DEFAULT_TEACHERS: dict[str, tuple[str, dict[str, Any]]] = {
-    "clustered-5": ("vig", {"idle_mode": "global"}),
+    "clustered-5": ("discoverage", {"idle_mode": "global", "mine_gain": 1000.0}),
 }
 
 

@@ -28,11 +28,23 @@ from numba import njit
 
 from mrcov_env.core.world import block_side
 
-__all__ = ["FRONTIER_KEY", "FRONTIER_SPACE", "frontier_features", "geometry"]
+__all__ = [
+    "FRONTIER_KEY",
+    "FRONTIER_SPACE",
+    "MINE_KEY",
+    "MINE_REACH",
+    "MINE_SPACE",
+    "frontier_features",
+    "geometry",
+    "mine_features",
+]
 
 FRONTIER_KEY = "frontier"
 FRONTIER_SPACE = spaces.Box(-1.0, 1.0, (8,), np.float32)
-_FRONTIER, _OWN_CELL = 1, 6  # mrcov_env.observations.CHANNELS
+MINE_KEY = "mine_frontier"
+MINE_SPACE = spaces.Box(-1.0, 1.0, (5,), np.float32)
+MINE_REACH = 20.0  # m: a frontier cell this close to a found mine is "beside a find"
+_FRONTIER, _MINES_FOUND, _OWN_CELL = 1, 4, 6  # mrcov_env.observations.CHANNELS
 
 
 def geometry(scenario) -> tuple[float, float, float]:
@@ -95,4 +107,65 @@ def frontier_features(
     out = np.empty((len(state), FRONTIER_SPACE.shape[0]), np.float32)
     _features(np.ascontiguousarray(local), np.ascontiguousarray(glob), state, *map(float, geom),
               out)  # fmt: skip
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _mine_features(local, state, width, height, reach, out):
+    size = local.shape[2]
+    diag = math.hypot(width, height)
+    r2 = reach * reach
+    mx = np.empty(size * size)
+    my = np.empty(size * size)
+    for k in range(local.shape[0]):
+        px, py = float(state[k, 0]) * width, float(state[k, 1]) * height
+        x0 = min(max(math.floor(px), 0.0), width - 1.0) - size // 2  # the crop's corner cell
+        y0 = min(max(math.floor(py), 0.0), height - 1.0) - size // 2
+        n = 0
+        for a in range(size):
+            for b in range(size):
+                if local[k, _MINES_FOUND, a, b] != 0:
+                    mx[n], my[n] = x0 + a + 0.5, y0 + b + 0.5
+                    n += 1
+        best, bx, by, bcount = np.inf, 0.0, 0.0, 0
+        if n:
+            for a in range(size):
+                for b in range(size):
+                    if local[k, _FRONTIER, a, b] == 0 or local[k, _OWN_CELL, a, b] == 0:
+                        continue
+                    qx, qy = x0 + a + 0.5, y0 + b + 0.5
+                    d = (qx - px) ** 2 + (qy - py) ** 2
+                    if d >= best:
+                        continue
+                    count = 0
+                    for j in range(n):
+                        if (qx - mx[j]) ** 2 + (qy - my[j]) ** 2 <= r2:
+                            count += 1
+                    if count:
+                        best, bx, by, bcount = d, qx - px, qy - py, count
+        if best == np.inf:
+            out[k, :] = 0.0
+            continue
+        d = math.sqrt(best)
+        out[k, 0] = bx / d if d > 0 else 0.0
+        out[k, 1] = by / d if d > 0 else 0.0
+        out[k, 2] = min(d / diag, 1.0)
+        out[k, 3] = 1.0
+        out[k, 4] = min(bcount / 10.0, 1.0)
+
+
+def mine_features(local: np.ndarray, state: np.ndarray, geom: tuple[float, float, float]):
+    """(K, 5) float32, the ``mine_frontier`` key: towards the nearest frontier cell of the robot's
+    own Voronoi cell within ``MINE_REACH`` of a found mine, both on its 1 m crop -- the unit
+    vector (x, y), the distance over the map's diagonal, 1 if there is one, and how many found
+    mines are that close to it (over 10, clipped to 1); all 0 if there is none.
+
+    Why: with clustered mines the finds say where the others are, and a teacher that weighs the
+    frontier beside them (DisCoverage's ``mine_gain``) heads there; on the pooled crop the
+    imitated policy found 8 mines fewer in 100 steps than that teacher, where VIG's did (BENCHMARKS.md
+    §5.2). Only the crop is searched (found mines beyond it are not at 1 m on the whole-map image).
+    """
+    out = np.empty((len(state), MINE_SPACE.shape[0]), np.float32)
+    width, height, _ = map(float, geom)
+    _mine_features(np.ascontiguousarray(local), state, width, height, MINE_REACH, out)
     return out

@@ -9,7 +9,8 @@ imitation minibatch, is what makes the default PPO several times faster than mrc
 travel with the model (``MappoPolicy(observation_pools=...)``), so a checkpoint pools the env's
 observation the way it was trained. The same view adds the ``frontier`` key
 (``agents.frontier_features``) for a model trained with it (``MappoPolicy(frontier_features=True)``),
-computed from the unpooled images.
+computed from the unpooled images, and the ``mine_frontier`` key for one trained with
+``MappoPolicy(mine_features=True)``.
 """
 
 from __future__ import annotations
@@ -21,7 +22,14 @@ from gymnasium import spaces
 from numba import njit
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from agents.frontier_features import FRONTIER_KEY, FRONTIER_SPACE, frontier_features
+from agents.frontier_features import (
+    FRONTIER_KEY,
+    FRONTIER_SPACE,
+    MINE_KEY,
+    MINE_SPACE,
+    frontier_features,
+    mine_features,
+)
 
 __all__ = [
     "DEFAULT_POOLS",
@@ -61,10 +69,10 @@ def fit_pools(space: spaces.Dict, wanted: Mapping[str, int] = DEFAULT_POOLS) -> 
 
 
 def pooled_space(
-    space: spaces.Dict, pools: Mapping[str, int], frontier: bool = False
+    space: spaces.Dict, pools: Mapping[str, int], frontier: bool = False, mines: bool = False
 ) -> spaces.Dict:
-    """``space`` with each pooled image key's sides divided by its pool (and, with ``frontier``,
-    the ``frontier`` key of ``agents.frontier_features``)."""
+    """``space`` with each pooled image key's sides divided by its pool (and, with ``frontier``
+    and ``mines``, the ``frontier`` and ``mine_frontier`` keys of ``agents.frontier_features``)."""
     _check(space, pools)
     out = {}
     for key, sub in space.spaces.items():
@@ -75,6 +83,8 @@ def pooled_space(
         out[key] = sub
     if frontier:
         out[FRONTIER_KEY] = FRONTIER_SPACE
+    if mines:
+        out[MINE_KEY] = MINE_SPACE
     return spaces.Dict(out)
 
 
@@ -97,15 +107,20 @@ def _block_max(x: np.ndarray, p: int) -> np.ndarray:
 
 
 def pool_observations(
-    obs: Mapping[str, np.ndarray], pools: Mapping[str, int], geometry: tuple | None = None
+    obs: Mapping[str, np.ndarray],
+    pools: Mapping[str, int],
+    geometry: tuple | None = None,
+    mine_geometry: tuple | None = None,
 ) -> dict:
     """A batch ``{key: (K, *shape)}`` with the pooled keys block-max-pooled (others as they are,
     not copied). A numba loop: numpy's ``max`` over the strided block axes was 10x slower.
     ``geometry`` (``agents.frontier_features.geometry``): also add the ``frontier`` key, computed
-    from the unpooled images."""
+    from the unpooled images; ``mine_geometry`` (the same): the ``mine_frontier`` key."""
     out = dict(obs)
     if geometry is not None:
         out[FRONTIER_KEY] = frontier_features(obs["local"], obs["global"], obs["state"], geometry)
+    if mine_geometry is not None:
+        out[MINE_KEY] = mine_features(obs["local"], obs["state"], mine_geometry)
     for key, p in pools.items():
         if p > 1:
             out[key] = _block_max(np.ascontiguousarray(obs[key]), int(p))
@@ -115,17 +130,26 @@ def pool_observations(
 class PooledObservationVecEnv(VecEnvWrapper):
     """A VecEnv whose observations (and ``terminal_observation`` infos) are pooled; with a
     ``geometry`` (the scenario's, ``agents.frontier_features.geometry``) they gain the
-    ``frontier`` key."""
+    ``frontier`` key, with a ``mine_geometry`` (the same) the ``mine_frontier`` key."""
 
-    def __init__(self, venv, pools: Mapping[str, int], geometry: tuple | None = None):
+    def __init__(
+        self,
+        venv,
+        pools: Mapping[str, int],
+        geometry: tuple | None = None,
+        mine_geometry: tuple | None = None,
+    ):
         self.observation_pools = dict(pools)
         self.geometry = geometry
+        self.mine_geometry = mine_geometry
         self.frontier_features = geometry is not None
-        space = pooled_space(venv.observation_space, self.observation_pools, self.frontier_features)
+        self.mine_features = mine_geometry is not None
+        space = pooled_space(venv.observation_space, self.observation_pools,
+                             self.frontier_features, self.mine_features)  # fmt: skip
         super().__init__(venv, observation_space=space)
 
     def _view(self, obs):
-        return pool_observations(obs, self.observation_pools, self.geometry)
+        return pool_observations(obs, self.observation_pools, self.geometry, self.mine_geometry)
 
     def reset(self):
         return self._view(self.venv.reset())

@@ -19,7 +19,7 @@ from gymnasium import spaces
 from agents import heading_vector
 from agents.checkpoint import load_checkpoint
 from agents.critic_obs import CRITIC_KEY
-from agents.frontier_features import FRONTIER_KEY, geometry
+from agents.frontier_features import FRONTIER_KEY, MINE_KEY, geometry
 from agents.obs_pool import pool_observations, pooled_space
 from mrcov_env.actions import vector_to_turn
 
@@ -38,9 +38,10 @@ class LearnedPolicy:
         self._rng_state: th.Tensor | None = None
         self._turn_rate: float | None = None  # set when the model acts with direction vectors
         self.keys = [k for k in model.observation_space.spaces if k != CRITIC_KEY]
-        self.env_keys = [k for k in self.keys if k != FRONTIER_KEY]  # what the env gives
+        self.env_keys = [k for k in self.keys if k not in (FRONTIER_KEY, MINE_KEY)]  # the env's
         self.pools = dict(getattr(model.policy, "observation_pools", None) or {})
         self.frontier = bool(getattr(model.policy, "frontier_features", False))
+        self.mines = bool(getattr(model.policy, "mine_features", False))
         self._geometry: tuple | None = None  # the env's, set in reset, when the model reads it
 
     def reset(self, env: Any, seed: int | None) -> None:
@@ -56,10 +57,10 @@ class LearnedPolicy:
                     f"obs_mode={mode!r} ({theirs})"
                 )
             theirs = spaces.Dict({k: v for k, v in theirs.spaces.items() if k != CRITIC_KEY})
-            if self.frontier:
+            if self.frontier or self.mines:
                 self._geometry = geometry(env.scenario)
             try:
-                theirs = pooled_space(theirs, self.pools, self.frontier)
+                theirs = pooled_space(theirs, self.pools, self.frontier, self.mines)
             except ValueError:
                 pass  # an image side the pool does not divide: the comparison below says so
             if mine != theirs:
@@ -87,10 +88,12 @@ class LearnedPolicy:
 
     def view(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """A batch of the env's observations as the model reads them: pooled, and with the
-        ``frontier`` key where the model was trained with it (after :meth:`reset`)."""
-        if self.frontier and self._geometry is None:
-            raise ValueError("this model reads the frontier key: call reset(env, seed) first")
-        return pool_observations(batch, self.pools, self._geometry)
+        ``frontier`` and ``mine_frontier`` keys where the model was trained with them (after
+        :meth:`reset`)."""
+        if (self.frontier or self.mines) and self._geometry is None:
+            raise ValueError("this model reads the frontier keys: call reset(env, seed) first")
+        return pool_observations(batch, self.pools, self._geometry if self.frontier else None,
+                                 self._geometry if self.mines else None)  # fmt: skip
 
     def _forward(self, batch: dict[str, np.ndarray]) -> np.ndarray:
         policy = self.model.policy

@@ -67,6 +67,7 @@ class MappoPolicy(MultiInputActorCriticPolicy):
         critic_pool: int = 1,
         observation_pools: dict[str, int] | None = None,
         frontier_features: bool = False,
+        mine_features: bool = False,
         **kwargs,
     ):
         kwargs["share_features_extractor"] = False
@@ -74,6 +75,7 @@ class MappoPolicy(MultiInputActorCriticPolicy):
         self._critic_pool = critic_pool
         self.observation_pools = dict(observation_pools or {})  # agents.obs_pool, saved with it
         self.frontier_features = bool(frontier_features)  # agents.frontier_features, saved too
+        self.mine_features = bool(mine_features)  # its mine_frontier key, saved too
         super().__init__(*args, **kwargs)
 
     def _build(self, lr_schedule) -> None:
@@ -108,7 +110,8 @@ class MappoPolicy(MultiInputActorCriticPolicy):
         data.pop("share_features_extractor", None)
         return {**data, "critic_planes": self._critic_planes, "critic_pool": self._critic_pool,
                 "observation_pools": self.observation_pools,
-                "frontier_features": self.frontier_features}  # fmt: skip
+                "frontier_features": self.frontier_features,
+                "mine_features": self.mine_features}  # fmt: skip
 
 
 def actor_parameters(policy, with_std: bool = False) -> list[th.nn.Parameter]:
@@ -312,7 +315,11 @@ def make_ppo(vec_env: VecEnv, seed: int | None = None, **overrides) -> Regularis
     if isinstance(space, spaces.Dict) and CRITIC_KEY in space.spaces:
         g = getattr(vec_env, "observation_pools", {}).get("global", 1) * space["global"].shape[-1]
         kwargs["policy_kwargs"].setdefault("critic_planes", (5, g, g))
-    for key, default in (("observation_pools", None), ("frontier_features", False)):
+    for key, default in (
+        ("observation_pools", None),
+        ("frontier_features", False),
+        ("mine_features", False),
+    ):
         kwargs["policy_kwargs"].setdefault(key, getattr(vec_env, key, default))
     kwargs.update(overrides)
     if "batch_size" not in overrides:

@@ -130,6 +130,13 @@ class TrainConfig:
         "map are (bearing, distance), computed from its observation (agents/frontier_features.py). "
         "--no-frontier-features: the images and the state only",
     )
+    mine_features: bool | None = _field(
+        None,
+        "the policy also reads where the nearest frontier of its own Voronoi cell beside a found "
+        "mine is (agents/frontier_features.py's mine_frontier key). Default: on when the teacher "
+        "weighs found mines (mine_gain > 0, as clustered-5's does), whose labels depend on them; "
+        "--no-mine-features: off",
+    )
     eval_episodes: int = _field(20, "seeds of the final learned-vs-scripted table")
     eval_every: int = _field(50_000, "PPO timesteps between learning-curve points")
     select_by: str = _field(
@@ -206,6 +213,14 @@ class TrainConfig:
             return name, {**default, **self.teacher_param}
         return self.teacher, dict(self.teacher_param)
 
+    def reads_mines(self) -> bool:
+        """Whether the policy gets the ``mine_frontier`` key: ``mine_features``, or by default
+        whether the teacher weighs found mines."""
+        if self.mine_features is not None:
+            return bool(self.mine_features)
+        spec = self.teacher_spec()
+        return bool(spec) and float(spec[1].get("mine_gain", 0.0)) > 0.0
+
     def fresh_run_folder(self) -> Path:
         """``runs/<scenario>__<exp_name>__<seed>__<unix time>``, as cleanrl names its runs."""
         parts = (self.scenario_name, self.exp_name, str(self.seed), str(int(time.time())))
@@ -247,6 +262,11 @@ class TrainConfig:
             raise ValueError(
                 f"select_by = {self.select_by!r} is invalid: expected one of "
                 f"{', '.join(SELECTION_METRICS)}"
+            )
+        if self.mine_features is not None and not isinstance(self.mine_features, bool):
+            raise TypeError(
+                f"mine_features must be True, False or None, got "
+                f"{type(self.mine_features).__name__} {self.mine_features!r}"
             )
         if not isinstance(self.imitation_coef, (int, float)) or not 0 <= self.imitation_coef < 1e6:
             raise ValueError(f"imitation_coef = {self.imitation_coef!r} is invalid: expected >= 0")
@@ -443,11 +463,14 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     turn_rate = scenario.max_turn_rate
     vector = config.heading_vector and heading_vector.supports(inner.action_space)
     geom = frontier_geometry(scenario) if config.frontier_features else None
-    venv = PooledObservationVecEnv(inner, fit_pools(inner.observation_space, DEFAULT_POOLS), geom)
+    mine_geom = frontier_geometry(scenario) if config.reads_mines() else None
+    pools = fit_pools(inner.observation_space, DEFAULT_POOLS)
+    venv = PooledObservationVecEnv(inner, pools, geom, mine_geom)
     venv = heading_vector.HeadingVectorVecEnv(venv, turn_rate) if vector else venv
     venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
     model = make_ppo(venv, config.seed, tensorboard_log=str(out / "tb"))
-    report: dict[str, Any] = {"config": dataclasses.asdict(config)}
+    report: dict[str, Any] = {"config": dataclasses.asdict(config),
+                              "mine_features": mine_geom is not None}  # fmt: skip
     files = list(RUN_FILES)
 
     spec = config.teacher_spec()

@@ -41,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
         flags = f.metadata.get("flags", ("--" + f.name.replace("_", "-"),))
         shown = f.default not in (None, dataclasses.MISSING)
         help_text = f.metadata["help"] + (f" (default: {f.default})" if shown else "")
-        if hints[f.name] is bool:
+        if hints[f.name] in (bool, bool | None):
             p.add_argument(*flags, action=argparse.BooleanOptionalAction, default=f.default,
                            help=help_text)  # fmt: skip
         elif hints[f.name] == tuple[str, ...]:

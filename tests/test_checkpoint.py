@@ -15,7 +15,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 import mrcov_env
 from agents.checkpoint import DESCRIPTION, _decode_space, _encode_space, save_checkpoint
-from agents.frontier_features import FRONTIER_KEY, geometry
+from agents.frontier_features import FRONTIER_KEY, MINE_KEY, geometry
 from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools
 from agents.policy import LearnedPolicy, load_policy
 from agents.ppo import RegularisedPPO, make_ppo
@@ -28,12 +28,14 @@ TINY = dict(width=40, height=40, n_robots=2, n_mines=5, obs_local_size=16, obs_g
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def trained(overrides=TINY, frontier=False, **ppo):
+def trained(overrides=TINY, frontier=False, mines=False, **ppo):
     """A model made as ``agents.training.train`` makes it (critic key, pooled observations, the
-    frontier key with ``frontier``, normalised rewards), after two PPO updates."""
+    frontier key with ``frontier``, the mine_frontier key with ``mines``, normalised rewards),
+    after two PPO updates."""
     inner = make_vec_env("thesis-multi5", 1, 0, overrides, critic=True)
-    geom = geometry(mrcov_env.get_scenario("thesis-multi5", **overrides)) if frontier else None
-    venv = PooledObservationVecEnv(inner, fit_pools(inner.observation_space, DEFAULT_POOLS), geom)
+    geom = geometry(mrcov_env.get_scenario("thesis-multi5", **overrides))
+    venv = PooledObservationVecEnv(inner, fit_pools(inner.observation_space, DEFAULT_POOLS),
+                                   geom if frontier else None, geom if mines else None)  # fmt: skip
     venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99)
     model = make_ppo(venv, 0, n_steps=16, batch_size=16, **ppo)
     model.learn(64)
@@ -86,13 +88,15 @@ def payload(marker):
 
 
 @pytest.mark.parametrize(
-    "overrides, frontier",
-    [(TINY, False), (dict(TINY, discrete_turns=3), False), (TINY, True)],
-    ids=["box", "discrete", "frontier-key"],
-)
-def test_a_training_checkpoint_loads_and_acts_as_before(tmp_path, overrides, frontier):
-    model = trained(overrides, frontier)
+    "overrides, frontier, mines",
+    [(TINY, False, False), (dict(TINY, discrete_turns=3), False, False), (TINY, True, False),
+     (dict(TINY, mine_layout="clustered"), True, True)],
+    ids=["box", "discrete", "frontier-key", "mine-key"],
+)  # fmt: skip
+def test_a_training_checkpoint_loads_and_acts_as_before(tmp_path, overrides, frontier, mines):
+    model = trained(overrides, frontier, mines)
     assert (FRONTIER_KEY in model.observation_space.spaces) == frontier
+    assert (MINE_KEY in model.observation_space.spaces) == mines
     path = tmp_path / "model.zip"
     save_checkpoint(model, path)
     with zipfile.ZipFile(path) as archive:
@@ -112,6 +116,7 @@ def test_a_training_checkpoint_loads_and_acts_as_before(tmp_path, overrides, fro
     assert loaded.model.action_space == model.action_space
     assert loaded.model.policy.observation_pools == model.policy.observation_pools
     assert loaded.model.policy.frontier_features == model.policy.frontier_features == frontier
+    assert loaded.model.policy.mine_features == model.policy.mine_features == mines
     assert loaded.model.policy_kwargs["features_extractor_class"] is type(
         model.policy.features_extractor
     )

@@ -98,7 +98,10 @@ def test_default_teachers_idle_on_observable_targets():
     name, params = default_teacher("thesis-multi5")
     wanted = {"idle_mode": "global", "sigma_theta": 1.0}
     assert name == "discoverage" and params == wanted
-    assert default_teacher("clustered-5") == ("vig", {"idle_mode": "global"})
+    assert default_teacher("clustered-5") == (
+        "discoverage",
+        {"idle_mode": "global", "mine_gain": 1000.0},
+    )
     params["idle_mode"] = "stop"  # a copy: the table is not changed through it
     assert default_teacher("thesis-multi5")[1] == wanted
 

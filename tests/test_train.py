@@ -78,6 +78,23 @@ def test_without_the_frontier_key_the_policy_reads_the_images_and_state_only(tmp
     assert not model.policy.frontier_features
 
 
+def test_the_mine_key_follows_a_teacher_that_weighs_finds_unless_told():
+    from agents.training import TrainConfig
+
+    assert TrainConfig(scenario="clustered-5").reads_mines()  # its default teacher has mine_gain
+    assert not TrainConfig(scenario="clustered-5", mine_features=False).reads_mines()
+    assert not TrainConfig(scenario="clustered-5", teacher="vig").reads_mines()
+    assert not TrainConfig().reads_mines()
+    assert TrainConfig(mine_features=True).reads_mines()
+    assert TrainConfig(teacher_param={"mine_gain": 5}).reads_mines()
+    assert not TrainConfig(scenario="clustered-5", teacher="none").reads_mines()
+    args = vars(train.build_parser().parse_args(["--no-mine-features"]))
+    assert args["mine_features"] is False
+    assert vars(train.build_parser().parse_args([]))["mine_features"] is None
+    with pytest.raises(TypeError, match="mine_features must be True, False or None.*'yes'"):
+        TrainConfig(mine_features="yes").validate()
+
+
 def test_bad_options_exit_with_a_message(capsys):
     with pytest.raises(SystemExit) as exc:
         train.main(["--set", "n_robot=3"])
@@ -139,7 +156,10 @@ def test_config_from_python_resolves_to_one_scenario():
     assert (
         config.scenario_name == "custom" and config.label() == "custom[start_jitter=0.0,n_robots=3]"
     )
-    assert TrainConfig(scenario=SCENARIOS["clustered-5"]).teacher_spec()[0] == "vig"
+    assert TrainConfig(scenario=SCENARIOS["clustered-5"]).teacher_spec() == (
+        "discoverage",
+        {"idle_mode": "global", "mine_gain": 1000.0},
+    )
     with pytest.raises(TypeError, match="overrides must be a dict"):
         TrainConfig(overrides=["n_robots=3"]).validate()
     with pytest.raises(TypeError, match="Scenario.n_robots"):
