@@ -16,6 +16,9 @@ the map's diagonal (clipped to 1), and 1 if there is one (all four 0 if not). Th
 1 m crop first and, only where the crop has no such cell, on the whole-map image (its blocks'
 centres). Everything read is in the observation; the map's size (to turn ``state``'s x / width into
 metres) and the whole-map block side are the scenario's (:func:`geometry`).
+
+The ``mine_frontier`` key (:func:`mine_features`) is the same kind of search for a teacher that
+weighs found mines: the nearest frontier cell of the own cell beside a find.
 """
 
 from __future__ import annotations
@@ -161,9 +164,10 @@ def mine_features(local: np.ndarray, state: np.ndarray, geom: tuple[float, float
     mines are that close to it (over 10, clipped to 1); all 0 if there is none.
 
     Why: with clustered mines the finds say where the others are, and a teacher that weighs the
-    frontier beside them (DisCoverage's ``mine_gain``) heads there; on the pooled crop the
-    imitated policy found 8 mines fewer in 100 steps than that teacher, where VIG's did (BENCHMARKS.md
-    §5.2). Only the crop is searched (found mines beyond it are not at 1 m on the whole-map image).
+    frontier beside them (DisCoverage's ``mine_gain``) heads there. Without this key the imitated
+    policy found 8 mines fewer in 100 steps than that teacher on clustered-5, with it 4 more
+    (BENCHMARKS.md §5.2). Only the crop is searched: the whole-map image does not hold the finds
+    at 1 m.
     """
     out = np.empty((len(state), MINE_SPACE.shape[0]), np.float32)
     width, height, _ = map(float, geom)
