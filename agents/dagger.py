@@ -53,7 +53,10 @@ DEFAULT_TEACHER: tuple[str, dict[str, Any]] = (
 # the frontier beside every find (mine_gain, docs/controllers.md §2a) finds more mines in 100 steps
 # than VIG; its learner reads the mine_frontier key (agents.frontier_features, by default).
 DEFAULT_TEACHERS: dict[str, tuple[str, dict[str, Any]]] = {
-    "clustered-5": ("discoverage", {"idle_mode": "global", "mine_gain": 1000.0}),
+    "clustered-5": (
+        "discoverage",
+        {"idle_mode": "global", "sigma_theta": 1.0, "mine_gain": 1000.0},
+    ),
 }
 
 

@@ -100,7 +100,7 @@ def test_default_teachers_idle_on_observable_targets():
     assert name == "discoverage" and params == wanted
     assert default_teacher("clustered-5") == (
         "discoverage",
-        {"idle_mode": "global", "mine_gain": 1000.0},
+        {"idle_mode": "global", "sigma_theta": 1.0, "mine_gain": 1000.0},
     )
     params["idle_mode"] = "stop"  # a copy: the table is not changed through it
     assert default_teacher("thesis-multi5")[1] == wanted

@@ -158,7 +158,7 @@ def test_config_from_python_resolves_to_one_scenario():
     )
     assert TrainConfig(scenario=SCENARIOS["clustered-5"]).teacher_spec() == (
         "discoverage",
-        {"idle_mode": "global", "mine_gain": 1000.0},
+        {"idle_mode": "global", "sigma_theta": 1.0, "mine_gain": 1000.0},
     )
     with pytest.raises(TypeError, match="overrides must be a dict"):
         TrainConfig(overrides=["n_robots=3"]).validate()
