@@ -75,6 +75,16 @@ def _nearest(image, x0, y0, side, px, py, best):
                     best[t, 0], best[t, 1], best[t, 2] = d, dx, dy
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _pose_and_corner(state_k, width, height, size):
+    """The robot's position (metres) from ``state``'s x / width and y / height, and its crop's
+    corner cell (the crop is centred on the robot's cell, clipped to the map)."""
+    px, py = float(state_k[0]) * width, float(state_k[1]) * height
+    x0 = min(max(math.floor(px), 0.0), width - 1.0) - size // 2
+    y0 = min(max(math.floor(py), 0.0), height - 1.0) - size // 2
+    return px, py, x0, y0
+
+
 @njit(cache=True, nogil=True)
 def _features(local, glob, state, width, height, block, out):
     size = local.shape[2]
@@ -82,9 +92,7 @@ def _features(local, glob, state, width, height, block, out):
     in_crop = np.empty((2, 3))
     on_map = np.empty((2, 3))
     for k in range(local.shape[0]):
-        px, py = float(state[k, 0]) * width, float(state[k, 1]) * height
-        x0 = min(max(math.floor(px), 0.0), width - 1.0) - size // 2  # the crop's corner cell
-        y0 = min(max(math.floor(py), 0.0), height - 1.0) - size // 2
+        px, py, x0, y0 = _pose_and_corner(state[k], width, height, size)
         in_crop[:, 0] = np.inf
         on_map[:, 0] = np.inf
         _nearest(local[k], x0, y0, 1.0, px, py, in_crop)
@@ -121,9 +129,7 @@ def _mine_features(local, state, width, height, reach, out):
     mx = np.empty(size * size)
     my = np.empty(size * size)
     for k in range(local.shape[0]):
-        px, py = float(state[k, 0]) * width, float(state[k, 1]) * height
-        x0 = min(max(math.floor(px), 0.0), width - 1.0) - size // 2  # the crop's corner cell
-        y0 = min(max(math.floor(py), 0.0), height - 1.0) - size // 2
+        px, py, x0, y0 = _pose_and_corner(state[k], width, height, size)
         n = 0
         for a in range(size):
             for b in range(size):

@@ -462,10 +462,11 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
                          critic=True, max_episode_steps=config.train_max_steps)  # fmt: skip
     turn_rate = scenario.max_turn_rate
     vector = config.heading_vector and heading_vector.supports(inner.action_space)
-    geom = frontier_geometry(scenario) if config.frontier_features else None
-    mine_geom = frontier_geometry(scenario) if config.reads_mines() else None
+    geom = frontier_geometry(scenario)
+    mine_geom = geom if config.reads_mines() else None
     pools = fit_pools(inner.observation_space, DEFAULT_POOLS)
-    venv = PooledObservationVecEnv(inner, pools, geom, mine_geom)
+    venv = PooledObservationVecEnv(inner, pools, geom if config.frontier_features else None,
+                                   mine_geom)  # fmt: skip
     venv = heading_vector.HeadingVectorVecEnv(venv, turn_rate) if vector else venv
     venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
     model = make_ppo(venv, config.seed, tensorboard_log=str(out / "tb"))
