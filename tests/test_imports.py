@@ -17,6 +17,7 @@ HEAVY = ("matplotlib", "torch", "stable_baselines3")
 LAYERS = {
     "mrcov_env.scenario": 0,
     "mrcov_env.maps": 0,  # scenario.py validates map files with it
+    "mrcov_env.untrusted": 0,  # bounded reads and messages for every loader
     "mrcov_env.presets": 1,
     "mrcov_env.core": 2,
     "mrcov_env.actions": 3,

@@ -1,0 +1,112 @@
+"""Reading files and values that come from others: bounded, and never blocking on a device.
+
+Every loader of the project (map files, TOML scenarios, checkpoints) reads through
+:func:`read_regular`, which refuses anything that is not a regular file (``/dev/zero``, a FIFO, a
+socket, a directory) *before* reading, refuses a file above the loader's size cap from its
+``stat`` size, and reads at most the cap (a file that grows while read is refused, not followed).
+Error messages format the offending value through :func:`shorten`, whose cost and length are
+bounded whatever the value (a YAML "billion laughs" expands to more elements than memory holds;
+``repr`` of it never returns). ``docs/loaders.md`` lists what each loader reads, refuses and caps.
+"""
+
+from __future__ import annotations
+
+import os
+import reprlib
+import stat
+from pathlib import Path
+from typing import Any
+
+__all__ = ["UntrustedInputError", "check_path_text", "read_regular", "shorten"]
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel = 3
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxdict = _REPR.maxset = _REPR.maxfrozenset = 6
+_REPR.maxstring = _REPR.maxother = 60
+_REPR.maxlong = 40
+
+
+class UntrustedInputError(ValueError):
+    """A file or value from outside was refused; the message is one line naming it."""
+
+
+def shorten(value: Any, limit: int = 80) -> str:
+    """``repr(value)`` cut to about ``limit`` characters, at bounded cost for any value (nested
+    containers are shown three levels deep, six items each)."""
+    try:
+        text = _REPR.repr(value)
+    except Exception:  # a hostile __repr__: name the type only
+        text = f"<{type(value).__name__}>"
+    text = " ".join(text.split())  # one line, whatever the value holds
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def check_path_text(path: Any, what: str) -> str:
+    """``path`` as a string, refusing what the OS would refuse with a message naming no file (a
+    NUL byte, which ``open`` reports as "embedded null byte")."""
+    text = os.fspath(path)
+    if isinstance(text, bytes):
+        text = os.fsdecode(text)
+    if "\x00" in text:
+        raise UntrustedInputError(
+            f"{what} {shorten(text)} contains a NUL byte: expected a file path"
+        )
+    return text
+
+
+def read_regular(path: str | os.PathLike[str], what: str, max_bytes: int) -> bytes:
+    """The bytes of the regular file ``path``, at most ``max_bytes`` of them.
+
+    ``what`` names the file in every error ("map file", "checkpoint", ...). Opens with
+    ``O_NONBLOCK`` so that a FIFO cannot hang the open, then checks on the open descriptor (no
+    race with a rename) that it is a regular file no larger than ``max_bytes``.
+    """
+    text = check_path_text(path, what)
+    shown = shorten(str(Path(text)), 200)
+    try:
+        fd = os.open(text, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{what} {shown} not found") from None
+    except IsADirectoryError:
+        raise IsADirectoryError(f"{what} {shown} is a directory, expected a file") from None
+    except OSError as exc:
+        raise UntrustedInputError(f"{what} {shown} cannot be opened: {exc.strerror}") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError(f"{what} {shown} is a directory, expected a file")
+        if not stat.S_ISREG(st.st_mode):
+            kind = _kind(st.st_mode)
+            raise UntrustedInputError(f"{what} {shown} is {kind}, expected a regular file")
+        if st.st_size > max_bytes:
+            raise UntrustedInputError(
+                f"{what} {shown} is {st.st_size:,} bytes, expected at most {max_bytes:,}"
+            )
+        os.set_blocking(fd, True)
+        chunks, left = [], max_bytes + 1
+        while left > 0:
+            chunk = os.read(fd, min(left, 1 << 20))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+    finally:
+        os.close(fd)
+    data = b"".join(chunks)
+    if len(data) > max_bytes:
+        raise UntrustedInputError(
+            f"{what} {shown} grew while it was read: expected at most {max_bytes:,} bytes"
+        )
+    return data
+
+
+def _kind(mode: int) -> str:
+    for test, name in (
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return name
+    return "not a regular file"
