@@ -33,6 +33,10 @@ class UntrustedInputError(ValueError):
 def shorten(value: Any, limit: int = 80) -> str:
     """``repr(value)`` cut to about ``limit`` characters, at bounded cost for any value (nested
     containers are shown three levels deep, six items each)."""
+    if isinstance(value, (str, bytes)):  # sliced first: repr of a long string is long
+        cut = value[:limit]
+        text = repr(cut) + ("..." if len(value) > limit else "")
+        return text if len(text) <= limit + 5 else text[:limit] + "..."
     try:
         text = _REPR.repr(value)
     except Exception:  # a hostile __repr__: name the type only

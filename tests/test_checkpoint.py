@@ -144,7 +144,7 @@ def test_pickled_entries_never_run(tmp_path):
     injected = rewrite(
         good, tmp_path / "injected.zip", data=lambda d: d.update(evil=payload(marker))
     )
-    with pytest.raises(ValueError, match=r"injected\.zip: data entry 'evil' is pickled"):
+    with pytest.raises(ValueError, match=r"injected\.zip': data entry 'evil' is pickled"):
         load_policy(str(injected))
     # keys SB3 needs: rebuilt from the description, their pickles ignored
     needed = rewrite(good, tmp_path / "needed.zip", data=lambda d: d.update(
@@ -153,7 +153,7 @@ def test_pickled_entries_never_run(tmp_path):
     assert episode(load_policy(str(needed))) == reference
     # the same without the description: refused
     bare = rewrite(needed, tmp_path / "bare.zip", drop=[DESCRIPTION])
-    with pytest.raises(ValueError, match=rf"bare\.zip: no {DESCRIPTION}(.|\n)*save_checkpoint"):
+    with pytest.raises(ValueError, match=rf"bare\.zip': no {DESCRIPTION}(.|\n)*save_checkpoint"):
         load_policy(str(bare))
     assert not marker.exists()
 
@@ -167,17 +167,17 @@ def test_descriptions_and_files_that_would_need_unpickling_are_refused(tmp_path)
     save_checkpoint(model, good)
     sb3 = tmp_path / "sb3.zip"
     BaseAlgorithm.save(model, sb3)  # SB3's save: no description
-    with pytest.raises(ValueError, match=rf"sb3\.zip: no {DESCRIPTION}.*'policy_class'"):
+    with pytest.raises(ValueError, match=rf"sb3\.zip': no {DESCRIPTION}.*'policy_class'"):
         load_policy(str(sb3))
 
     def evil_class(desc):
         desc["objects"]["policy_kwargs"]["features_extractor_class"] = {":class:": "os.system"}
 
     bad = rewrite(good, tmp_path / "class.zip", description=evil_class)
-    with pytest.raises(ValueError, match=r"class\.zip: 'policy_kwargs'.*'os\.system'"):
+    with pytest.raises(ValueError, match=r"class\.zip': mrcov.json\['policy_kwargs'\].*'os\.system'"):
         load_policy(str(bad))
     algo = rewrite(good, tmp_path / "algo.zip", description=lambda d: d.update(algorithm="SAC"))
-    with pytest.raises(ValueError, match=r"algo\.zip: algorithm 'SAC'"):
+    with pytest.raises(ValueError, match=r"algo\.zip': algorithm 'SAC'"):
         load_policy(str(algo), algorithm=None)
     with pytest.raises(ValueError, match="algorithm 'A2C'"):
         load_policy(str(good), algorithm="A2C")
