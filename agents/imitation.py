@@ -13,6 +13,10 @@ clipped to the action space's bounds, as the env clips them.
 from __future__ import annotations
 
 import dataclasses
+import io
+import json
+import math
+import zipfile
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -22,6 +26,7 @@ from gymnasium import spaces
 
 from agents.ppo import actor_parameters
 from mrcov_env.evaluation import evaluate
+from mrcov_env.untrusted import UntrustedInputError, npy_header, read_regular, shorten
 
 __all__ = ["Demonstrations", "collect_demonstrations", "collect_labelled", "pretrain_bc"]
 
@@ -59,17 +64,63 @@ class Demonstrations:
             path,
             actions=self.actions,
             episode=self.episode,
-            episodes=np.array(repr(self.episodes)),
+            episodes=np.array(json.dumps(self.episodes, default=_plain)),
             **arrays,
         )
 
     @classmethod
     def load(cls, path) -> Demonstrations:
-        import ast
+        """The demonstrations :meth:`save` wrote, read as untrusted input: a regular file of at
+        most ``MAX_DEMONSTRATION_BYTES``, every array's header checked against its member's
+        size before it is allocated, no pickles, the episodes as JSON (or, from files written
+        before, a Python literal)."""
+        where = f"demonstrations {shorten(str(path), 200)}"
+        raw = read_regular(path, "demonstrations", MAX_DEMONSTRATION_BYTES)
+        try:
+            with zipfile.ZipFile(io.BytesIO(raw)) as archive:
+                for info in archive.infolist():
+                    with archive.open(info) as member:
+                        shape, _, dtype = npy_header(member, f"{where}: {info.filename!r}")
+                    if math.prod(shape) * dtype.itemsize > info.file_size:
+                        raise UntrustedInputError(
+                            f"{where}: {info.filename!r} claims shape {shorten(shape)} of "
+                            f"{dtype}, more than its {info.file_size:,} bytes hold"
+                        )
+            with np.load(io.BytesIO(raw), allow_pickle=False) as f:
+                obs = {k[4:]: f[k] for k in f.files if k.startswith("obs_")}
+                text = str(f["episodes"])
+                actions, episode = f["actions"], f["episode"]
+        except (zipfile.BadZipFile, KeyError, OSError, EOFError) as exc:
+            raise UntrustedInputError(
+                f"{where}: not a demonstrations file ({shorten(str(exc), 100)})"
+            ) from None
+        return cls(obs, actions, episode, _episodes(text, where))
 
-        with np.load(path) as f:
-            obs = {k[4:]: f[k] for k in f.files if k.startswith("obs_")}
-            return cls(obs, f["actions"], f["episode"], ast.literal_eval(str(f["episodes"])))
+
+MAX_DEMONSTRATION_BYTES = 8 << 30  # DAgger's aggregate of a long run is a few hundred MB
+
+
+def _plain(value: Any) -> Any:
+    return value.item() if isinstance(value, np.generic) else str(value)
+
+
+def _episodes(text: str, where: str) -> list[dict]:
+    import ast
+
+    if len(text) > 1 << 24:  # one small dict an episode
+        raise UntrustedInputError(f"{where}: its episodes are {len(text):,} characters of text")
+    try:
+        episodes = json.loads(text)
+    except json.JSONDecodeError:
+        try:
+            episodes = ast.literal_eval(text)  # files written before the episodes were JSON
+        except (ValueError, SyntaxError, MemoryError, RecursionError):
+            episodes = None
+    except RecursionError:
+        episodes = None
+    if not (isinstance(episodes, list) and all(isinstance(e, dict) for e in episodes)):
+        raise UntrustedInputError(f"{where}: its episodes are not a list of dicts")
+    return episodes
 
 
 def _as_action(space: spaces.Space, agent: str, action: Any) -> np.ndarray:

@@ -17,7 +17,7 @@ import stat
 from pathlib import Path
 from typing import Any
 
-__all__ = ["UntrustedInputError", "check_path_text", "read_regular", "shorten"]
+__all__ = ["UntrustedInputError", "check_path_text", "npy_header", "read_regular", "shorten"]
 
 _REPR = reprlib.Repr()
 _REPR.maxlevel = 3
@@ -102,6 +102,29 @@ def read_regular(path: str | os.PathLike[str], what: str, max_bytes: int) -> byt
             f"{what} {shown} grew while it was read: expected at most {max_bytes:,} bytes"
         )
     return data
+
+
+def npy_header(stream: Any, what: str) -> tuple[tuple[int, ...], bool, Any]:
+    """``(shape, fortran_order, dtype)`` of the ``.npy`` data at ``stream``'s position, read from
+    its header alone, so that a header claiming 10**12 elements is refused by its caller before
+    anything is allocated (numpy's own ``load`` of a zip member allocates the claimed shape
+    first). Leaves ``stream`` at the start of the array's bytes; refuses object dtypes."""
+    import numpy as np
+
+    fmt = np.lib.format
+    try:
+        version = fmt.read_magic(stream)
+        read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+        shape, fortran, dtype = read(stream)  # 3.0 differs from 2.0 only in its text's encoding
+    except (ValueError, OSError, SyntaxError, TypeError, MemoryError, EOFError) as exc:
+        raise UntrustedInputError(
+            f"{what} is not a readable .npy array ({shorten(str(exc), 100)})"
+        ) from None
+    if dtype.hasobject:
+        raise UntrustedInputError(
+            f"{what} holds Python objects (dtype {dtype}), which mrcov never unpickles"
+        )
+    return shape, fortran, dtype
 
 
 def _kind(mode: int) -> str:

@@ -8,6 +8,7 @@ import sys
 import textwrap
 import zipfile
 
+import numpy as np
 import pytest
 import torch as th
 from test_checkpoint import CreatesFile, payload, rewrite, trained
@@ -19,6 +20,7 @@ from agents.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
+from agents.imitation import Demonstrations
 from agents.policy import load_policy
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -331,3 +333,54 @@ def test_a_good_checkpoint_still_loads_after_the_checks(good):
     """Every key a real checkpoint holds is one the checks know (else this would be refused)."""
     model = load_checkpoint(good)
     assert model.policy.observation_pools == {"local": 2, "global": 1}
+
+
+# --- demonstrations (agents.imitation.Demonstrations.load) ---------------------------------
+
+
+def demonstrations_file(path, **arrays):
+    np.savez_compressed(path, **arrays)
+    return path
+
+
+def test_demonstrations_round_trip_and_old_files_still_load(tmp_path):
+    episodes = [{"seed": 0, "steps": 5, "coverage": 0.5, "mines_found": 2}]
+    demos = Demonstrations({"local": np.zeros((3, 2), np.uint8)}, np.ones((3, 1), np.float32),
+                           np.zeros(3, np.int64), episodes)  # fmt: skip
+    demos.save(tmp_path / "new.npz")
+    assert Demonstrations.load(tmp_path / "new.npz").episodes == episodes
+    old = demonstrations_file(tmp_path / "old.npz", obs_local=demos.observations["local"],
+                              actions=demos.actions, episode=demos.episode,
+                              episodes=np.array(repr(episodes)))  # fmt: skip
+    assert Demonstrations.load(old).episodes == episodes
+
+
+def test_a_demonstrations_header_claiming_a_huge_array_is_refused_before_allocation(tmp_path):
+    """numpy's load of a zip member allocates the shape its header claims, then reads."""
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        header, {"descr": "<f8", "fortran_order": False, "shape": (10**6, 10**6)}
+    )
+    evil = tmp_path / "huge.npz"
+    with zipfile.ZipFile(evil, "w") as z:
+        z.writestr("actions.npy", b"\x93NUMPY\x01\x00" + header.getvalue()[8:] + b"\0" * 64)
+    with pytest.raises(ValueError, match=r"huge\.npz': 'actions.npy' claims shape") as info:
+        Demonstrations.load(evil)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "arrays, match",
+    [
+        (dict(actions=np.array([{"a": 1}], dtype=object)), "holds Python objects"),
+        (dict(actions=np.zeros(1), episode=np.zeros(1), episodes=np.array("{'a': 1}")),
+         "episodes are not a list of dicts"),
+        (dict(actions=np.zeros(1)), "not a demonstrations file"),
+    ],
+    ids=["object-dtype", "episodes-not-a-list", "missing-arrays"],
+)  # fmt: skip
+def test_bad_demonstrations_are_refused_in_one_line(tmp_path, arrays, match):
+    path = demonstrations_file(tmp_path / "demos.npz", **arrays)
+    with pytest.raises(ValueError, match=match) as info:
+        Demonstrations.load(path)
+    assert "\n" not in str(info.value) and "demos.npz" in str(info.value)
