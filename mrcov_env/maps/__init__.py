@@ -59,7 +59,13 @@ from typing import Any
 
 import numpy as np
 
-from mrcov_env.untrusted import UntrustedInputError, check_path_text, read_regular, shorten
+from mrcov_env.untrusted import (
+    UntrustedInputError,
+    check_path_text,
+    npy_header,
+    read_regular,
+    shorten,
+)
 
 __all__ = ["EXAMPLE_MAPS", "example_map", "load_map"]
 
@@ -430,16 +436,7 @@ def _load_plain(path: str, stamp: tuple[int, int], max_side: int) -> np.ndarray:
 def _load_npy(path: str, stamp: tuple[int, int], max_side: int) -> np.ndarray:
     data = read_regular(path, "map file", MAX_NPY_BYTES)
     f = io.BytesIO(data)
-    fmt = np.lib.format
-    try:
-        version = fmt.read_magic(f)
-        read_header = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
-        shape, fortran, dtype = read_header(f)  # 3.0 differs from 2.0 only in its text's encoding
-    except (ValueError, OSError, SyntaxError, TypeError, MemoryError) as exc:
-        raise UntrustedInputError(
-            f"map file {_show(path)} is not a readable .npy array ({_line(exc)}): expected a "
-            "2-D boolean array saved by numpy.save"
-        ) from None
+    shape, fortran, dtype = npy_header(f, f"map file {_show(path)}")
     if len(shape) != 2 or dtype != np.bool_ or min(shape) < 1:
         raise UntrustedInputError(
             f"map file {_show(path)} holds a {_line(dtype, 80)} array of shape "
