@@ -13,12 +13,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch as th
+from gymnasium import spaces as gym_spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
@@ -27,9 +29,9 @@ from agents.callbacks import TeamMetricsCallback
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.dagger import dagger, default_teacher
 from agents.frontier_features import geometry as frontier_geometry
-from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools
+from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools, pooled_space
 from agents.policy import LearnedPolicy
-from agents.ppo import actor_parameters, make_ppo
+from agents.ppo import actor_parameters, default_ppo_kwargs, make_ppo
 from agents.vec_env import make_vec_env
 from mrcov_env.evaluation import (
     evaluate,
@@ -41,7 +43,8 @@ from mrcov_env.evaluation import (
     to_markdown,
 )
 from mrcov_env.presets import DEFAULT_START_JITTER, SCENARIOS, get_scenario
-from mrcov_env.scenario import Scenario
+from mrcov_env.scenario import MAX_STEPS, Scenario, check_memory
+from mrcov_env.untrusted import new_folder_path, physical_memory, shorten
 
 # Seeds apart from training's (seed + k): DAgger's rollouts, the learning curve and the final
 # table each have their own, so nothing is chosen or fitted on the table's seeds.
@@ -57,6 +60,34 @@ SELECTION_RULES = {
 }
 SELECTION_METRICS = tuple(SELECTION_RULES)
 FINETUNE_TARGET_KL = 0.02
+# The ranges TrainConfig.validate holds each number to: (lo, hi) of ints means an integer in
+# [lo, hi], of floats a number in (lo, hi]. The episode counts keep each seed range below the next
+# (DAgger's below the table's, the table's below the curve's); the rest bound what a run can ask
+# of the machine (10**10 timesteps: months at the default job's ~3k samples/s).
+MAX_TIMESTEPS = 10**10
+MAX_N_ENVS = 1024  # env copies (and worker processes); their memory is checked besides
+LIMITS: dict[str, tuple[int, int] | tuple[float, float]] = {
+    "dagger_rounds": (0, 1000),
+    "dagger_episodes": (1, EVAL_SEED_BASE - DAGGER_SEED_BASE),
+    "dagger_epochs": (1, 10_000),
+    "dagger_max_steps": (1, MAX_STEPS),
+    "total_timesteps": (1, MAX_TIMESTEPS),
+    "imitation_anneal": (0.0, 1.0),
+    "finetune_std": (0.0, 2.0),
+    "finetune_lr": (0.0, 1.0),
+    "critic_warmup": (0, MAX_TIMESTEPS),
+    "train_max_steps": (1, MAX_STEPS),
+    "n_envs": (1, MAX_N_ENVS),
+    "n_workers": (0, MAX_N_ENVS),
+    "torch_threads": (1, 256),
+    "eval_episodes": (1, CURVE_SEED_BASE - EVAL_SEED_BASE),
+    "eval_every": (1, MAX_TIMESTEPS),
+    "curve_episodes": (1, 10_000),
+}
+MAX_IMITATION_COEF = 1e6
+MAX_EXP_NAME = 100  # characters; the run folder's name holds it
+# numpy's legacy seed range: SB3's PPO(seed=) calls np.random.seed(seed), which refuses more
+MAX_SEED = 2**32 - 1
 # What a run writes into its folder: a folder holding any of them is a previous run's.
 RUN_FILES = ("model.zip", "last_model.zip", "results.md", "results.csv", "paired.csv",
              "learning_curve.csv", "learning_curve.png", "report.json", "tb/")  # fmt: skip
@@ -87,12 +118,17 @@ class TrainConfig:
         {}, "KEY=VALUE parameters of the teacher (repeatable), e.g. idle_mode=global"
     )
     dagger_rounds: int = _field(6, "DAgger rounds after the demonstrations (beta 1 -> 0)")
-    dagger_episodes: int = _field(8, "episodes per DAgger round (and of the demonstrations)")
+    dagger_episodes: int = _field(
+        8,
+        "episodes per DAgger round (and of the demonstrations); (dagger_rounds + 1) x "
+        "dagger_episodes <= 5000, so that DAgger's seeds stay below the final table's",
+    )
     dagger_epochs: int = _field(6, "epochs of refitting on all labels after each round")
     dagger_max_steps: int = _field(300, "steps per DAgger episode (later states are not needed)")
     total_timesteps: int = _field(150_000, "PPO samples, counted per robot (slot), after DAgger")
     imitation_coef: float = _field(
-        10.0, "weight of the imitation term in PPO's loss at its start (0: none)"
+        10.0,
+        "weight of the imitation term in PPO's loss at its start (0: none); a number in [0, 1e6]",
     )
     imitation_anneal: float = _field(
         1.0, "fraction of the PPO timesteps over which the imitation weight falls to 0"
@@ -112,8 +148,17 @@ class TrainConfig:
     train_max_steps: int = _field(
         400, "training episodes end (truncated, value bootstrapped) after this many steps"
     )
-    seed: int = _field(0, "seed of PPO, the env copies (seed + k) and the fits' shuffling")
-    n_envs: int = _field(2, "env copies; each robot of each copy is one PPO slot")
+    seed: int = _field(
+        0,
+        "seed of PPO, the env copies (seed + k) and the fits' shuffling; an integer in "
+        "[0, 2**32 - 1] (numpy's seed range), and so are seed + n_envs - 1 and "
+        "seed + dagger_rounds",
+    )
+    n_envs: int = _field(
+        2,
+        "env copies; each robot of each copy is one PPO slot (a run whose worlds and rollout "
+        "buffer would not fit in this machine's memory is refused)",
+    )
     n_workers: int = _field(0, "worker processes for the env copies (0: in-process)")
     torch_threads: int = _field(
         1, "torch threads (1: the env and the network alternate, more threads only spin-wait)"
@@ -176,8 +221,68 @@ class TrainConfig:
             return next((k for k, v in SCENARIOS.items() if v == self.scenario), "custom")
         return Path(self.scenario).stem if self._scenario_file() else self.scenario
 
+    def memory_estimate(self, scenario: Scenario) -> int:
+        """Bytes the run's two big buffers take, about: PPO's rollout buffer (``n_steps`` x
+        ``n_envs`` x robots observations, pooled, float32, with the critic's key) and, with a
+        teacher, DAgger's labels (every round's episodes' steps x robots pooled observations,
+        twice while they are concatenated). The worlds are ``check_memory``'s."""
+        from mrcov_env.observations import robot_encoder, state_space
+
+        space = robot_encoder(scenario.obs_local_size, scenario.obs_global_size,
+                              scenario.obs_mode).space  # fmt: skip
+        if not isinstance(space, gym_spaces.Dict):
+            return 0
+        pooled = pooled_space(space, fit_pools(space, DEFAULT_POOLS), self.frontier_features,
+                              self.reads_mines()).spaces.values()  # fmt: skip
+        elements = sum(math.prod(b.shape) for b in pooled)
+        label_bytes = sum(math.prod(b.shape) * b.dtype.itemsize for b in pooled)
+        critic = state_space(scenario).shape[0] + scenario.n_robots
+        slots = self.n_envs * scenario.n_robots
+        rollout = default_ppo_kwargs()["n_steps"] * slots * 4 * (elements + critic)
+        labels = 0
+        if self.teacher_spec():
+            steps = min(self.dagger_max_steps, scenario.max_steps)
+            episodes = (self.dagger_rounds + 1) * self.dagger_episodes
+            labels = 2 * episodes * steps * scenario.n_robots * label_bytes
+        return rollout + labels
+
+    def _check_memory(self, scenario: Scenario) -> None:
+        check_memory(scenario, n_envs=self.n_envs)  # the n_envs worlds
+        have = physical_memory()
+        need = self.memory_estimate(scenario)
+        if have is not None and need > have:
+            raise ValueError(
+                f"the run would need about {need / 2**30:.1f} GiB for PPO's rollout buffer "
+                f"(n_envs = {self.n_envs} x {scenario.n_robots} robots) and DAgger's labels "
+                f"(dagger_rounds + 1 = {self.dagger_rounds + 1} rounds x {self.dagger_episodes} "
+                f"episodes), more than this machine's {have / 2**30:.1f} GiB: lower --n-envs, "
+                "--dagger-episodes, --dagger-rounds or --dagger-max-steps"
+            )
+
+    def _check_seeds(self) -> None:
+        seed = self.seed
+        if not (_is_int(seed) and 0 <= seed <= MAX_SEED):
+            raise ValueError(
+                f"seed = {shorten(seed)} is invalid: expected an integer in [0, 2**32 - 1]"
+            )
+        top = seed + max(self.n_envs - 1, self.dagger_rounds)
+        if top > MAX_SEED:
+            raise ValueError(
+                f"seed = {seed} is invalid: the run also seeds with seed + k up to {top} (env "
+                f"copies k < n_envs, DAgger's refits k <= dagger_rounds), above 2**32 - 1 "
+                f"(numpy's seed range): expected seed <= {MAX_SEED - (top - seed)}"
+            )
+        episodes = (self.dagger_rounds + 1) * self.dagger_episodes
+        if episodes > EVAL_SEED_BASE - DAGGER_SEED_BASE:
+            raise ValueError(
+                f"(dagger_rounds + 1) x dagger_episodes = {episodes} is too many: DAgger's "
+                f"episodes run seeds from {DAGGER_SEED_BASE} on, which must stay below the final "
+                f"table's {EVAL_SEED_BASE} (at most {EVAL_SEED_BASE - DAGGER_SEED_BASE} episodes)"
+            )
+
     def _scenario_file(self) -> bool:
-        return self.scenario.endswith(".toml") or Path(self.scenario).is_file()
+        # os.path.isfile: False, not an exception, for a name the OS cannot look up
+        return self.scenario.endswith(".toml") or os.path.isfile(self.scenario)
 
     def _overrides(self) -> dict[str, Any]:
         return {"start_jitter": self.start_jitter, **self.overrides}
@@ -194,13 +299,13 @@ class TrainConfig:
         if not isinstance(base, (str, Scenario)):
             raise TypeError(
                 f"scenario must be a preset name, a .toml path or a Scenario, got "
-                f"{type(base).__name__} {base!r}"
+                f"{type(base).__name__} {shorten(base)}"
             )
         if isinstance(base, str) and self._scenario_file():
-            if Path(base).is_dir():
-                raise ValueError(f"scenario file {base!r} is a directory, not a TOML file")
-            if not Path(base).is_file():
-                raise ValueError(f"scenario file {base!r} not found")
+            if os.path.isdir(base):
+                raise ValueError(f"scenario file {shorten(base)} is a directory, not a TOML file")
+            if not os.path.lexists(base):
+                raise ValueError(f"scenario file {shorten(base)} not found")
             base = Scenario.from_toml(base)
         return get_scenario(base, **self._overrides())
 
@@ -227,52 +332,67 @@ class TrainConfig:
         return Path("runs") / "__".join(parts)
 
     def validate(self) -> Scenario:
-        """Check every option; returns the resolved Scenario (:meth:`resolve`)."""
+        """Check every option (each number against its range in :data:`LIMITS`, the seeds
+        against :data:`MAX_SEED`, the memory the run needs against the machine's); returns the
+        resolved Scenario (:meth:`resolve`). Raises a one-line ``ValueError`` / ``TypeError``
+        naming the option."""
         for name in ("overrides", "teacher_param"):
             value = getattr(self, name)
             if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
                 raise TypeError(
                     f"{name} must be a dict of names to values, got {type(value).__name__} "
-                    f"{value!r}"
+                    f"{shorten(value)}"
                 )
-        if not isinstance(self.exp_name, str) or not self.exp_name or "/" in self.exp_name:
+        if (not isinstance(self.exp_name, str) or not self.exp_name or "/" in self.exp_name
+                or "\x00" in self.exp_name or len(self.exp_name) > MAX_EXP_NAME):  # fmt: skip
             raise ValueError(
-                f"exp_name = {self.exp_name!r} is invalid: expected a non-empty name without '/'"
+                f"exp_name = {shorten(self.exp_name)} is invalid: expected a non-empty name of at "
+                f"most {MAX_EXP_NAME} characters without '/'"
             )
-        ints = ("total_timesteps", "n_envs", "eval_episodes", "eval_every", "curve_episodes",
-                "dagger_episodes", "dagger_epochs", "dagger_max_steps", "train_max_steps",
-                "torch_threads")  # fmt: skip
-        for name in ints:
+        for name in ("anneal_lr", "heading_vector", "frontier_features", "overwrite", "progress"):
+            if not isinstance(getattr(self, name), bool):
+                raise TypeError(f"{name} must be True or False, got {shorten(getattr(self, name))}")
+        for name, (lo, hi) in LIMITS.items():
             value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} = {value!r} is invalid: expected an integer >= 1")
-        for name in ("dagger_rounds", "critic_warmup", "n_workers"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < 0:
-                raise ValueError(f"{name} = {value!r} is invalid: expected an integer >= 0")
-        checks = (("finetune_std", 0.0, 2.0), ("finetune_lr", 0.0, 1.0),
-                  ("imitation_anneal", 0.0, 1.0))  # fmt: skip
-        for name, lo, hi in checks:
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not lo < value <= hi:
+            if isinstance(lo, int):
+                if not (_is_int(value) and lo <= value <= hi):
+                    raise ValueError(
+                        f"{name} = {shorten(value)} is invalid: expected an integer in "
+                        f"[{lo:_}, {hi:_}]"
+                    )
+            elif not (_is_real(value) and lo < value <= hi):  # NaN fails the comparison
                 raise ValueError(
-                    f"{name} = {value!r} is invalid: expected a number in ({lo}, {hi}]"
+                    f"{name} = {shorten(value)} is invalid: expected a number in ({lo:g}, {hi:g}]"
                 )
+        coef = self.imitation_coef
+        if not (_is_real(coef) and 0 <= coef <= MAX_IMITATION_COEF):
+            raise ValueError(
+                f"imitation_coef = {shorten(coef)} is invalid: expected a number in "
+                f"[0, {MAX_IMITATION_COEF:g}]"
+            )
+        self._check_seeds()
+        if not isinstance(self.baselines, (tuple, list)) or not all(
+            isinstance(b, str) for b in self.baselines
+        ):
+            raise TypeError(f"baselines must be a tuple of names, got {shorten(self.baselines)}")
+        if self.out is not None and (not isinstance(self.out, (str, os.PathLike))
+                                     or os.fspath(self.out) in ("", b"")
+                                     or "\x00" in str(os.fspath(self.out))):  # fmt: skip
+            raise ValueError(f"out = {shorten(self.out)} is invalid: expected a folder path")
         if self.select_by not in SELECTION_METRICS:
             raise ValueError(
-                f"select_by = {self.select_by!r} is invalid: expected one of "
+                f"select_by = {shorten(self.select_by)} is invalid: expected one of "
                 f"{', '.join(SELECTION_METRICS)}"
             )
         if self.mine_features is not None and not isinstance(self.mine_features, bool):
             raise TypeError(
                 f"mine_features must be True, False or None, got "
-                f"{type(self.mine_features).__name__} {self.mine_features!r}"
+                f"{type(self.mine_features).__name__} {shorten(self.mine_features)}"
             )
-        if not isinstance(self.imitation_coef, (int, float)) or not 0 <= self.imitation_coef < 1e6:
-            raise ValueError(f"imitation_coef = {self.imitation_coef!r} is invalid: expected >= 0")
         import baselines
 
         scenario = self.resolve()
+        self._check_memory(scenario)
         spec = self.teacher_spec()
         controllers = [("--teacher", *spec)] if spec else []
         controllers += [("--baselines", name, {}) for name in self.baselines]
@@ -282,13 +402,21 @@ class TrainConfig:
             except (ValueError, TypeError) as exc:
                 raise type(exc)(f"{flag}: {exc}") from None
         if self.out is not None and not self.overwrite:
-            previous = [f for f in RUN_FILES if (Path(self.out) / f).exists()]
+            previous = [f for f in RUN_FILES if (new_folder_path(self.out) / f).exists()]
             if previous:
                 raise ValueError(
                     f"out = {self.out!r} holds a previous run ({', '.join(previous)}): pass "
                     "--overwrite (overwrite=True) to replace it, or choose another folder"
                 )
         return scenario
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_real(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 class _TimedVecEnv(VecEnvWrapper):
@@ -455,7 +583,7 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     if scenario is None:
         scenario = config.validate()
     th.set_num_threads(config.torch_threads)
-    out = Path(config.out) if config.out is not None else config.fresh_run_folder()
+    out = new_folder_path(config.out) if config.out is not None else config.fresh_run_folder()
     out.mkdir(parents=True, exist_ok=config.out is not None)  # a fresh folder must be new
     say = print if config.progress else (lambda *a, **k: None)
     inner = make_vec_env(scenario, config.n_envs, config.seed, n_workers=config.n_workers,

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import shlex
 import sys
 from collections.abc import Callable, Sequence
@@ -25,9 +26,21 @@ from pathlib import Path
 from typing import Any
 
 from mrcov_cli import run_folder
-from mrcov_cli.args import parse_assignment, parse_policy_spec
+from mrcov_cli.args import (
+    MAX_SEEDS,
+    OneLineParser,
+    check_count,
+    check_number,
+    check_seeds,
+    error_line,
+    parse_assignment,
+    parse_policy_spec,
+)
 from mrcov_env.presets import DEFAULT_START_JITTER, SCENARIOS, get_scenario
-from mrcov_env.scenario import Scenario, load_toml
+from mrcov_env.scenario import MAX_STEPS, Scenario, load_toml
+from mrcov_env.untrusted import new_folder_path, physical_memory, shorten
+
+MAX_FPS = 120.0  # frames per second of a video; GIF players round a frame's delay to 10 ms
 
 EPILOG = """\
 policy specs:
@@ -60,7 +73,7 @@ examples:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         description="Run coverage policies on mrcov scenarios for several seeds, through the\n"
         "PettingZoo env API; write a results table (markdown + CSV), the thesis's figures and\n"
         "optional videos.",
@@ -109,14 +122,16 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=10,
         metavar="N",
-        help="run seeds 0..N-1 (default: 10, the minimum of docs/controllers.md §7)",
+        help=f"run seeds 0..N-1, N in [1, {MAX_SEEDS}] (default: 10, the minimum of "
+        "docs/controllers.md §7)",
     )
     seeds.add_argument(
         "--seed-list",
         type=int,
         nargs="+",
         metavar="SEED",
-        help="run exactly these seeds instead of 0..N-1",
+        help="run exactly these seeds instead of 0..N-1: integers in [0, 2**32 - 1] (numpy's "
+        f"seed range, as train.py's --seed), at most {MAX_SEEDS} of them",
     )
     p.add_argument(
         "--start-jitter",
@@ -158,9 +173,16 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=5,
         metavar="K",
-        help="keep every K-th frame in videos (default: 5)",
+        help="keep every K-th frame in videos, K >= 1 (default: 5); the frames of a video are "
+        "kept in memory until it is written, and a run whose videos could not fit in this "
+        "machine's memory is refused",
     )
-    p.add_argument("--fps", type=float, default=10.0, help="video frame rate (default: 10)")
+    p.add_argument(
+        "--fps",
+        type=float,
+        default=10.0,
+        help=f"video frame rate, a number in (0, {MAX_FPS:g}] (default: 10)",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the figures (tables only)")
     p.add_argument(
         "--quiet",
@@ -199,19 +221,42 @@ def prepare_thesis(args: argparse.Namespace) -> dict[str, Any]:
     from experiments.thesis import select
 
     select(args.experiments)
-    seeds = args.seed_list if args.seed_list is not None else list(range(args.seeds))
-    if not seeds:
-        raise ValueError("no seeds to run (--seeds must be >= 1)")
+    seeds = _seeds(args)
+    _check_numbers(args)
     out = run_folder.check_new(args.out if args.out is not None else run_folder.fresh("thesis"),
                                args.overwrite)  # fmt: skip
     if args.report is None:
         report = out / "EXPERIMENTS.md"
     else:
-        report = Path(args.report)
-        if args.report == "" or report.is_dir():
-            raise ValueError(f"--report {args.report!r} is invalid: expected a file path")
+        text = args.report
+        named = text and "\x00" not in text and Path(text).name not in ("", ".", "..")
+        report = new_folder_path(text) if named else Path()
+        if not named or text.endswith(("/", os.sep)) or os.path.isdir(report):
+            raise ValueError(f"--report {shorten(text)} is invalid: expected a file path")
         run_folder.check_writable(report.parent, "--report's folder")
+        if len(os.fsencode(report.name)) > run_folder.NAME_MAX:
+            raise ValueError(f"--report {shorten(text)}: its name is longer than 255 bytes")
+        if os.path.lexists(report) and not os.access(report, os.W_OK):
+            raise ValueError(f"--report {shorten(text)} cannot be written (no permission)")
     return {"seeds": seeds, "out": out, "report": report}
+
+
+def _seeds(args: argparse.Namespace) -> list[int]:
+    """The seeds to run, checked before any list is built (--seeds 10**12 is refused, not
+    allocated)."""
+    if args.seed_list is not None:
+        return check_seeds("--seed-list", args.seed_list)
+    return list(range(check_count("--seeds", args.seeds)))
+
+
+def _check_numbers(args: argparse.Namespace) -> None:
+    """The video options, whether or not --video is given (a typo is refused either way)."""
+    if not isinstance(args.video_every, int) or not 1 <= args.video_every <= MAX_STEPS:
+        raise ValueError(
+            f"--video-every {shorten(args.video_every)} is invalid: expected an integer in "
+            f"[1, {MAX_STEPS}]"
+        )
+    check_number("--fps", args.fps, 0.0, MAX_FPS)
 
 
 def run_thesis(args: argparse.Namespace, plan: dict[str, Any], argv: Sequence[str]) -> int:
@@ -242,12 +287,13 @@ def _load_scenarios(
     for spec in specs:
         path = Path(spec)
         own_jitter = False
-        if spec.endswith(".toml") or (spec not in SCENARIOS and path.is_file()):
-            if path.is_dir():
-                raise ValueError(f"scenario file {spec!r} is a directory, not a TOML file")
-            if not path.is_file():
-                raise ValueError(f"scenario file {spec!r} not found")
-            data = load_toml(path)
+        # os.path's tests: False, never an exception, for a path the OS cannot look up
+        if spec.endswith(".toml") or (spec not in SCENARIOS and os.path.isfile(spec)):
+            if os.path.isdir(spec):
+                raise ValueError(f"scenario file {shorten(spec)} is a directory, not a TOML file")
+            if not os.path.lexists(spec):
+                raise ValueError(f"scenario file {shorten(spec)} not found")
+            data = load_toml(path)  # refuses a FIFO, a device, a huge or malformed file
             base = Scenario.from_dict(data)
             label = path.stem
             own_jitter = "start_jitter" in data
@@ -303,8 +349,8 @@ def _is_checkpoint(spec: str) -> bool:
 def _policy_spec(spec: str) -> tuple[str, dict[str, Any]]:
     """(name, params) of a controller spec; a checkpoint path must exist."""
     if _is_checkpoint(spec):
-        if not Path(spec).is_file():
-            raise ValueError(f"checkpoint {spec!r} not found")
+        if not os.path.lexists(spec):
+            raise ValueError(f"checkpoint {shorten(spec)} not found")
         return spec, {}
     return parse_policy_spec(spec)
 
@@ -317,9 +363,59 @@ def _make(make_policy: Callable[..., Any], name: str, params: dict[str, Any]) ->
     return load_policy(name)  # with one torch thread: one env's robots gain nothing from more
 
 
+def _check_memory(scenarios: Sequence[tuple[str, Scenario, Any]], args, n_policies: int) -> None:
+    """With --video, the frames kept until the videos are written: at most
+    ``max_steps // K + 2`` frames per policy and scenario, of the renderer's size (its longer
+    side about 600 px, at least one pixel per cell: ``mrcov_env.render``). Each world itself was
+    checked when its scenario was validated (``mrcov_env.scenario.check_memory``)."""
+    have = physical_memory()
+    if not args.video or have is None:
+        return
+    need = 0
+    for _, s, _ in scenarios:
+        scale = max(1, round(600 / max(s.width, s.height)))
+        frames = s.max_steps // args.video_every + 2
+        need += n_policies * frames * (s.width * scale) * (s.height * scale) * 3
+    if need > have:
+        raise ValueError(
+            f"--video would keep up to {need / 2**30:.1f} GiB of frames in memory (max_steps / "
+            f"--video-every {args.video_every} frames per policy and scenario), more than this "
+            f"machine's {have / 2**30:.1f} GiB: raise --video-every or lower max_steps"
+        )
+
+
+def _check_fit(runs: Sequence[tuple[str, Scenario, str, Any]]) -> None:
+    """Every checkpoint against every scenario it will run on, as ``LearnedPolicy.reset`` checks
+    it at the start of an episode (observation and action spaces), before any episode runs."""
+    import mrcov_env
+
+    by_scenario: dict[str, list[tuple[Scenario, str, Any]]] = {}
+    for label, scenario, spec, policy in runs:
+        if _is_checkpoint(spec):
+            by_scenario.setdefault(label, []).append((scenario, spec, policy))
+    for label, todo in by_scenario.items():
+        env = mrcov_env.parallel_env(todo[0][0])
+        try:
+            for _, spec, policy in todo:
+                try:
+                    policy.reset(env, None)
+                except (ValueError, TypeError, KeyError) as exc:
+                    raise ValueError(
+                        f"checkpoint {shorten(spec)} does not fit scenario {label!r}: "
+                        f"{error_line(exc)}"
+                    ) from None
+        finally:
+            env.close()
+
+
 def prepare(args: argparse.Namespace, make_policy: Callable[..., Any]) -> dict[str, Any]:
-    """Check every input and build the policies, before anything runs: a mistake in the command
-    line fails here, in seconds, with a one-line message."""
+    """Check every input and build the policies, before anything runs or any folder is made: a
+    mistake in the command line fails here, in seconds, with a one-line message. Checked: the
+    seeds and the video options (before any list is built), the scenarios (files, map files,
+    fields), the memory they need, --out, the policies, and every checkpoint against every
+    scenario."""
+    seeds = _seeds(args)
+    _check_numbers(args)
     overrides = dict(parse_assignment(a) for a in args.overrides)
     if args.start_jitter is not None and "start_jitter" in overrides:
         raise ValueError("give the start jitter once: --start-jitter or --set start_jitter=...")
@@ -330,23 +426,20 @@ def prepare(args: argparse.Namespace, make_policy: Callable[..., Any]) -> dict[s
     )
     specs = list(dict.fromkeys(args.policies))
     if len(specs) != len(args.policies):
-        raise ValueError(f"policies repeat: {args.policies}")
+        raise ValueError(f"policies repeat: {shorten(args.policies, 200)}")
     if args.paired is not None and args.paired not in specs:
-        raise ValueError(f"--paired {args.paired!r} is not one of --policies {specs}")
+        raise ValueError(
+            f"--paired {shorten(args.paired)} is not one of --policies {shorten(specs, 200)}"
+        )
+    _check_memory(scenarios, args, len(specs))
     parsed = [(spec, *_policy_spec(spec)) for spec in specs]
-    seeds = args.seed_list if args.seed_list is not None else list(range(args.seeds))
-    if not seeds:
-        raise ValueError("no seeds to run (--seeds must be >= 1)")
-    if args.video_every < 1:
-        raise ValueError("--video-every must be >= 1")
-    if args.fps <= 0:
-        raise ValueError("--fps must be > 0")
     # a fresh policy object per scenario, so that no state carries over between scenarios
     runs = [
         (label, scenario, spec, _make(make_policy, name, params))
         for label, scenario, _ in scenarios
         for spec, name, params in parsed
     ]
+    _check_fit(runs)
     return {"scenarios": scenarios, "specs": specs, "seeds": seeds, "runs": runs, "out": out}
 
 
@@ -431,22 +524,25 @@ def run(args: argparse.Namespace, plan: dict[str, Any], argv: Sequence[str]) -> 
 def main(argv: Sequence[str] | None = None, make_policy: Callable[..., Any] | None = None) -> int:
     """CLI entry point; ``make_policy(name, **params)`` defaults to ``baselines.make_policy``.
 
-    Bad input (an unknown scenario, field, policy or parameter; an --out that cannot be written or,
-    without --overwrite, is not empty) exits with status 2 and a one-line message; errors while the episodes run are not caught, so they keep their traceback."""
+    Bad input (an unknown scenario, field, policy or parameter; a scenario or map file that is
+    missing or malformed; a checkpoint that cannot be loaded or does not fit a scenario; a seed or
+    number out of its range; runs that would not fit in memory; an --out that cannot be written
+    or, without --overwrite, is not empty) exits with status 2 and a one-line message, before any
+    folder is made; errors while the episodes run are not caught, so they keep their traceback."""
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    refusals = (ValueError, TypeError, KeyError, RuntimeError, OSError)
     if args.thesis:
         try:
             plan = prepare_thesis(args)
-        except ValueError as exc:
-            parser.exit(2, f"{parser.prog}: error: {exc}\n")
+        except refusals as exc:
+            parser.exit(2, f"{parser.prog}: error: {error_line(exc)}\n")
         return run_thesis(args, plan, argv)
     try:
         plan = prepare(args, make_policy or _default_make_policy())
-    except (ValueError, TypeError, KeyError, RuntimeError) as exc:
-        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        parser.exit(2, f"{parser.prog}: error: {msg}\n")
+    except refusals as exc:
+        parser.exit(2, f"{parser.prog}: error: {error_line(exc)}\n")
     print(run(args, plan, argv), end="")
     return 0
 

@@ -24,23 +24,23 @@ import dataclasses
 import sys
 import typing
 
-from agents.training import TrainConfig
+from agents.training import LIMITS, TrainConfig
 from mrcov_cli import run_folder
-from mrcov_cli.args import parse_assignment
+from mrcov_cli.args import OneLineParser, error_line, parse_assignment
 
 KEY_VALUE_FIELDS = ("overrides", "teacher_param")  # repeatable KEY=VALUE, parsed into dicts here
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """One option per ``TrainConfig`` field, its help from the field's metadata."""
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    """One option per ``TrainConfig`` field, its help from the field's metadata (and its range,
+    ``agents.training.LIMITS``)."""
+    p = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     hints = typing.get_type_hints(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
         flags = f.metadata.get("flags", ("--" + f.name.replace("_", "-"),))
         shown = f.default not in (None, dataclasses.MISSING)
-        help_text = f.metadata["help"] + (f" (default: {f.default})" if shown else "")
+        help_text = f.metadata["help"] + _range(f.name)
+        help_text += f" (default: {f.default})" if shown else ""
         if hints[f.name] in (bool, bool | None):
             p.add_argument(*flags, action=argparse.BooleanOptionalAction, default=f.default,
                            help=help_text)  # fmt: skip
@@ -60,9 +60,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _range(name: str) -> str:
+    if name not in LIMITS:
+        return ""
+    lo, hi = LIMITS[name]
+    if isinstance(lo, int):
+        return f"; an integer in [{lo:_}, {hi:_}]"
+    return f"; a number in ({lo:g}, {hi:g}]"
+
+
 def main(argv=None) -> int:
-    """Parse the command line, resolve and check the scenario, every option and that --out can be
-    written, once (bad input exits with status 2), then train on that Scenario."""
+    """Parse the command line, resolve and check the scenario, every option (its range, the seeds,
+    the memory the run needs) and that --out can be written, once: bad input exits with status 2
+    and one line, before any folder is made. Then train on that Scenario; an error there keeps
+    its traceback."""
     parser = build_parser()
     args = vars(parser.parse_args(argv))
     args["baselines"] = tuple(args["baselines"])
@@ -70,11 +81,15 @@ def main(argv=None) -> int:
         for name in KEY_VALUE_FIELDS:
             args[name] = dict(parse_assignment(a) for a in args[name])
         config = TrainConfig(**args)
-        # the default run folder is made inside runs/
-        run_folder.check_writable(config.out if config.out is not None else "runs")
+        # the default run folder is made inside runs/; --out as run_folder.normalise reads it
+        out = run_folder.check_writable(config.out if config.out is not None else "runs")
+        if config.out is not None:
+            config.out = str(out)
         scenario = config.validate()
-    except (ValueError, TypeError) as exc:
-        parser.exit(2, f"{parser.prog}: error: {exc}\n")
+        if config.out is None:  # its name too (the scenario's and exp_name's lengths)
+            run_folder.check_writable(config.fresh_run_folder(), "the run folder")
+    except (ValueError, TypeError, OSError) as exc:
+        parser.exit(2, f"{parser.prog}: error: {error_line(exc)}\n")
     from agents.training import train
 
     result = train(config, scenario)

@@ -36,6 +36,13 @@ observe, ``time_left``, still counts down to ``max_steps``). ``parallel=False`` 
 in the calling thread: numba's OpenMP threads would fight torch's for the cores when one process
 also trains (SB3 ``make_vec_env`` and the TorchRL front end pass it; BENCHMARKS.md §8). Limited
 communication (``comm_range``) steps each world in Python: the same results, without the speed.
+
+Memory: before allocating anything, ``BatchedEnv`` refuses in one line (``ValueError`` naming
+``n_envs``, the estimate and the largest ``n_envs`` that fits) a batch whose
+:func:`mrcov_env.scenario.memory_estimate` exceeds ``MAX_BATCH_BYTES`` (16 GiB: two thirds of a
+24 GiB machine); one world is bounded by ``MAX_WORLD_BYTES`` (8 GiB) when its scenario validates.
+Arguments are checked up front too: ``n_envs`` and ``max_episode_steps`` are integers >= 1,
+``parallel`` a bool, world indices (``world(k)``, ``np_random(k)``) integers in 0 .. K - 1.
 """
 
 from __future__ import annotations
@@ -64,7 +71,8 @@ from mrcov_env.observations import (
     state_space,
 )
 from mrcov_env.rewards import fill_batch_rewards, reward_weights
-from mrcov_env.scenario import Scenario
+from mrcov_env.scenario import Scenario, check_memory
+from mrcov_env.untrusted import shorten
 
 __all__ = ["BatchedEnv", "batched_env"]
 
@@ -73,7 +81,10 @@ COMM_INFO_KEYS = ("known_coverage", "known_mines", "links")  # with comm_range o
 
 
 class BatchedEnv:
-    """``n_envs`` independent worlds of one scenario, stepped together; one slot per robot."""
+    """``n_envs`` independent worlds of one scenario, stepped together; one slot per robot.
+
+    ``n_envs`` worlds whose ``memory_estimate`` is above ``MAX_BATCH_BYTES`` are refused before
+    any allocation (see the module docstring); ``repr()`` works in every state."""
 
     def __init__(
         self,
@@ -84,18 +95,23 @@ class BatchedEnv:
         parallel: bool = True,
         **overrides: Any,
     ):
-        if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
-            raise ValueError(f"n_envs = {n_envs!r} is invalid: expected an integer >= 1")
-        if max_episode_steps is not None and (
-            isinstance(max_episode_steps, bool)
-            or not isinstance(max_episode_steps, (int, np.integer))
-            or max_episode_steps < 1
-        ):
+        self._label = scenario if isinstance(scenario, str) else None  # for repr, set first
+        if _not_int(n_envs) or n_envs < 1:
+            raise ValueError(f"n_envs = {shorten(n_envs)} is invalid: expected an integer >= 1")
+        if max_episode_steps is not None and (_not_int(max_episode_steps) or max_episode_steps < 1):
             raise ValueError(
-                f"max_episode_steps = {max_episode_steps!r} is invalid: expected an integer >= 1 "
-                "or None"
+                f"max_episode_steps = {shorten(max_episode_steps)} is invalid: expected an "
+                "integer >= 1 or None"
             )
-        self.scenario = s = resolve_scenario(scenario, overrides)
+        if not isinstance(parallel, (bool, np.bool_)):
+            raise TypeError(
+                f"parallel must be a bool (True: numba's threads step the worlds; False: the "
+                f"calling thread only), got {type(parallel).__name__} {shorten(parallel)}"
+            )
+        parallel = bool(parallel)
+        s = resolve_scenario(scenario, overrides)
+        check_memory(s, n_envs)  # before anything is allocated: refuses naming n_envs
+        self.scenario = s
         self.n_envs = k = int(n_envs)
         self.n_robots = n = s.n_robots
         self.num_slots = k * n
@@ -221,13 +237,11 @@ class BatchedEnv:
 
     def world(self, k: int) -> WorldView:
         """Read-only view of world k, what scripted controllers read."""
-        if not 0 <= k < self.n_envs:
-            raise IndexError(f"world index {k} is out of range: expected 0 .. {self.n_envs - 1}")
-        return WorldView(self._batch.worlds[k])
+        return WorldView(self._batch.worlds[self._index(k, "world")])
 
     def np_random(self, k: int) -> np.random.Generator | None:
         """World k's generator (None before the first reset)."""
-        return self._rngs[k]
+        return self._rngs[self._index(k, "np_random")]
 
     @property
     def nbytes(self) -> int:
@@ -239,9 +253,36 @@ class BatchedEnv:
         """Nothing to release (no windows, no processes); here for the usual env protocol."""
 
     def __repr__(self) -> str:
-        return f"BatchedEnv({self.scenario.name!r}, {self.n_envs} worlds x {self.n_robots} robots)"
+        # Works in every state, a half-built env's included (a failed __init__ shown in a
+        # traceback's locals): each attribute is read with a default.
+        label = getattr(self, "_label", None)
+        s = getattr(self, "scenario", None)
+        what = []
+        if label is not None:
+            what.append(shorten(label))
+        if isinstance(s, Scenario):
+            what.append(f"{s.width} x {s.height} m")
+        k, n = getattr(self, "n_envs", None), getattr(self, "n_robots", None)
+        if k is not None and n is not None:
+            what.append(f"{k} worlds x {n} robots")
+        if not hasattr(self, "_batch"):
+            what.append("not built")
+        return f"BatchedEnv({', '.join(what)})"
 
     # ------------------------------------------------------------------ helpers
+    def _index(self, k: Any, method: str) -> int:
+        """A world index, checked: ints and numpy integers (not bools) in 0 .. n_envs - 1."""
+        if _not_int(k):
+            raise TypeError(
+                f"BatchedEnv.{method}(k): k must be an integer world index (int or numpy "
+                f"integer), got {type(k).__name__} {shorten(k)}"
+            )
+        if not 0 <= k < self.n_envs:
+            raise IndexError(
+                f"world index {shorten(int(k))} is out of range: expected 0 .. {self.n_envs - 1}"
+            )
+        return int(k)
+
     def _chosen(self, worlds) -> np.ndarray:
         """World indices from None (all), a (K,) bool mask or indices, checked."""
         k = self.n_envs
@@ -254,10 +295,12 @@ class BatchedEnv:
             return np.flatnonzero(arr)
         if arr.dtype.kind not in "iu" or arr.ndim != 1:
             raise TypeError(
-                f"worlds must be a ({k},) bool mask or 1-D world indices, got {worlds!r}"
+                f"worlds must be a ({k},) bool mask or 1-D world indices, got {shorten(worlds)}"
             )
         if len(arr) and (arr.min() < 0 or arr.max() >= k or len(np.unique(arr)) != len(arr)):
-            raise ValueError(f"worlds = {arr.tolist()}: expected distinct indices in 0 .. {k - 1}")
+            raise ValueError(
+                f"worlds = {shorten(arr.tolist())}: expected distinct indices in 0 .. {k - 1}"
+            )
         return np.sort(arr).astype(np.int64)
 
     def _seeds(self, seed, chosen: np.ndarray) -> list[int | None]:
@@ -269,7 +312,7 @@ class BatchedEnv:
         if seeds is None or len(seeds) != m:
             raise TypeError(
                 f"seed must be None, a non-negative int or a sequence of {m} of them (one per "
-                f"world reset), got {seed!r}"
+                f"world reset), got {shorten(seed)}"
             )
         for s in seeds:
             check_seed(s)
@@ -364,6 +407,11 @@ def _step_and_observe_serial(
             k, controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
             mine_finder, n_free, max_steps, factor, local, glob, state,
         )  # fmt: skip
+
+
+def _not_int(value: Any) -> bool:
+    """Not an int or a numpy integer (bools are refused: True is not a count or an index)."""
+    return isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer))
 
 
 def _take(obs, rows: np.ndarray):

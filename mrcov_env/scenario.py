@@ -9,6 +9,19 @@ Every value is checked once, when the scenario is built: an impossible value rai
 keyword raises ``TypeError`` naming the closest valid field. Nothing downstream has to re-validate
 and nothing is silently reinterpreted.
 
+Limits, so that a scenario that validates never fails later with a ``MemoryError``: sizes are
+bounded field by field (``MAX_MAP_SIDE`` cells per side, ``MAX_ROBOTS``, ``MAX_OBS_SIZE``, ...),
+and then the whole world: :func:`memory_estimate` (bytes of one world's arrays and temporaries at
+their peak, a formula of width x height, n_robots, n_mines, comm_range and the observation
+sizes, computed without allocating) must be at most ``MAX_WORLD_BYTES`` = 8 GiB, a third of a
+24 GiB machine (a trainer also holds its evaluation world and torch). The largest preset needs
+16 MiB; a 4096 x 4096 map 0.7 GiB; what exceeds the limit is in practice ``comm_range`` with many
+robots on a large map (each robot keeps its own maps: about 290 MiB per robot at 4096 x 4096).
+:func:`check_memory` also bounds ``n_envs`` worlds by ``MAX_BATCH_BYTES`` = 16 GiB
+(``BatchedEnv`` and ``train.py --n-envs`` call it). A TOML scenario file is read through
+:func:`mrcov_env.untrusted.read_regular`, at most ``MAX_TOML_BYTES`` = 1 MiB (a FIFO or a device
+is refused without reading). Every message is one line, its values shortened.
+
 The named presets and :func:`~mrcov_env.presets.get_scenario` live in :mod:`mrcov_env.presets`.
 Geometry: cells are 1 m, cell ``[ix, iy]`` has its centre at ``(ix + 0.5, iy + 0.5)`` and the map
 covers ``[0, width] x [0, height]`` (``docs/controllers.md`` §0).
@@ -29,10 +42,14 @@ from typing import Any
 import numpy as np
 
 from mrcov_env.maps import load_map
+from mrcov_env.untrusted import check_path_text, read_regular, shorten
 
 __all__ = [
     "ACTION_MODES",
     "KINEMATICS",
+    "MAX_BATCH_BYTES",
+    "MAX_TOML_BYTES",
+    "MAX_WORLD_BYTES",
     "MINE_LAYOUTS",
     "OBS_MODES",
     "REWARD_MODES",
@@ -40,6 +57,8 @@ __all__ = [
     "START_LAYOUTS",
     "VIG_MODES",
     "Scenario",
+    "check_memory",
+    "memory_estimate",
 ]
 
 START_LAYOUTS = ("line", "grid", "spread", "random")
@@ -61,6 +80,9 @@ MIN_LENGTH, MAX_LENGTH = 1e-3, 1e6  # metres, for radii, speeds, Gaussian widths
 MIN_ANGLE = 1e-3  # radians: the sector sensor's quality divides by its half-angle
 MAX_REWARD_WEIGHT = 1e6
 MAX_PHYSICAL = 1e6  # bound on masses [kg], inertias [kg m^2], frictions and torques [N m]
+MAX_WORLD_BYTES = 8 * 2**30  # memory_estimate of one world: a third of a 24 GiB machine
+MAX_BATCH_BYTES = 16 * 2**30  # memory_estimate of a BatchedEnv's n_envs worlds together
+MAX_TOML_BYTES = 2**20  # a scenario file is a few dozen lines: 1 MiB is ample
 _REWARD_FIELDS = ("reward_explore", "reward_mine", "penalty_collision", "penalty_obstacle",
                   "penalty_time")  # fmt: skip
 
@@ -333,13 +355,13 @@ class Scenario:
         if free < 1:  # a map file alone always has a free cell (mrcov_env.maps refuses it)
             size = f"{self.width} x {self.height}"
             of = (
-                f"free cell of map_file {self.map_file!r} ({size})"
+                f"free cell of map_file {_path(self.map_file)} ({size})"
                 if grid is not None
                 else f"cell of the {size} map"
             )
             raise ValueError(
-                f"Scenario.obstacles = {self.obstacles!r} is invalid: they cover every {of}; "
-                "expected at least one free cell"
+                f"Scenario.obstacles = {shorten(self.obstacles)} is invalid: they cover every "
+                f"{of}; expected at least one free cell"
             )
         if self.n_mines > free:
             raise ValueError(
@@ -347,6 +369,7 @@ class Scenario:
             )
 
         self._validate_starts()
+        _check_world_memory(self)  # last: the estimate reads every size checked above
 
     def _validate_dynamics(self) -> None:
         for name in ("wheel_radius", "axle_half_length"):
@@ -441,7 +464,7 @@ class Scenario:
                 raise ValueError(_bad(f"start_positions[{i}]", (x, y), "finite (x, y)"))
             if not (0.0 <= x <= w and 0.0 <= y <= h):
                 raise ValueError(
-                    f"Scenario.start_positions = {_short(sp)} is invalid: {where} robot {i} at "
+                    f"Scenario.start_positions = {shorten(sp)} is invalid: {where} robot {i} at "
                     f"({x:g}, {y:g}), outside the map: expected every start in "
                     f"[0, {w}] x [0, {h}]{fix}"
                 )
@@ -451,7 +474,7 @@ class Scenario:
             x, y = pos[i]
             j = int(np.flatnonzero(inside_obstacles(pos[i : i + 1], self.obstacles, each=True))[0])
             raise ValueError(
-                f"Scenario.start_positions = {_short(sp)} is invalid: {where} robot {i} at "
+                f"Scenario.start_positions = {shorten(sp)} is invalid: {where} robot {i} at "
                 f"({x:g}, {y:g}), inside obstacles[{j}] = {self.obstacles[j]}: expected every "
                 f"start at distance >= radius from each obstacle centre{fix}"
             )
@@ -463,8 +486,8 @@ class Scenario:
                 x, y = pos[i]
                 ix, iy = cell_of(pos[i : i + 1], grid.shape)[0]
                 raise ValueError(
-                    f"Scenario.start_positions = {_short(sp)} is invalid: {where} robot {i} at "
-                    f"({x:g}, {y:g}), inside a wall of map_file {self.map_file!r} (cell "
+                    f"Scenario.start_positions = {shorten(sp)} is invalid: {where} robot {i} at "
+                    f"({x:g}, {y:g}), inside a wall of map_file {_path(self.map_file)} (cell "
                     f"({ix}, {iy}) is occupied or unknown): expected every start on a free "
                     f"cell{fix}"
                 )
@@ -482,7 +505,10 @@ class Scenario:
                 raise TypeError(_type_msg("map_file", self.map_file, "None or a file path"))
             if not os.fspath(self.map_file):
                 raise ValueError(_bad("map_file", self.map_file, "None or a file path"))
-            put("map_file", str(Path(self.map_file).expanduser().resolve()))
+            # refused here, naming the field (the OS would say "embedded null byte"); resolve()
+            # only stats, so a FIFO is left to the map loader, which refuses it without opening
+            check_path_text(self.map_file, "Scenario.map_file")
+            put("map_file", str(_expand(self.map_file).resolve()))
             grid_size = load_map(self.map_file, MAX_MAP_SIDE).shape
         for name, size in zip(("width", "height"), grid_size, strict=True):
             value = getattr(self, name)
@@ -490,7 +516,8 @@ class Scenario:
                 put(name, int(size))
             elif self.map_file is not None and _as_int(name, value) != size:
                 raise ValueError(
-                    f"Scenario.{name} = {value!r} is invalid with map_file = {self.map_file!r}: "
+                    f"Scenario.{name} = {shorten(value)} is invalid with map_file = "
+                    f"{_path(self.map_file)}: "
                     f"expected the map's {name}, {size} cells of 1 m (width and height follow "
                     "the map file: leave them out)"
                 )
@@ -549,8 +576,11 @@ class Scenario:
 def load_toml(path: str | PathLike[str]) -> dict[str, Any]:
     """The top-level table of a TOML file, for callers that need to know which keys it sets.
 
-    A UTF-8 byte-order mark is skipped (editors on Windows write one); every error names the file.
-    A relative ``map_file`` string is made absolute against the TOML file's folder.
+    Read through :func:`mrcov_env.untrusted.read_regular`: a FIFO, a device or a directory is
+    refused before reading, and a file above ``MAX_TOML_BYTES`` from its size. A UTF-8 byte-order
+    mark is skipped (editors on Windows write one); every error is one line naming the file
+    (nesting too deep for the parser included). A relative ``map_file`` string is made absolute
+    against the TOML file's folder.
     """
     try:
         import tomllib
@@ -561,27 +591,29 @@ def load_toml(path: str | PathLike[str]) -> dict[str, Any]:
             raise ImportError(
                 "reading a scenario file needs Python >= 3.11 (tomllib) or `pip install tomli`"
             ) from exc
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise FileNotFoundError(f"scenario file {str(path)!r} not found") from None
-    except IsADirectoryError:
-        raise IsADirectoryError(
-            f"scenario file {str(path)!r} is a directory, expected a TOML file"
-        ) from None
+    raw = read_regular(path, "scenario file", MAX_TOML_BYTES)
+    shown = _path(str(Path(os.fspath(path))))
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ValueError(
-            f"scenario file {str(path)!r} is not UTF-8 text (byte {raw[exc.start]:#04x} at offset "
+            f"scenario file {shown} is not UTF-8 text (byte {raw[exc.start]:#04x} at offset "
             f"{exc.start}): expected a UTF-8 TOML file"
         ) from None
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"scenario file {str(path)!r} is not valid TOML: {exc}") from None
-    if isinstance(data.get("map_file"), str) and data["map_file"]:
-        data["map_file"] = str(Path(path).resolve().parent / Path(data["map_file"]).expanduser())
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise ValueError(
+            f"scenario file {shown} is not valid TOML for a scenario: its arrays or inline tables "
+            "nest too deeply to parse; expected the flat key = value lines of a scenario"
+        ) from None
+    except ValueError as exc:  # TOMLDecodeError, or an integer too long to convert
+        raise ValueError(
+            f"scenario file {shown} is not valid TOML: {_one_line(str(exc))}"
+        ) from None
+    mf = data.get("map_file")
+    if isinstance(mf, str) and mf and "\x00" not in mf:  # with a NUL: Scenario refuses it
+        data["map_file"] = str(Path(path).resolve().parent / _expand(mf))
     return data
 
 
@@ -591,14 +623,20 @@ _FIELD_NAMES = tuple(f.name for f in dataclasses.fields(Scenario))
 _generated_init = Scenario.__init__
 
 
+_SHOWN_KEYS = 5  # unknown keywords named in the message; the rest are counted
+
+
 def _check_keys(keys: Any) -> None:
     unknown = [k for k in keys if k not in _FIELD_NAMES]
     if not unknown:
         return
     parts = []
-    for key in unknown:
-        close = difflib.get_close_matches(str(key), _FIELD_NAMES, n=1, cutoff=0.6)
-        parts.append(f"{key!r} (did you mean {close[0]!r}?)" if close else repr(key))
+    for key in unknown[:_SHOWN_KEYS]:
+        # a name longer than any field's is close to none (and difflib's cost grows with it)
+        close = difflib.get_close_matches(str(key)[:40], _FIELD_NAMES, n=1, cutoff=0.6)
+        parts.append(f"{shorten(key)} (did you mean {close[0]!r}?)" if close else shorten(key))
+    if len(unknown) > _SHOWN_KEYS:
+        parts.append(f"and {len(unknown) - _SHOWN_KEYS} more")
     hint = "" if all("did you mean" in p for p in parts) else f"; valid fields: {_FIELD_NAMES}"
     raise TypeError(f"Scenario got unexpected keyword argument(s): {', '.join(parts)}{hint}")
 
@@ -617,16 +655,32 @@ Scenario.__init__ = _checked_init  # type: ignore[method-assign]
 
 
 def _bad(name: str, value: Any, expected: str) -> str:
-    return f"Scenario.{name} = {value!r} is invalid: expected {expected}"
+    return f"Scenario.{name} = {shorten(value)} is invalid: expected {expected}"
 
 
 def _type_msg(name: str, value: Any, expected: str) -> str:
-    return f"Scenario.{name} must be {expected}, got {type(value).__name__} {value!r}"
+    return f"Scenario.{name} must be {expected}, got {type(value).__name__} {shorten(value)}"
 
 
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
+def _path(path: Any) -> str:
+    """A file path in a message: its repr, bounded."""
+    return shorten(path, 200)
+
+
+def _one_line(text: str, limit: int = 200) -> str:
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _expand(path: str | PathLike[str]) -> Path:
+    """``Path(path).expanduser()``, refusing a ``~user`` whose home is unknown in one line
+    (pathlib raises RuntimeError, naming nothing)."""
+    try:
+        return Path(path).expanduser()
+    except RuntimeError:
+        raise ValueError(
+            _bad("map_file", os.fspath(path), "a file path (its ~user has no home directory)")
+        ) from None
 
 
 def _as_int(name: str, value: Any) -> int:
@@ -692,7 +746,7 @@ def _in_half_open(name: str, value: float, hi: float, text: str) -> None:
 def _check_choice(name: str, value: str, choices: tuple[str, ...], what: str = "one of") -> None:
     if value in choices:
         return
-    close = difflib.get_close_matches(value, choices, n=1)
+    close = difflib.get_close_matches(value[:40], choices, n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
     raise ValueError(_bad(name, value, f"{what} {', '.join(map(repr, choices))}{hint}"))
 
@@ -709,6 +763,160 @@ def _plain(value: Any) -> Any:
     if isinstance(value, tuple):
         return [_plain(v) for v in value]
     return value
+
+
+# ---------------------------------------------------------------------- memory
+# What one world of a scenario allocates (mrcov_env.core.world, core.knowledge, core.gain, the
+# observations and the batched env's buffers), as a formula of its sizes: Scenario.validate refuses
+# a world above MAX_WORLD_BYTES and BatchedEnv a batch above MAX_BATCH_BYTES before allocating.
+# core imports this module, so the layout's constants are repeated here (tests/test_untrusted_env.py
+# checks them against core's and the whole estimate against tracemalloc's peak).
+
+_PLANES = 5  # core.kernels.N_SHARED_PLANES: uint8 map planes, padded by obs_local_size / 2
+_CHANNELS = 7  # observations.CHANNELS
+_STATE = 7  # observations.STATE_FIELDS
+_WORLD_OBJECTS = 64 * 1024  # a world's Python objects (World, gain, views, generator), bytes
+_PAIR_CHUNK = 1 << 22  # core.world._PAIR_CHUNK: (robot, mine) pairs of one sector draw
+_PAIR_BYTES = 160  # the temporaries of one such pair (indices, offsets, qualities)
+_GiB = 2**30
+
+
+def _memory_parts(s: Scenario) -> tuple[int, dict[str, int], int, int, int]:
+    """(bytes shared by every world of the scenario, {part: bytes} held by one world, the peak of
+    building the first world, what building each later one adds for a while, and the largest
+    temporary of a reset or a step), each a formula of the scenario's sizes."""
+    w, h, n, m, g = s.width, s.height, s.n_robots, s.n_mines, s.obs_global_size
+    size, pad = s.obs_local_size, s.obs_local_size // 2
+    cells = w * h
+    padded = (w + 2 * pad) * (h + 2 * pad)
+    side = math.ceil(max(w, h) / g) * g  # the whole-map image's blocks cover side x side cells
+    quality = 8 * cells if s.sensor == "sector" else 0  # accumulated sector coverage (float64)
+    # cached once per scenario: Phi_static (float64), the obstacle mask, the free cells' indices
+    shared = 8 * cells + cells + (8 * cells if s.mine_layout == "uniform" else 0)
+    parts = {
+        # the padded planes, Phi (float64), mine_grid (int32), the free mask and Phi's image
+        "maps": _PLANES * padded + quality + 14 * cells + (_PLANES + 16 + 24 + 1) * g * g,
+        "mines": m * (32 + 16 + 8 + 8),  # Gaussian rows, cells, finder, step
+        "robots": 128 * n + _WORLD_OBJECTS,
+        # two sets of buffers (an observation lives until the step after next) and state()
+        "observations": 2 * n * (_CHANNELS * (size * size + g * g) + 4 * _STATE)
+        + 4 * (_PLANES * g * g + 4 * n),
+        "knowledge": 0,
+    }
+    encoded = {"dict": 0, "flat": 4 * (_CHANNELS * (size * size + g * g) + _STATE),
+               "image": (2 * _CHANNELS + _STATE) * size * size}[s.obs_mode]  # fmt: skip
+    parts["observations"] += 2 * n * encoded
+    run = 0
+    if s.comm_range is not None:  # each robot's own planes, log (int32), Phi and mines
+        robot = _PLANES * padded + 4 * cells + 8 * cells + 21 * g * g + 56 * m + 1024
+        parts["knowledge"] = n * robot + 50 * n * n
+        # each world's observations are built fresh, then copied in; an exchange's copies
+        run = n * (_CHANNELS * (size * size + g * g) + 4 * _STATE) + 80 * n * n
+    # a world's construction: the free mask, its planes (an int64 temporary for the obstacle
+    # plane) and two bool masks of the whole-map image's blocks, live until it is built; the
+    # first world also computes Phi_static (meshgrids and temporaries: 32 bytes a cell)
+    building = 2 * cells + _PLANES * padded + quality + 2 * side * side
+    first = building + 32 * cells
+    later = building + 8 * cells
+    # a reset's mine placement (the rng's arange over the cells; the clustered layout's rounds)
+    if s.mine_layout == "uniform":
+        run = max(run, cells + (8 * cells if m > cells // 50 else 0) + 48 * m)
+    else:
+        run = max(run, 4 * cells + 340 * m)
+    if s.sensor == "sector":  # a step's chance detections, one chunk of (robot, mine) pairs
+        box = min(m, math.ceil(math.pi * (s.vision_radius + 1.0) ** 2))  # mines in its disk
+        pairs = min(n * box, max(_PAIR_CHUNK, box))
+        run = max(run, _PAIR_BYTES * pairs + 40 * m)
+    return shared, parts, first, later, run
+
+
+def memory_estimate(scenario: Scenario, n_envs: int = 1) -> int:
+    """Bytes that ``n_envs`` worlds of ``scenario`` need at their peak (a ``BatchedEnv`` of
+    ``n_envs``; 1: a ``parallel_env``), without allocating anything: the large arrays, which grow
+    with width x height (padded by obs_local_size / 2), n_robots x width x height under
+    ``comm_range``, n_mines and the observation sizes, and the temporaries of building the worlds,
+    resetting and stepping them, plus 1/8. Measured at 1.1x to 1.3x the peak that ``tracemalloc``
+    sees (1.15x for a 4096 x 4096 map); up to 1.6x with many clustered mines and 2.3x with the
+    sector sensor, whose bound takes every mine in a robot's disk as undetected
+    (``tests/test_untrusted_env.py``)."""
+    k = _check_n_envs(n_envs)
+    shared, parts, first, later, run = _memory_parts(scenario)
+    world = sum(parts.values())
+    peak = max(first, shared + (k - 1) * world + later, shared + k * world + run)
+    return peak + peak // 8  # what the formula leaves out: allocator slack, small objects
+
+
+def check_memory(scenario: Scenario, n_envs: int = 1) -> None:
+    """Raise ``ValueError`` in one line if one world of ``scenario`` needs more than
+    ``MAX_WORLD_BYTES`` (naming the fields that drive it) or ``n_envs`` worlds more than
+    ``MAX_BATCH_BYTES`` (naming ``n_envs`` and the largest that fits), before anything is
+    allocated. ``Scenario.validate`` runs the first check, ``BatchedEnv`` both."""
+    k = _check_n_envs(n_envs)
+    _check_world_memory(scenario)
+    total = memory_estimate(scenario, k)
+    if k > 1 and total > MAX_BATCH_BYTES:
+        world = sum(_memory_parts(scenario)[1].values())
+        fits, above = 1, k  # the largest n_envs within the limit (the estimate grows with it)
+        while above - fits > 1:
+            mid = (fits + above) // 2
+            if memory_estimate(scenario, mid) <= MAX_BATCH_BYTES:
+                fits = mid
+            else:
+                above = mid
+        shown = shorten(k)
+        raise ValueError(
+            f"n_envs = {shown} is invalid for this scenario: {shown} worlds need about "
+            f"{_bytes(total)} ({_bytes(world)} per world), more than MAX_BATCH_BYTES = "
+            f"{_bytes(MAX_BATCH_BYTES)}: expected n_envs <= {fits}"
+        )
+
+
+_DRIVERS = {  # what each part of the estimate grows with, for the message
+    "maps": "the map grids (width {w} x height {h}{pad}{sector})",
+    "knowledge": "each robot's own maps under comm_range = {comm:g} (n_robots {n} x width {w} x "
+    "height {h})",
+    "observations": "the observations (n_robots {n} x obs_local_size {s}^2 and obs_global_size "
+    "{g}^2, obs_mode {mode!r})",
+    "mines": "the mines (n_mines {m})",
+    "robots": "the robots (n_robots {n})",
+}
+_FIELDS = {"maps": "width, height", "knowledge": "n_robots, width, height (or comm_range=None)",
+           "observations": "n_robots, obs_local_size, obs_global_size", "mines": "n_mines",
+           "robots": "n_robots"}  # fmt: skip
+
+
+def _check_world_memory(s: Scenario) -> None:
+    total = memory_estimate(s)
+    if total <= MAX_WORLD_BYTES:
+        return
+    parts = _memory_parts(s)[1]
+    top = sorted(parts, key=parts.get, reverse=True)[:2]
+    top = [p for p in top if parts[p] >= 0.1 * total] or top[:1]
+    values = dict(w=s.width, h=s.height, n=s.n_robots, m=s.n_mines, s=s.obs_local_size,
+                  g=s.obs_global_size, mode=s.obs_mode, comm=s.comm_range or 0.0,
+                  pad=f" padded by obs_local_size {s.obs_local_size} / 2",
+                  sector=", sensor 'sector'" if s.sensor == "sector" else "")  # fmt: skip
+    what = ", ".join(f"{_bytes(parts[p])} for {_DRIVERS[p].format(**values)}" for p in top)
+    fields = " or ".join(_FIELDS[p] for p in top)
+    raise ValueError(
+        f"Scenario needs about {_bytes(total)} of memory per world, more than MAX_WORLD_BYTES = "
+        f"{_bytes(MAX_WORLD_BYTES)}: {what}; expected a smaller {fields}"
+    )
+
+
+def _check_n_envs(n_envs: Any) -> int:
+    if isinstance(n_envs, (bool, np.bool_)) or not isinstance(n_envs, (int, np.integer)):
+        raise TypeError(f"n_envs must be an integer >= 1, got {type(n_envs).__name__} "
+                        f"{shorten(n_envs)}")  # fmt: skip
+    if n_envs < 1:
+        raise ValueError(f"n_envs = {shorten(n_envs)} is invalid: expected an integer >= 1")
+    return int(n_envs)
+
+
+def _bytes(b: int) -> str:
+    if b >= 2**100:  # an absurd n_envs: too large for a float
+        return "more than 2^70 GiB"
+    return f"{b / _GiB:.1f} GiB" if b >= _GiB else f"{b / 2**20:.1f} MiB"
 
 
 # ---------------------------------------------------------------------- geometry

@@ -17,7 +17,15 @@ import stat
 from pathlib import Path
 from typing import Any
 
-__all__ = ["UntrustedInputError", "check_path_text", "npy_header", "read_regular", "shorten"]
+__all__ = [
+    "UntrustedInputError",
+    "check_path_text",
+    "new_folder_path",
+    "npy_header",
+    "physical_memory",
+    "read_regular",
+    "shorten",
+]
 
 _REPR = reprlib.Repr()
 _REPR.maxlevel = 3
@@ -56,6 +64,30 @@ def check_path_text(path: Any, what: str) -> str:
             f"{what} {shorten(text)} contains a NUL byte: expected a file path"
         )
     return text
+
+
+def new_folder_path(out: str | os.PathLike[str]) -> Path:
+    """``out`` with every ``..`` that follows a folder that does not exist (yet) removed together
+    with that folder: ``X/a/../b`` is ``X/b`` when ``X/a`` does not exist (creating ``X/a/../b``
+    would create ``X/a`` too, and an output folder option creates only the folder it names). A
+    ``..`` after an existing folder is left to the OS, which resolves it through symbolic links
+    as the shell would."""
+    parts: list[str] = []
+    for part in Path(out).parts:
+        if part == ".." and parts and parts[-1] != ".." and not os.path.lexists(Path(*parts)):
+            parts.pop()
+        else:
+            parts.append(part)
+    return Path(*parts) if parts else Path(".")
+
+
+def physical_memory() -> int | None:
+    """The machine's memory in bytes (what a run's estimate is compared with), or None where the
+    OS does not say."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
 
 
 def read_regular(path: str | os.PathLike[str], what: str, max_bytes: int) -> bytes:

@@ -174,7 +174,9 @@ def test_descriptions_and_files_that_would_need_unpickling_are_refused(tmp_path)
         desc["objects"]["policy_kwargs"]["features_extractor_class"] = {":class:": "os.system"}
 
     bad = rewrite(good, tmp_path / "class.zip", description=evil_class)
-    with pytest.raises(ValueError, match=r"class\.zip': mrcov.json\['policy_kwargs'\].*'os\.system'"):
+    with pytest.raises(
+        ValueError, match=r"class\.zip': mrcov.json\['policy_kwargs'\].*'os\.system'"
+    ):
         load_policy(str(bad))
     algo = rewrite(good, tmp_path / "algo.zip", description=lambda d: d.update(algorithm="SAC"))
     with pytest.raises(ValueError, match=r"algo\.zip': algorithm 'SAC'"):
