@@ -20,6 +20,7 @@ from mrcov_env.observations import (
 from mrcov_env.presets import get_scenario
 from mrcov_env.rewards import step_rewards
 from mrcov_env.scenario import Scenario
+from mrcov_env.untrusted import shorten
 
 
 def check_seed(seed) -> None:
@@ -29,10 +30,10 @@ def check_seed(seed) -> None:
         return
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
         raise TypeError(
-            f"seed must be None or a non-negative int, got {type(seed).__name__} {seed!r}"
+            f"seed must be None or a non-negative int, got {type(seed).__name__} {shorten(seed)}"
         )
     if seed < 0:
-        raise ValueError(f"seed = {seed} is invalid: expected None or a non-negative int")
+        raise ValueError(f"seed = {shorten(seed)} is invalid: expected None or a non-negative int")
 
 
 def resolve_scenario(scenario: str | Scenario, overrides: dict) -> Scenario:

@@ -12,6 +12,7 @@ from typing import Any
 
 from mrcov_env.maps import example_map
 from mrcov_env.scenario import Scenario
+from mrcov_env.untrusted import shorten
 
 __all__ = ["DEFAULT_START_JITTER", "PRESET_SOURCES", "SCENARIOS", "get_scenario"]
 
@@ -122,15 +123,16 @@ def get_scenario(name_or_scenario: str | Scenario, **overrides: Any) -> Scenario
     elif isinstance(name_or_scenario, str):
         base = SCENARIOS.get(name_or_scenario)
         if base is None:
-            close = difflib.get_close_matches(name_or_scenario, SCENARIOS, n=1)
+            short = len(name_or_scenario) <= 100  # difflib's cost grows with the text
+            close = difflib.get_close_matches(name_or_scenario, SCENARIOS, n=1) if short else []
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise ValueError(
-                f"unknown scenario {name_or_scenario!r}{hint}: expected a Scenario or one of "
+                f"unknown scenario {shorten(name_or_scenario)}{hint}: expected a Scenario or one of "
                 f"{', '.join(map(repr, SCENARIOS))}"
             )
     else:
         raise TypeError(
             "get_scenario expects a preset name or a Scenario, got "
-            f"{type(name_or_scenario).__name__} {name_or_scenario!r}"
+            f"{type(name_or_scenario).__name__} {shorten(name_or_scenario)}"
         )
     return base.replace(**overrides) if overrides else base

@@ -45,6 +45,8 @@ def shorten(value: Any, limit: int = 80) -> str:
         cut = value[:limit]
         text = repr(cut) + ("..." if len(value) > limit else "")
         return text if len(text) <= limit + 5 else text[:limit] + "..."
+    if isinstance(value, int) and value.bit_length() > 128:  # str() of 5000 digits raises
+        return f"<an integer of {value.bit_length()} bits>"
     try:
         text = _REPR.repr(value)
     except Exception:  # a hostile __repr__: name the type only

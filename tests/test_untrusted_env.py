@@ -437,3 +437,20 @@ def test_batched_messages_are_bounded():
     with pytest.raises(ValueError) as exc:
         BatchedEnv("thesis-multi5", n_envs=10**400)
     one_line(exc)
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: mrcov_env.parallel_env("thesis-multi5").reset(seed=-(10**5000)),
+         "seed = <an integer of 16610 bits> is invalid"),
+        (lambda: mrcov_env.parallel_env("thesis-multi5").reset(seed="x" * 10**6), "seed must be"),
+        (lambda: mrcov_env.get_scenario("y" * 10**6), "unknown scenario 'yyy"),
+        (lambda: mrcov_env.get_scenario(["z"] * 10**6), "got list"),
+    ],
+    ids=["huge-negative-seed", "string-seed", "long-preset-name", "list-preset"],
+)  # fmt: skip
+def test_seed_and_preset_messages_are_bounded(call, match):
+    with pytest.raises((ValueError, TypeError), match=match) as info:
+        call()
+    assert len(str(info.value)) < 400 and "\n" not in str(info.value)
