@@ -44,7 +44,7 @@ from mrcov_env.evaluation import (
 )
 from mrcov_env.presets import DEFAULT_START_JITTER, SCENARIOS, get_scenario
 from mrcov_env.scenario import MAX_STEPS, Scenario, check_memory
-from mrcov_env.untrusted import new_folder_path, physical_memory, shorten
+from mrcov_env.untrusted import MAX_SEED, new_folder_path, physical_memory, shorten
 
 # Seeds apart from training's (seed + k): DAgger's rollouts, the learning curve and the final
 # table each have their own, so nothing is chosen or fitted on the table's seeds.
@@ -86,8 +86,6 @@ LIMITS: dict[str, tuple[int, int] | tuple[float, float]] = {
 }
 MAX_IMITATION_COEF = 1e6
 MAX_EXP_NAME = 100  # characters; the run folder's name holds it
-# numpy's legacy seed range: SB3's PPO(seed=) calls np.random.seed(seed), which refuses more
-MAX_SEED = 2**32 - 1
 # What a run writes into its folder: a folder holding any of them is a previous run's.
 RUN_FILES = ("model.zip", "last_model.zip", "results.md", "results.csv", "paired.csv",
              "learning_curve.csv", "learning_curve.png", "report.json", "tb/")  # fmt: skip

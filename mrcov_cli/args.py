@@ -9,7 +9,7 @@ import re
 from collections.abc import Sequence
 from typing import Any
 
-from mrcov_env.untrusted import shorten
+from mrcov_env.untrusted import MAX_SEED, shorten
 
 
 def parse_value(text: str) -> Any:
@@ -69,10 +69,7 @@ def parse_policy_spec(spec: str) -> tuple[str, dict[str, Any]]:
 
 # ---------------------------------------------------------------------- refusals and bounds
 
-# Seeds of either command line: integers in [0, MAX_SEED], numpy's legacy seed range (SB3's
-# PPO(seed=) calls np.random.seed, which refuses more; the env takes any integer >= 0), so a seed
-# means the same everywhere; = agents.training.MAX_SEED.
-MAX_SEED = 2**32 - 1
+# Seeds of either command line: integers in [0, MAX_SEED] (mrcov_env.untrusted.MAX_SEED).
 # Episodes per policy and scenario (--seeds N, the length of --seed-list): 1000 times the
 # protocol's 10, far more than a day's work, and every episode's curves stay in memory until the
 # tables are written.

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "MAX_SEED",
     "UntrustedInputError",
     "check_path_text",
     "new_folder_path",
@@ -26,6 +27,11 @@ __all__ = [
     "read_regular",
     "shorten",
 ]
+
+# Seeds a command line or a config accepts: numpy's legacy seed range (SB3's PPO(seed=) calls
+# np.random.seed, which refuses more; the env itself takes any integer >= 0), so that a seed
+# means the same to train.py, evaluate.py and the env.
+MAX_SEED = 2**32 - 1
 
 _REPR = reprlib.Repr()
 _REPR.maxlevel = 3
