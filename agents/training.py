@@ -42,7 +42,7 @@ from mrcov_env.evaluation import (
     to_csv,
     to_markdown,
 )
-from mrcov_env.presets import DEFAULT_START_JITTER, SCENARIOS, get_scenario
+from mrcov_env.presets import DEFAULT_START_JITTER, resolve_scenario, scenario_label
 from mrcov_env.scenario import MAX_STEPS, Scenario, check_memory
 from mrcov_env.untrusted import MAX_SEED, new_folder_path, physical_memory, shorten
 
@@ -102,8 +102,10 @@ def _field(default, help_text: str, **meta):
 class TrainConfig:
     """Options of a training run; each field's ``help`` is its ``--help`` text."""
 
-    scenario: str | Scenario = _field(
-        "thesis-multi5", "preset name (mrcov_env.SCENARIOS) or a .toml file (or a Scenario)"
+    scenario: str | os.PathLike | Scenario = _field(
+        "thesis-multi5",
+        "preset name (mrcov_env.SCENARIOS) or a .toml file (or a Scenario), resolved by "
+        "mrcov_env.presets.resolve_source",
     )
     teacher: str | None = _field(
         None,
@@ -194,7 +196,9 @@ class TrainConfig:
         "scripted controllers in the final table, on the same seeds (the teacher joins them)",
     )
     start_jitter: float = _field(
-        DEFAULT_START_JITTER, "±metres of start jitter per seed, training and evaluation"
+        DEFAULT_START_JITTER,
+        "±metres of start jitter per seed, training and evaluation; it replaces the scenario's "
+        "own (a .toml file's start_jitter included)",
     )
     overrides: dict[str, Any] = _field(
         {},
@@ -215,9 +219,7 @@ class TrainConfig:
     def scenario_name(self) -> str:
         """The preset's name, a .toml file's stem, or (a Scenario) the preset it equals or
         "custom": it names the run folder, the tables' scenario and the default teacher."""
-        if isinstance(self.scenario, Scenario):
-            return next((k for k, v in SCENARIOS.items() if v == self.scenario), "custom")
-        return Path(self.scenario).stem if self._scenario_file() else self.scenario
+        return scenario_label(self.scenario)
 
     def memory_estimate(self, scenario: Scenario) -> int:
         """Bytes the run's two big buffers take, about: PPO's rollout buffer (``n_steps`` x
@@ -278,10 +280,6 @@ class TrainConfig:
                 f"table's {EVAL_SEED_BASE} (at most {EVAL_SEED_BASE - DAGGER_SEED_BASE} episodes)"
             )
 
-    def _scenario_file(self) -> bool:
-        # os.path.isfile: False, not an exception, for a name the OS cannot look up
-        return self.scenario.endswith(".toml") or os.path.isfile(self.scenario)
-
     def _overrides(self) -> dict[str, Any]:
         return {"start_jitter": self.start_jitter, **self.overrides}
 
@@ -292,20 +290,10 @@ class TrainConfig:
 
     def resolve(self) -> Scenario:
         """The run's Scenario: the preset, the .toml file or the given Scenario, with start_jitter
-        and the overrides applied (``ValueError`` / ``TypeError`` naming the field)."""
-        base = self.scenario
-        if not isinstance(base, (str, Scenario)):
-            raise TypeError(
-                f"scenario must be a preset name, a .toml path or a Scenario, got "
-                f"{type(base).__name__} {shorten(base)}"
-            )
-        if isinstance(base, str) and self._scenario_file():
-            if os.path.isdir(base):
-                raise ValueError(f"scenario file {shorten(base)} is a directory, not a TOML file")
-            if not os.path.lexists(base):
-                raise ValueError(f"scenario file {shorten(base)} not found")
-            base = Scenario.from_toml(base)
-        return get_scenario(base, **self._overrides())
+        and the overrides applied (``mrcov_env.presets.resolve_scenario``: ``ValueError`` /
+        ``TypeError`` naming the field or the file). ``start_jitter`` is passed as an explicit
+        override, so it wins over a .toml file's own."""
+        return resolve_scenario(self.scenario, self._overrides())
 
     def teacher_spec(self) -> tuple[str, dict[str, Any]] | None:
         """(name, parameters) of the teacher, or None for no imitation."""

@@ -36,8 +36,8 @@ from mrcov_cli.args import (
     parse_assignment,
     parse_policy_spec,
 )
-from mrcov_env.presets import DEFAULT_START_JITTER, SCENARIOS, get_scenario
-from mrcov_env.scenario import MAX_STEPS, Scenario, load_toml
+from mrcov_env.presets import DEFAULT_START_JITTER, resolve_source
+from mrcov_env.scenario import MAX_STEPS, Scenario
 from mrcov_env.untrusted import new_folder_path, physical_memory, shorten
 
 MAX_FPS = 120.0  # frames per second of a video; GIF players round a frame's delay to 10 ms
@@ -282,30 +282,16 @@ def _load_scenarios(
     specs: Sequence[str], overrides: dict[str, Any], start_jitter: float | None
 ) -> list[tuple[str, Scenario, dict[str, Any]]]:
     """(label, resolved Scenario, the overrides applied incl. start_jitter) per --scenario: each
-    resolved here, once, and validated before the first policy runs."""
+    resolved here, once, by ``mrcov_env.presets.resolve_source`` (its rules: what is a .toml
+    file; --start-jitter or --set start_jitter=... wins over a file's own start_jitter, which
+    wins over DEFAULT_START_JITTER), and validated before the first policy runs."""
+    ov = dict(overrides)
+    if start_jitter is not None:
+        ov["start_jitter"] = start_jitter
     out = []
     for spec in specs:
-        path = Path(spec)
-        own_jitter = False
-        # os.path's tests: False, never an exception, for a path the OS cannot look up
-        if spec.endswith(".toml") or (spec not in SCENARIOS and os.path.isfile(spec)):
-            if os.path.isdir(spec):
-                raise ValueError(f"scenario file {shorten(spec)} is a directory, not a TOML file")
-            if not os.path.lexists(spec):
-                raise ValueError(f"scenario file {shorten(spec)} not found")
-            data = load_toml(path)  # refuses a FIFO, a device, a huge or malformed file
-            base = Scenario.from_dict(data)
-            label = path.stem
-            own_jitter = "start_jitter" in data
-        else:
-            base = spec  # a preset name; get_scenario below explains an unknown one
-            label = spec
-        ov = dict(overrides)
-        if start_jitter is not None:
-            ov["start_jitter"] = start_jitter
-        elif "start_jitter" not in ov and not own_jitter:
-            ov["start_jitter"] = DEFAULT_START_JITTER
-        out.append((label, get_scenario(base, **ov), ov))
+        r = resolve_source(spec, ov, default_start_jitter=DEFAULT_START_JITTER)
+        out.append((r.label, r.scenario, r.overrides))
     labels = [label for label, _, _ in out]
     if len(set(labels)) != len(labels):
         raise ValueError(f"scenario names repeat: {labels}")

@@ -1,20 +1,57 @@
-"""The named scenarios: the thesis's chapter-5 experiments (Turanli 2011) and a few harder settings.
+"""The named scenarios, and the one entry point from a scenario's source to its Scenario.
 
-:data:`SCENARIOS` maps each name to its frozen :class:`~mrcov_env.scenario.Scenario`,
-:data:`PRESET_SOURCES` says where each comes from, and :func:`get_scenario` is the one place a
-name (or a Scenario) plus overrides becomes the Scenario everything downstream reads.
+:data:`SCENARIOS` maps each name to its frozen :class:`~mrcov_env.scenario.Scenario` (the
+thesis's chapter-5 experiments, Turanli 2011, and a few harder settings) and
+:data:`PRESET_SOURCES` says where each comes from.
+
+:func:`resolve_source` is the one place a scenario's source, a preset name, a TOML scenario file or
+a Scenario, plus overrides becomes the Scenario everything downstream reads; :func:`get_scenario`
+and :func:`resolve_scenario` are its two spellings (keywords or a mapping), and every front end
+(``parallel_env``, ``batched_env``, ``agents.make_vec_env``, ``TrainConfig``, ``evaluate.py``)
+goes through it. Its rules, decided here once:
+
+- **What is a TOML file** (:func:`is_scenario_file`): any ``os.PathLike`` (a ``Path``); a ``str``
+  that ends in ``.toml``; or a ``str`` that is no preset's name and names an existing file. A
+  preset's name is never read as a file, and a missing ``*.toml`` is "not found", not an unknown
+  preset. A relative path is relative to the working directory; a file is read through
+  :func:`mrcov_env.scenario.load_toml` (regular files of at most 1 MiB, one-line errors).
+- **start_jitter**, highest first: an explicit ``start_jitter`` in the overrides; then the TOML
+  file's own ``start_jitter`` key; then ``default_start_jitter`` (a caller's protocol default:
+  ``evaluate.py`` passes :data:`DEFAULT_START_JITTER`; None, the default, passes none); then the
+  base's own value (a preset's 0, a Scenario's field, the dataclass default 0 for a file without
+  the key). ``TrainConfig`` passes its ``start_jitter`` (default :data:`DEFAULT_START_JITTER`) as
+  an explicit override, so a training run's jitter wins over a file's.
+- **max_cycles**: PettingZoo's name for the episode limit, accepted as an override and stored as
+  ``max_steps`` (it wins over a ``max_steps`` given beside it, as PettingZoo's ``max_cycles_test``
+  expects).
+- Overrides are applied with :meth:`Scenario.replace` to the base, which is valid on its own (a
+  file that is not valid alone is refused even if the overrides would fix it).
 """
 
 from __future__ import annotations
 
 import difflib
-from typing import Any
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, NamedTuple
 
 from mrcov_env.maps import example_map
-from mrcov_env.scenario import Scenario
+from mrcov_env.scenario import Scenario, load_toml
 from mrcov_env.untrusted import shorten
 
-__all__ = ["DEFAULT_START_JITTER", "PRESET_SOURCES", "SCENARIOS", "get_scenario"]
+__all__ = [
+    "DEFAULT_START_JITTER",
+    "PRESET_SOURCES",
+    "SCENARIOS",
+    "ResolvedScenario",
+    "ScenarioSource",
+    "get_scenario",
+    "is_scenario_file",
+    "resolve_scenario",
+    "resolve_source",
+    "scenario_label",
+]
 
 # The evaluation protocol (docs/controllers.md §7): seeds vary the mines and jitter each start by
 # up to ±5 m per axis. The default start_jitter of evaluate.py, train.py and the thesis suite; the
@@ -116,23 +153,131 @@ PRESET_SOURCES: dict[str, str] = {
 }
 
 
-def get_scenario(name_or_scenario: str | Scenario, **overrides: Any) -> Scenario:
-    """A preset by name (or a given Scenario), with ``overrides`` applied and validated."""
-    if isinstance(name_or_scenario, Scenario):
-        base = name_or_scenario
-    elif isinstance(name_or_scenario, str):
-        base = SCENARIOS.get(name_or_scenario)
-        if base is None:
-            short = len(name_or_scenario) <= 100  # difflib's cost grows with the text
-            close = difflib.get_close_matches(name_or_scenario, SCENARIOS, n=1) if short else []
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ValueError(
-                f"unknown scenario {shorten(name_or_scenario)}{hint}: expected a Scenario or one of "
-                f"{', '.join(map(repr, SCENARIOS))}"
-            )
+ScenarioSource = str | os.PathLike | Scenario  # a preset name, a TOML file, a Scenario
+
+
+class ResolvedScenario(NamedTuple):
+    """What :func:`resolve_source` made of a source and its overrides."""
+
+    scenario: Scenario  # the validated Scenario
+    label: str  # the preset's name, the file's stem, or the preset a Scenario equals or "custom"
+    overrides: dict[str, Any]  # what was applied to the base (max_cycles as max_steps, and
+    # start_jitter when default_start_jitter supplied it)
+
+
+def is_scenario_file(source: Any) -> bool:
+    """Whether ``source`` names a TOML scenario file (module docstring): any ``os.PathLike``, a
+    ``str`` ending in ``.toml``, or a ``str`` that is no preset's name and an existing file."""
+    if isinstance(source, os.PathLike):
+        return True
+    if not isinstance(source, str):
+        return False
+    # os.path.isfile: False, never an exception, for a name the OS cannot look up
+    return source.endswith(".toml") or (source not in SCENARIOS and os.path.isfile(source))
+
+
+def scenario_label(source: ScenarioSource) -> str:
+    """A source's name, without reading it: a preset's name, a TOML file's stem, or for a
+    Scenario the preset it equals, else ``"custom"`` (run folders and tables are named by it)."""
+    if isinstance(source, Scenario):
+        return next((k for k, v in SCENARIOS.items() if v == source), "custom")
+    if is_scenario_file(source):
+        return Path(os.fspath(source)).stem
+    if isinstance(source, str):
+        return source
+    raise _source_type_error(source)
+
+
+def resolve_source(
+    source: ScenarioSource,
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    default_start_jitter: float | None = None,
+) -> ResolvedScenario:
+    """The one entry point: ``source`` (a preset name, a TOML file, a Scenario) with
+    ``overrides`` applied and validated, its label and the overrides applied. The rules (what
+    is a file, whose ``start_jitter`` wins, ``max_cycles``) are the module docstring's.
+
+    Raises ``ValueError`` (an unknown preset, naming the closest; a missing file, a directory, a
+    malformed file or field) or ``TypeError`` (a source of another type, an unknown field), in
+    one line."""
+    if overrides is None:
+        ov: dict[str, Any] = {}
+    elif isinstance(overrides, Mapping) and all(isinstance(k, str) for k in overrides):
+        ov = dict(overrides)
     else:
         raise TypeError(
-            "get_scenario expects a preset name or a Scenario, got "
-            f"{type(name_or_scenario).__name__} {shorten(name_or_scenario)}"
+            f"overrides must be a mapping of Scenario field names to values, got "
+            f"{type(overrides).__name__} {shorten(overrides)}"
         )
-    return base.replace(**overrides) if overrides else base
+    if "max_cycles" in ov:  # PettingZoo's name for the episode limit (max_cycles_test)
+        ov["max_steps"] = ov.pop("max_cycles")
+    own_jitter = False
+    if isinstance(source, Scenario):
+        base = source
+    elif is_scenario_file(source):
+        data = _read_file(source)
+        base = Scenario.from_dict(data)
+        own_jitter = "start_jitter" in data
+    elif isinstance(source, str):
+        base = _preset(source)
+    else:
+        raise _source_type_error(source)
+    if default_start_jitter is not None and "start_jitter" not in ov and not own_jitter:
+        ov["start_jitter"] = default_start_jitter
+    scenario = base.replace(**ov) if ov else base
+    return ResolvedScenario(scenario, scenario_label(source), ov)
+
+
+def resolve_scenario(
+    source: ScenarioSource,
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    default_start_jitter: float | None = None,
+) -> Scenario:
+    """:func:`resolve_source`'s Scenario (the overrides as a mapping: the env front ends' form)."""
+    return resolve_source(source, overrides, default_start_jitter=default_start_jitter).scenario
+
+
+def get_scenario(source: ScenarioSource, /, **overrides: Any) -> Scenario:
+    """A preset by name, a TOML scenario file or a given Scenario, with ``overrides`` applied
+    and validated (:func:`resolve_source`; a Scenario or preset without overrides is returned
+    as it is)."""
+    return resolve_source(source, overrides).scenario
+
+
+def _preset(name: str) -> Scenario:
+    base = SCENARIOS.get(name)
+    if base is None:
+        short = len(name) <= 100  # difflib's cost grows with the text
+        close = difflib.get_close_matches(name, SCENARIOS, n=1) if short else []
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ValueError(
+            f"unknown scenario {shorten(name)}{hint}: expected a .toml scenario file, a Scenario "
+            f"or one of {', '.join(map(repr, SCENARIOS))}"
+        )
+    return base
+
+
+def _read_file(source: str | os.PathLike[str]) -> dict[str, Any]:
+    """The file's top-level table; a missing file or a directory as a one-line ValueError (as
+    every other refusal of a scenario file is)."""
+    try:
+        return load_toml(source)  # refuses a FIFO, a device, a huge or malformed file
+    except FileNotFoundError:
+        raise ValueError(f"scenario file {_shown(source)} not found") from None
+    except IsADirectoryError:
+        raise ValueError(
+            f"scenario file {_shown(source)} is a directory, not a TOML file"
+        ) from None
+
+
+def _shown(source: str | os.PathLike[str]) -> str:
+    return shorten(os.fspath(source), 200)
+
+
+def _source_type_error(source: Any) -> TypeError:
+    return TypeError(
+        "scenario must be a preset name, a .toml path or a Scenario, got "
+        f"{type(source).__name__} {shorten(source)}"
+    )

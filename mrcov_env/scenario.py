@@ -7,7 +7,8 @@ used as a cache key and compared for equality (the TOML round trip gives an equa
 Every value is checked once, when the scenario is built: an impossible value raises ``ValueError``
 (or ``TypeError`` for a wrong type) naming the field, the value and what is allowed, and an unknown
 keyword raises ``TypeError`` naming the closest valid field. Nothing downstream has to re-validate
-and nothing is silently reinterpreted.
+and nothing is silently reinterpreted. Each field's type and range are declared once, on the field:
+its annotation drives the conversion and its metadata's range the check (``_f`` below).
 
 Limits, so that a scenario that validates never fails later with a ``MemoryError``: sizes are
 bounded field by field (``MAX_MAP_SIDE`` cells per side, ``MAX_ROBOTS``, ``MAX_OBS_SIZE``, ...),
@@ -34,6 +35,7 @@ import difflib
 import functools
 import math
 import os
+import typing
 from collections.abc import Mapping
 from os import PathLike
 from pathlib import Path
@@ -83,40 +85,68 @@ MAX_PHYSICAL = 1e6  # bound on masses [kg], inertias [kg m^2], frictions and tor
 MAX_WORLD_BYTES = 8 * 2**30  # memory_estimate of one world: a third of a 24 GiB machine
 MAX_BATCH_BYTES = 16 * 2**30  # memory_estimate of a BatchedEnv's n_envs worlds together
 MAX_TOML_BYTES = 2**20  # a scenario file is a few dozen lines: 1 MiB is ample
-_REWARD_FIELDS = ("reward_explore", "reward_mine", "penalty_collision", "penalty_obstacle",
-                  "penalty_time")  # fmt: skip
-
 _LINE_SPACING = 10.0  # metres between neighbours on the "line" layout (docs/controllers.md §3, §8b)
 _GRID_SPACING = 20.0  # metres between neighbours on the "grid" layout (4 robots: ±10 m square)
 
-_INT_FIELDS = (
-    "width", "height", "n_robots", "n_mines", "mine_clusters", "discrete_turns", "max_steps",
-    "obs_local_size", "obs_global_size", "comm_every",
-)  # fmt: skip
-_FLOAT_FIELDS = (
-    "start_jitter", "mine_cluster_sigma", "vision_radius", "sensor_half_angle",
-    "sector_coverage_threshold", "speed", "max_turn_rate", "collision_distance", "gain_sigma",
-    "vig_radius", "vig_max_amplitude", "reward_explore", "reward_mine", "penalty_collision",
-    "penalty_obstacle", "penalty_time", "goal_coverage", "comm_loss",
-)  # fmt: skip
-# The differential-drive model's parameters (thesis §2, eq. 2.7-2.17): read only with
-# kinematics="diffdrive" and ignored otherwise (as sensor_half_angle is with the disk sensor), but
-# always validated, so that switching the kinematics keeps a scenario valid.
-_DYNAMICS_FIELDS = (
-    "wheel_radius", "axle_half_length", "mass", "wheel_mass", "inertia", "wheel_inertia",
-    "cog_offset", "viscous_friction", "static_friction", "max_torque",
-)  # fmt: skip
-_FLOAT_FIELDS += _DYNAMICS_FIELDS
-_BOOL_FIELDS = ("speed_control", "goal_all_mines")
-_CHOICE_FIELDS = {
-    "mine_layout": MINE_LAYOUTS,
-    "sensor": SENSORS,
-    "kinematics": KINEMATICS,
-    "vig_mode": VIG_MODES,
-    "reward_mode": REWARD_MODES,
-    "obs_mode": OBS_MODES,
-    "action_mode": ACTION_MODES,
-}
+
+# ---------------------------------------------------------------------- field declarations
+# Each field's type is its annotation and its range its metadata, declared once, on the field:
+# Scenario converts every field annotated int, float, bool or a choice str (metadata "choices"),
+# or one of these or None, by its annotation (a wrong type raises TypeError), refuses a non-finite
+# float, then holds it to its metadata "range" (ValueError naming the field, the value and the
+# range's text). The structured fields (start_positions, start_headings, obstacles, gain_mu,
+# map_file) have their own normalisation; what relates two fields is checked in validate().
+# A new field declares itself alone, e.g. ``obs_local_cell: int = _f(1, _ints(1, MAX_OBS_SIZE))``.
+# Upper bounds keep every allocation a machine can hold: a size that validates never fails later
+# with a MemoryError or an overflow.
+
+
+@dataclasses.dataclass(frozen=True)
+class _Range:
+    """Values ``lo <= v <= hi`` (``lo < v`` if ``open_lo``; even ones only if ``even``; never one
+    of ``skip``); ``expected`` is what a refusal says is expected."""
+
+    lo: float
+    hi: float
+    expected: str
+    open_lo: bool = False
+    even: bool = False
+    skip: tuple[int, ...] = ()
+
+    def __contains__(self, v: Any) -> bool:
+        low = self.lo < v if self.open_lo else self.lo <= v
+        return low and v <= self.hi and not (self.even and v % 2) and v not in self.skip
+
+
+def _ints(lo: int, hi: int | None = None) -> _Range:
+    if hi is None:
+        return _Range(lo, math.inf, f"an integer >= {lo}")
+    return _Range(lo, hi, f"an integer in [{lo}, {hi}]")
+
+
+def _lengths(lo: float) -> _Range:
+    """A length in metres: squared in the kernels, so bounded where float64 stays exact."""
+    return _Range(lo, MAX_LENGTH, f"a length in [{lo:g}, {MAX_LENGTH:g}] metres")
+
+
+def _fraction() -> _Range:
+    """A number in (0, 1]: a threshold or a goal's fraction."""
+    return _Range(0.0, 1.0, "a number in (0, 1]", open_lo=True)
+
+
+# reward weights are summed per step: bounded so that a reward stays finite
+_WEIGHT = _Range(-MAX_REWARD_WEIGHT, MAX_REWARD_WEIGHT,
+                 f"a weight in [-{MAX_REWARD_WEIGHT:g}, {MAX_REWARD_WEIGHT:g}]")  # fmt: skip
+_PHYSICAL = _Range(0.0, MAX_PHYSICAL, f"a number in [0, {MAX_PHYSICAL:g}]")
+_POSITIVE_PHYSICAL = _Range(0.0, MAX_PHYSICAL, f"a number in (0, {MAX_PHYSICAL:g}]", open_lo=True)
+
+
+def _f(default: Any, range: _Range | None = None, choices: tuple[str, ...] | None = None) -> Any:
+    """A field's default, with its range or its choices as metadata."""
+    metadata = {"range": range} if range is not None else {}
+    if choices is not None:
+        metadata["choices"] = choices
+    return dataclasses.field(default=default, metadata=metadata)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,64 +169,83 @@ class Scenario:
     unfound mine in range.
     """
 
-    width: int | None = None  # None: 300 m, or the map file's width
-    height: int | None = None  # None: 300 m, or the map file's height
-    n_robots: int = 5
+    width: int | None = _f(None, _ints(1, MAX_MAP_SIDE))  # None: 300 m, or the map file's width
+    height: int | None = _f(None, _ints(1, MAX_MAP_SIDE))  # None: 300 m, or the map file's height
+    n_robots: int = _f(5, _ints(1, MAX_ROBOTS))
     start_positions: str | tuple[tuple[float, float], ...] = "line"
     start_headings: float | tuple[float, ...] = 0.0
-    start_jitter: float = 0.0
-    n_mines: int = 150
-    mine_layout: str = "uniform"
-    mine_clusters: int = 4
-    mine_cluster_sigma: float = 20.0
-    vision_radius: float = 20.0
-    sensor: str = "disk"
-    sensor_half_angle: float = math.pi / 4
-    sector_coverage_threshold: float = 0.5
-    speed: float = 4.5
-    max_turn_rate: float = math.pi
-    kinematics: str = "unicycle"
+    start_jitter: float = _f(0.0, _lengths(0.0))
+    n_mines: int = _f(150, _ints(0))  # and at most the free cells (validate)
+    mine_layout: str = _f("uniform", choices=MINE_LAYOUTS)
+    mine_clusters: int = _f(4, _ints(1, MAX_CLUSTERS))
+    mine_cluster_sigma: float = _f(20.0, _lengths(MIN_LENGTH))
+    vision_radius: float = _f(20.0, _lengths(MIN_LENGTH))
+    sensor: str = _f("disk", choices=SENSORS)
+    # the sector sensor's quality divides by its half-angle
+    sensor_half_angle: float = _f(
+        math.pi / 4, _Range(MIN_ANGLE, math.pi, f"an angle in [{MIN_ANGLE:g}, pi] radians")
+    )
+    sector_coverage_threshold: float = _f(0.5, _fraction())
+    speed: float = _f(4.5, _lengths(MIN_LENGTH))
+    max_turn_rate: float = _f(math.pi, _Range(0.0, math.pi, "a number in (0, pi]", open_lo=True))
+    kinematics: str = _f("unicycle", choices=KINEMATICS)
     speed_control: bool = False
-    discrete_turns: int = 0
+    discrete_turns: int = _f(
+        0,
+        _Range(0, MAX_DISCRETE_TURNS, "0 (continuous Box actions) or an integer in "
+               f"[2, {MAX_DISCRETE_TURNS}] (Discrete turn rates)", skip=(1,)),
+    )  # fmt: skip
     # kinematics="diffdrive" (mrcov_env.core.dynamics): the env's action as a heading rate and
     # speed tracked by a wheel-torque controller ("heading"), or the two wheel torques ("torque").
-    # The defaults are a small field robot (about 44 kg, wheels 0.3 m across, 0.56 m apart).
-    action_mode: str = "heading"
-    wheel_radius: float = 0.15  # R [m]
-    axle_half_length: float = 0.28  # L [m]: half the distance between the wheels
-    mass: float = 40.0  # m [kg]: the body, without its wheels
-    wheel_mass: float = 2.0  # m_w [kg]: each wheel
-    inertia: float = 2.5  # I_0 [kg m^2]: the body about its centre of gravity
-    wheel_inertia: float = 0.0225  # I_w [kg m^2]: each wheel about its axle (m_w R^2 / 2)
+    # The defaults are a small field robot (about 44 kg, wheels 0.3 m across, 0.56 m apart). The
+    # model's parameters (thesis §2, eq. 2.7-2.17) are read only with kinematics="diffdrive" and
+    # ignored otherwise (as sensor_half_angle is with the disk sensor), but always validated, so
+    # that switching the kinematics keeps a scenario valid.
+    action_mode: str = _f("heading", choices=ACTION_MODES)
+    wheel_radius: float = _f(0.15, _lengths(MIN_LENGTH))  # R [m]
+    axle_half_length: float = _f(0.28, _lengths(MIN_LENGTH))  # L [m]: half the wheels' distance
+    mass: float = _f(40.0, _POSITIVE_PHYSICAL)  # m [kg]: the body, without its wheels
+    wheel_mass: float = _f(2.0, _PHYSICAL)  # m_w [kg]: each wheel
+    inertia: float = _f(2.5, _PHYSICAL)  # I_0 [kg m^2]: the body about its centre of gravity
+    wheel_inertia: float = _f(0.0225, _PHYSICAL)  # I_w [kg m^2]: each wheel (m_w R^2 / 2)
     cog_offset: float = 0.0  # y_c [m] of eq. 2.9-2.14 (x_c = 0): towards the left wheel
-    viscous_friction: float = 0.1  # F_v [N m s / rad]: per wheel
-    static_friction: float = 0.3  # F_s [N m]: per wheel
-    max_torque: float = 20.0  # [N m]: per wheel, in both action modes
-    collision_distance: float = 1.0
+    viscous_friction: float = _f(0.1, _PHYSICAL)  # F_v [N m s / rad]: per wheel
+    static_friction: float = _f(0.3, _PHYSICAL)  # F_s [N m]: per wheel, below max_torque
+    max_torque: float = _f(20.0, _POSITIVE_PHYSICAL)  # [N m]: per wheel, in both action modes
+    collision_distance: float = _f(1.0, _lengths(0.0))
     map_file: str | None = None  # an occupancy map (mrcov_env.maps); obstacles add on top
     obstacles: tuple[tuple[float, float, float], ...] = ()
     gain_mu: tuple[float, float] | None = None
-    gain_sigma: float = 50.0
-    vig_radius: float = 20.0
-    vig_max_amplitude: float = 1.0
-    vig_mode: str = "density"
-    reward_explore: float = 0.01
-    reward_mine: float = 1.0
-    penalty_collision: float = 0.5
-    penalty_obstacle: float = 0.5
-    penalty_time: float = 0.01
-    reward_mode: str = "team"
-    goal_coverage: float = 1.0
+    gain_sigma: float = _f(50.0, _lengths(MIN_LENGTH))
+    vig_radius: float = _f(20.0, _lengths(MIN_LENGTH))
+    vig_max_amplitude: float = _f(1.0, _Range(0.0, math.inf, "a finite number > 0", open_lo=True))
+    vig_mode: str = _f("density", choices=VIG_MODES)
+    reward_explore: float = _f(0.01, _WEIGHT)
+    reward_mine: float = _f(1.0, _WEIGHT)
+    penalty_collision: float = _f(0.5, _WEIGHT)
+    penalty_obstacle: float = _f(0.5, _WEIGHT)
+    penalty_time: float = _f(0.01, _WEIGHT)
+    reward_mode: str = _f("team", choices=REWARD_MODES)
+    goal_coverage: float = _f(1.0, _fraction())
     goal_all_mines: bool = False
     # Limited communication (mrcov_env.core.knowledge): None = one shared map, the thesis's.
-    comm_range: float | None = None  # metres: robots at most this far apart exchange maps
-    comm_every: int = 1  # steps between exchanges (at steps 0, comm_every, 2 comm_every, ...)
-    comm_loss: float = 0.0  # probability that a link in range is down at an exchange
-    comm_hops: int | None = None  # None: merge over connected components; k: k relay rounds
-    max_steps: int = 1000
-    obs_local_size: int = 64
-    obs_global_size: int = 36  # the smallest image SB3's NatureCNN (MultiInputPolicy) takes
-    obs_mode: str = "dict"
+    # metres: robots at most this far apart exchange maps
+    comm_range: float | None = _f(
+        None, _Range(0.0, MAX_LENGTH, f"a length in [0, {MAX_LENGTH:g}] m")
+    )
+    # steps between exchanges (at steps 0, comm_every, 2 comm_every, ...)
+    comm_every: int = _f(1, _ints(1, MAX_STEPS))
+    # probability that a link in range is down at an exchange
+    comm_loss: float = _f(0.0, _Range(0.0, 1.0, "a probability in [0, 1]"))
+    # None: merge over connected components; k: k relay rounds
+    comm_hops: int | None = _f(None, _ints(1, MAX_ROBOTS))
+    max_steps: int = _f(1000, _ints(1, MAX_STEPS))
+    obs_local_size: int = _f(
+        64, _Range(8, MAX_OBS_SIZE, f"an even integer in [8, {MAX_OBS_SIZE}]", even=True)
+    )
+    # the smallest image SB3's NatureCNN (MultiInputPolicy) takes
+    obs_global_size: int = _f(36, _ints(4, MAX_OBS_SIZE))
+    obs_mode: str = _f("dict", choices=OBS_MODES)
 
     # ------------------------------------------------------------------ construction
 
@@ -210,16 +259,10 @@ class Scenario:
             object.__setattr__(self, name, value)
 
         self._normalise_map(put)
-        for name in _INT_FIELDS:
-            put(name, _as_int(name, getattr(self, name)))
-        for name in _FLOAT_FIELDS:
-            put(name, _as_float(name, getattr(self, name)))
-        for name in _BOOL_FIELDS:
-            put(name, _as_bool(name, getattr(self, name)))
-        for name in _CHOICE_FIELDS:
-            value = getattr(self, name)
-            if not isinstance(value, str):
-                raise TypeError(_type_msg(name, value, "a string"))
+        for spec in _SPECS:  # by annotation
+            value = getattr(self, spec.name)
+            if value is not None or not spec.optional:
+                put(spec.name, spec.convert(value))
 
         sp = self.start_positions
         if not isinstance(sp, str):
@@ -242,70 +285,21 @@ class Scenario:
             ):
                 raise TypeError(_type_msg("gain_mu", self.gain_mu, "None or a sequence (x, y)"))
             put("gain_mu", _as_point("gain_mu", self.gain_mu, 2, "(x, y)"))
-        if self.comm_range is not None:
-            put("comm_range", _as_float("comm_range", self.comm_range, "None or a number"))
-        if self.comm_hops is not None:
-            put("comm_hops", _as_int("comm_hops", self.comm_hops))
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the field, the value and the allowed range if any is invalid.
 
         Called on construction (and so by :meth:`replace`); public so callers can re-assert it.
         """
-        for name in _INT_FIELDS + _FLOAT_FIELDS:
-            value = getattr(self, name)
-            if isinstance(value, float) and not math.isfinite(value):
-                raise ValueError(_bad(name, value, "a finite number"))
+        for spec in _SPECS:  # each field alone, against its declaration, in the fields' order
+            spec.check(getattr(self, spec.name))
 
-        # Upper bounds keep every allocation a machine can hold: a size that validates never
-        # fails later with a MemoryError or an overflow.
-        _int_in("width", self.width, 1, MAX_MAP_SIDE)
-        _int_in("height", self.height, 1, MAX_MAP_SIDE)
-        _int_in("n_robots", self.n_robots, 1, MAX_ROBOTS)
-        _at_least("n_mines", self.n_mines, 0)
-        _int_in("mine_clusters", self.mine_clusters, 1, MAX_CLUSTERS)
-        _int_in("max_steps", self.max_steps, 1, MAX_STEPS)
-        _int_in("obs_global_size", self.obs_global_size, 4, MAX_OBS_SIZE)
-        if not 8 <= self.obs_local_size <= MAX_OBS_SIZE or self.obs_local_size % 2:
-            raise ValueError(
-                _bad(
-                    "obs_local_size", self.obs_local_size, f"an even integer in [8, {MAX_OBS_SIZE}]"
-                )
-            )
         if self.obs_mode == "image" and self.obs_global_size > self.obs_local_size:
             raise ValueError(
                 f"Scenario.obs_global_size = {self.obs_global_size} is invalid with "
                 f"obs_mode='image': expected at most obs_local_size = {self.obs_local_size} (the "
                 "map is padded into the crop's channels, not shrunk)"
             )
-        if not 0 <= self.discrete_turns <= MAX_DISCRETE_TURNS or self.discrete_turns == 1:
-            raise ValueError(
-                _bad(
-                    "discrete_turns",
-                    self.discrete_turns,
-                    "0 (continuous Box actions) or an integer in "
-                    f"[2, {MAX_DISCRETE_TURNS}] (Discrete turn rates)",
-                )
-            )
-
-        for name in _CHOICE_FIELDS:
-            _check_choice(name, getattr(self, name), _CHOICE_FIELDS[name])
-
-        for name in ("mine_cluster_sigma", "vision_radius", "speed", "gain_sigma", "vig_radius"):
-            _length(name, getattr(self, name), MIN_LENGTH)
-        _positive("vig_max_amplitude", self.vig_max_amplitude)
-        _length("start_jitter", self.start_jitter, 0.0)
-        _length("collision_distance", self.collision_distance, 0.0)
-        if not MIN_ANGLE <= self.sensor_half_angle <= math.pi:
-            raise ValueError(_bad("sensor_half_angle", self.sensor_half_angle,
-                                  f"an angle in [{MIN_ANGLE:g}, pi] radians"))  # fmt: skip
-        for name in _REWARD_FIELDS:  # summed per step: bounded so that a reward stays finite
-            if abs(getattr(self, name)) > MAX_REWARD_WEIGHT:
-                raise ValueError(_bad(name, getattr(self, name),
-                                      f"a weight in [-{MAX_REWARD_WEIGHT:g}, {MAX_REWARD_WEIGHT:g}]"))  # fmt: skip
-        _in_half_open("max_turn_rate", self.max_turn_rate, math.pi, "(0, pi]")
-        _in_half_open("sector_coverage_threshold", self.sector_coverage_threshold, 1.0, "(0, 1]")
-        _in_half_open("goal_coverage", self.goal_coverage, 1.0, "(0, 1]")
 
         self._validate_dynamics()
         self._validate_comm()
@@ -372,19 +366,6 @@ class Scenario:
         _check_world_memory(self)  # last: the estimate reads every size checked above
 
     def _validate_dynamics(self) -> None:
-        for name in ("wheel_radius", "axle_half_length"):
-            _length(name, getattr(self, name), MIN_LENGTH)
-        for name in ("mass", "max_torque"):
-            if not 0.0 < getattr(self, name) <= MAX_PHYSICAL:
-                raise ValueError(
-                    _bad(name, getattr(self, name), f"a number in (0, {MAX_PHYSICAL:g}]")
-                )
-        for name in ("wheel_mass", "inertia", "wheel_inertia", "viscous_friction",
-                     "static_friction"):  # fmt: skip
-            if not 0.0 <= getattr(self, name) <= MAX_PHYSICAL:
-                raise ValueError(
-                    _bad(name, getattr(self, name), f"a number in [0, {MAX_PHYSICAL:g}]")
-                )
         if not abs(self.cog_offset) < self.axle_half_length:
             raise ValueError(
                 _bad(
@@ -419,17 +400,6 @@ class Scenario:
             )
 
     def _validate_comm(self) -> None:
-        if self.comm_range is not None and not 0.0 <= self.comm_range <= MAX_LENGTH:
-            raise ValueError(
-                _bad("comm_range", self.comm_range, f"None or a length in [0, {MAX_LENGTH:g}] m")
-            )
-        _int_in("comm_every", self.comm_every, 1, MAX_STEPS)
-        if not 0.0 <= self.comm_loss <= 1.0:
-            raise ValueError(_bad("comm_loss", self.comm_loss, "a probability in [0, 1]"))
-        if self.comm_hops is not None and not 1 <= self.comm_hops <= MAX_ROBOTS:
-            raise ValueError(
-                _bad("comm_hops", self.comm_hops, f"None or an integer in [1, {MAX_ROBOTS}]")
-            )
         if self.comm_range is None:  # one shared map: nothing to exchange, so nothing to set
             for name, default in (("comm_every", 1), ("comm_loss", 0.0), ("comm_hops", None)):
                 if getattr(self, name) != default:
@@ -683,9 +653,9 @@ def _expand(path: str | PathLike[str]) -> Path:
         ) from None
 
 
-def _as_int(name: str, value: Any) -> int:
+def _as_int(name: str, value: Any, expected: str = "an integer") -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise TypeError(_type_msg(name, value, "an integer"))
+        raise TypeError(_type_msg(name, value, expected))
     return int(value)
 
 
@@ -697,10 +667,16 @@ def _as_float(name: str, value: Any, expected: str = "a real number") -> float:
     return float(value)
 
 
-def _as_bool(name: str, value: Any) -> bool:
+def _as_bool(name: str, value: Any, expected: str = "a bool (True or False)") -> bool:
     if not isinstance(value, (bool, np.bool_)):
-        raise TypeError(_type_msg(name, value, "a bool (True or False)"))
+        raise TypeError(_type_msg(name, value, expected))
     return bool(value)
+
+
+def _as_str(name: str, value: Any, expected: str = "a string") -> str:
+    if not isinstance(value, str):
+        raise TypeError(_type_msg(name, value, expected))
+    return value
 
 
 def _as_point(name: str, value: Any, dim: int, shape: str) -> tuple[float, ...]:
@@ -715,32 +691,6 @@ def _as_points(name: str, value: Any, dim: int, shape: str) -> tuple[tuple[float
     if isinstance(value, str) or not isinstance(value, (list, tuple, np.ndarray)):
         raise TypeError(_type_msg(name, value, f"a sequence of {shape}"))
     return tuple(_as_point(f"{name}[{i}]", p, dim, shape) for i, p in enumerate(value))
-
-
-def _at_least(name: str, value: int, lo: int) -> None:
-    if value < lo:
-        raise ValueError(_bad(name, value, f"an integer >= {lo}"))
-
-
-def _int_in(name: str, value: int, lo: int, hi: int) -> None:
-    if not lo <= value <= hi:
-        raise ValueError(_bad(name, value, f"an integer in [{lo}, {hi}]"))
-
-
-def _length(name: str, value: float, lo: float) -> None:
-    """A length in metres: squared in the kernels, so bounded where float64 stays exact."""
-    if not lo <= value <= MAX_LENGTH:
-        raise ValueError(_bad(name, value, f"a length in [{lo:g}, {MAX_LENGTH:g}] metres"))
-
-
-def _positive(name: str, value: float) -> None:
-    if not value > 0:
-        raise ValueError(_bad(name, value, "a finite number > 0"))
-
-
-def _in_half_open(name: str, value: float, hi: float, text: str) -> None:
-    if not 0 < value <= hi:
-        raise ValueError(_bad(name, value, f"a number in {text}"))
 
 
 def _check_choice(name: str, value: str, choices: tuple[str, ...], what: str = "one of") -> None:
@@ -763,6 +713,63 @@ def _plain(value: Any) -> Any:
     if isinstance(value, tuple):
         return [_plain(v) for v in value]
     return value
+
+
+# ---------------------------------------------------------------------- fields by annotation
+
+_CONVERTERS = {int: (_as_int, "an integer"), float: (_as_float, "a real number"),
+               bool: (_as_bool, "a bool (True or False)"), str: (_as_str, "a string")}  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class _Spec:
+    """One field that Scenario converts and checks by its declaration: its annotation's type
+    (``kind``, and whether None is allowed), its metadata's ``range`` or ``choices``."""
+
+    name: str
+    kind: type
+    optional: bool
+    range: _Range | None
+    choices: tuple[str, ...] | None
+
+    def convert(self, value: Any) -> Any:
+        """The value as ``kind`` (TypeError naming the field if it is not one)."""
+        convert, expected = _CONVERTERS[self.kind]
+        return convert(self.name, value, ("None or " if self.optional else "") + expected)
+
+    def check(self, value: Any) -> None:
+        """ValueError naming the field if the converted value is outside its declaration."""
+        if value is None:  # only an optional field's
+            return
+        either = "None or " if self.optional else ""
+        if self.kind is float and not math.isfinite(value):
+            raise ValueError(_bad(self.name, value, either + "a finite number"))
+        if self.range is not None and value not in self.range:
+            raise ValueError(_bad(self.name, value, either + self.range.expected))
+        if self.choices is not None:
+            _check_choice(self.name, value, self.choices)
+
+
+def _field_specs() -> tuple[_Spec, ...]:
+    """The fields annotated int, float, bool or (with ``choices``) str, or one of these or None;
+    the others are structured and normalised by name. A range or choices declared on any other
+    field is a mistake in this module, refused at import."""
+    hints = typing.get_type_hints(Scenario)
+    specs = []
+    for f in dataclasses.fields(Scenario):
+        args = typing.get_args(hints[f.name]) or (hints[f.name],)
+        kinds = [a for a in args if a is not type(None)]
+        kind = kinds[0] if len(kinds) == 1 else None
+        if kind not in _CONVERTERS or (kind is str and "choices" not in f.metadata):
+            if f.metadata:
+                raise TypeError(f"Scenario.{f.name}: a range or choices on a {hints[f.name]} field")
+            continue
+        specs.append(_Spec(f.name, kind, len(kinds) < len(args), f.metadata.get("range"),
+                           f.metadata.get("choices")))  # fmt: skip
+    return tuple(specs)
+
+
+_SPECS = _field_specs()
 
 
 # ---------------------------------------------------------------------- memory
