@@ -57,7 +57,7 @@ from numba import njit, prange
 from mrcov_env.actions import ActionCodec
 from mrcov_env.core import WorldView
 from mrcov_env.core.batch import WorldBatch, account, move_and_sense
-from mrcov_env.env import check_seed, resolve_scenario
+from mrcov_env.core.jit import parallel_and_serial
 from mrcov_env.observations import (
     CHANNELS,
     STATE_FIELDS,
@@ -70,11 +70,25 @@ from mrcov_env.observations import (
     robot_encoder,
     state_space,
 )
+from mrcov_env.presets import resolve_scenario
 from mrcov_env.rewards import fill_batch_rewards, reward_weights
 from mrcov_env.scenario import Scenario, check_memory
 from mrcov_env.untrusted import shorten
 
-__all__ = ["BatchedEnv", "batched_env"]
+__all__ = ["BatchedEnv", "batched_env", "check_seed", "resolve_scenario"]
+
+def check_seed(seed) -> None:
+    """Gymnasium's and PettingZoo's seeds: None or a non-negative integer (numpy would also take
+    sequences and say nothing of ``seed`` when refusing the rest)."""
+    if seed is None:
+        return
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(
+            f"seed must be None or a non-negative int, got {type(seed).__name__} {shorten(seed)}"
+        )
+    if seed < 0:
+        raise ValueError(f"seed = {shorten(seed)} is invalid: expected None or a non-negative int")
+
 
 INFO_KEYS = ("coverage", "mines_found", "distance", "collisions", "episode_step")
 COMM_INFO_KEYS = ("known_coverage", "known_mines", "links")  # with comm_range only
@@ -93,6 +107,7 @@ class BatchedEnv:
         *,
         max_episode_steps: int | None = None,
         parallel: bool = True,
+        autoreset: bool = True,
         **overrides: Any,
     ):
         self._label = scenario if isinstance(scenario, str) else None  # for repr, set first
@@ -109,6 +124,9 @@ class BatchedEnv:
                 f"calling thread only), got {type(parallel).__name__} {shorten(parallel)}"
             )
         parallel = bool(parallel)
+        if not isinstance(autoreset, (bool, np.bool_)):
+            raise TypeError(f"autoreset must be a bool, got {type(autoreset).__name__} {shorten(autoreset)}")
+        self.autoreset = bool(autoreset)
         s = resolve_scenario(scenario, overrides)
         check_memory(s, n_envs)  # before anything is allocated: refuses naming n_envs
         self.scenario = s
@@ -144,6 +162,7 @@ class BatchedEnv:
         self._rewards = np.zeros((k, n))
         self._rngs: list[np.random.Generator | None] = [None] * k
         self._started = False
+        self._ended = np.zeros(k, bool)  # without autoreset: worlds whose episode ended
         self._goal = s.goal_coverage * self._batch.worlds[0].n_free
         self._info_keys = INFO_KEYS + (COMM_INFO_KEYS if self._batch.python_step else ())
 
@@ -170,19 +189,25 @@ class BatchedEnv:
                 self._rngs[k] = np.random.default_rng(s)
         self._batch.reset(chosen, [self._rngs[k] for k in chosen])
         self._started = True
+        self._ended[chosen] = False
         return self.observe(), self._info()
 
     def step(self, actions: Any):
         """Step every world by ``actions``; returns ``(obs, rewards, terminated, truncated,
         info)`` with ended worlds already reset (see the module docstring)."""
-        if not self._started:
-            raise RuntimeError("step() called before reset(): call reset() first")
+        self._check_steppable()
         controls = self._codec.decode_batch(actions)  # checks everything before any change
         if len(controls) != self.n_envs:
             raise ValueError(
                 f"actions are for {len(controls)} worlds, expected {self.n_envs} "
                 f"({self.n_envs} x {self.n_robots} = {self.num_slots} slots)"
             )
+        return self.step_controls(controls)
+
+    def step_controls(self, controls: np.ndarray):
+        """:meth:`step` from physical controls ``(K, N, C)`` already decoded and checked (what
+        ``ActionCodec.decode`` gives a front end that checks actions its own way)."""
+        self._check_steppable()
         batch = self._batch
         if batch.python_step or batch.sector:
             rec = batch.step(controls)
@@ -211,7 +236,9 @@ class BatchedEnv:
         info = self._info()
         ended = np.flatnonzero(terminated | truncated)
         info["final"] = terminated | truncated
-        if len(ended):
+        if not self.autoreset:
+            self._ended |= info["final"]
+        elif len(ended):
             rows = (ended[:, None] * self.n_robots + np.arange(self.n_robots)).ravel()
             info["final_obs"] = _take(obs, rows)
             info["final_info"] = {key: info[key][ended] for key in self._info_keys}
@@ -221,6 +248,15 @@ class BatchedEnv:
             info.update(self._info())
             obs = self._encode(self._buffers[self._turn ^ 1])
         return obs, self._rewards.reshape(-1).copy(), terminated, truncated, info
+
+    def _check_steppable(self) -> None:
+        if not self._started:
+            raise RuntimeError("step() called before reset(): call reset() first")
+        if self._ended.any():
+            raise RuntimeError(
+                f"step() called with ended worlds {np.flatnonzero(self._ended).tolist()} "
+                "(autoreset=False): call reset(worlds=...) on them first"
+            )
 
     def observe(self):
         """Every world's observation from its current state, written into the next buffers."""
@@ -239,9 +275,13 @@ class BatchedEnv:
         """Read-only view of world k, what scripted controllers read."""
         return WorldView(self._batch.worlds[self._index(k, "world")])
 
-    def np_random(self, k: int) -> np.random.Generator | None:
-        """World k's generator (None before the first reset)."""
-        return self._rngs[self._index(k, "np_random")]
+    def np_random(self, k: int, create: bool = False) -> np.random.Generator | None:
+        """World k's generator: None before the first reset, unless ``create``, which gives it
+        one from fresh entropy (what ``reset()`` without a seed would)."""
+        k = self._index(k, "np_random")
+        if create and self._rngs[k] is None:
+            self._rngs[k] = np.random.default_rng()
+        return self._rngs[k]
 
     @property
     def nbytes(self) -> int:
@@ -383,12 +423,12 @@ def _step_and_observe_world(
     )  # fmt: skip
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def _step_and_observe(
+def _step_and_observe_impl(
     controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
     mine_finder, n_free, max_steps, factor, local, glob, state,
 ):  # fmt: skip
-    """``WorldBatch.step`` and ``observe_worlds`` fused, world by world, in parallel."""
+    """``WorldBatch.step`` and ``observe_worlds`` fused, world by world: each world is observed
+    while its planes are still in cache."""
     for k in prange(controls.shape[0]):
         _step_and_observe_world(
             k, controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
@@ -396,17 +436,7 @@ def _step_and_observe(
         )  # fmt: skip
 
 
-@njit(cache=True, nogil=True)
-def _step_and_observe_serial(
-    controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
-    mine_finder, n_free, max_steps, factor, local, glob, state,
-):  # fmt: skip
-    """:func:`_step_and_observe` in the calling thread, for a batch too small to share."""
-    for k in range(controls.shape[0]):
-        _step_and_observe_world(
-            k, controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
-            mine_finder, n_free, max_steps, factor, local, glob, state,
-        )  # fmt: skip
+_step_and_observe, _step_and_observe_serial = parallel_and_serial(_step_and_observe_impl)
 
 
 def _not_int(value: Any) -> bool:

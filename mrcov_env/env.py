@@ -1,6 +1,10 @@
-"""The PettingZoo ``ParallelEnv`` around the world: spaces, action checks, observations, flags.
+"""The PettingZoo ``ParallelEnv``: one world of the engine (``BatchedEnv`` with ``n_envs=1``).
 
-See ``mrcov_v0`` for the user-facing documentation (arguments, spaces, rewards, version history).
+It adds what PettingZoo asks of a parallel env -- agents by name, dict actions and observations,
+per-agent rewards, flags and infos, rendering -- and no mechanics of its own: moving, sensing, the
+rewards and the episode's end are the engine's (``mrcov_env.batched``), the same code every
+vectorised front end runs. See ``mrcov_v0`` for the user-facing documentation (arguments,
+spaces, rewards, version history).
 """
 
 import functools
@@ -9,39 +13,11 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from mrcov_env.actions import ActionCodec
-from mrcov_env.core import World, WorldView
-from mrcov_env.observations import (
-    ObservationBuilder,
-    fill_states_serial,
-    robot_encoder,
-    state_space,
-)
-from mrcov_env.presets import get_scenario
-from mrcov_env.rewards import step_rewards
+from mrcov_env.batched import BatchedEnv, check_seed, resolve_scenario
+from mrcov_env.core import WorldView
 from mrcov_env.scenario import Scenario
-from mrcov_env.untrusted import shorten
 
-
-def check_seed(seed) -> None:
-    """Gymnasium's and PettingZoo's seeds: None or a non-negative integer (numpy would also take
-    sequences and say nothing of ``seed`` when refusing the rest)."""
-    if seed is None:
-        return
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(
-            f"seed must be None or a non-negative int, got {type(seed).__name__} {shorten(seed)}"
-        )
-    if seed < 0:
-        raise ValueError(f"seed = {shorten(seed)} is invalid: expected None or a non-negative int")
-
-
-def resolve_scenario(scenario: str | Scenario, overrides: dict) -> Scenario:
-    """A preset name or Scenario plus overrides (PettingZoo's ``max_cycles`` = ``max_steps``)."""
-    if "max_cycles" in overrides:  # PettingZoo's name for the episode limit (max_cycles_test)
-        overrides = dict(overrides)
-        overrides["max_steps"] = overrides.pop("max_cycles")
-    return get_scenario(scenario, **overrides)
+__all__ = ["MrcovParallelEnv", "check_seed", "resolve_scenario"]
 
 
 class MrcovParallelEnv(ParallelEnv):
@@ -65,17 +41,19 @@ class MrcovParallelEnv(ParallelEnv):
                 f"render_mode = {render_mode!r} is invalid: expected None or one of "
                 f"{self.metadata['render_modes']}"
             )
-        self.scenario = s = resolve_scenario(scenario, overrides)
+        # parallel=False: one world gains nothing from numba's threads, which would compete
+        # with the caller's (torch's) for the cores
+        self._engine = engine = BatchedEnv(
+            resolve_scenario(scenario, overrides), 1, parallel=False, autoreset=False
+        )
+        self.scenario = s = engine.scenario
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{i}" for i in range(s.n_robots)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        self._world = World(s, pad=s.obs_local_size // 2, global_size=s.obs_global_size)
-        self._obs = ObservationBuilder(self._world)
-        self._encoder = robot_encoder(s.obs_local_size, s.obs_global_size, s.obs_mode)
+        self._world = engine._batch.worlds[0]  # the world's state, for the view and the trails
         self._view = WorldView(self._world)
-        self._rng: np.random.Generator | None = None
-        self._codec = ActionCodec(s)
+        self._names = np.array(self.possible_agents)
         self._trails: list[np.ndarray] = []
         self._renderer = None
         self._window = None
@@ -84,17 +62,17 @@ class MrcovParallelEnv(ParallelEnv):
     # Every robot gets the same space object on every call, as PettingZoo expects.
     def observation_space(self, agent: str) -> spaces.Space:
         self._check_agent(agent)
-        return self._encoder.space
+        return self._engine.single_observation_space
 
     def action_space(self, agent: str) -> spaces.Space:
         self._check_agent(agent)
-        return self._codec.space
+        return self._engine.single_action_space
 
     @functools.cached_property
     def state_space(self) -> spaces.Box:
         """Whole-map planes (explored, frontier, gain, obstacles, mines found) in [0, 1], flattened,
         then each robot's (x / width, y / height, cos, sin): for centralised critics."""
-        return state_space(self.scenario)
+        return self._engine.state_space
 
     def _check_agent(self, agent) -> None:
         if agent not in self._index:
@@ -108,9 +86,7 @@ class MrcovParallelEnv(ParallelEnv):
     def np_random(self) -> np.random.Generator:
         """The generator the world draws from (Gymnasium's name; SuperSuit's and PettingZoo's
         frame-skip wrappers draw from it): seeded by ``reset(seed=...)``, unseeded before."""
-        if self._rng is None:
-            self._rng = np.random.default_rng()
-        return self._rng
+        return self._engine.np_random(0, create=True)
 
     @property
     def world(self) -> WorldView:
@@ -119,14 +95,10 @@ class MrcovParallelEnv(ParallelEnv):
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         check_seed(seed)
-        if seed is not None or self._rng is None:
-            self._rng = np.random.default_rng(seed)
-        self._world.reset(self._rng)
+        obs, info = self._engine.reset(seed)
         self.agents = list(self.possible_agents)
         self._trails = [self._world.positions.copy()]
-        obs = self._observations()
-        infos = self._infos()
-        return obs, infos
+        return self._split(obs), self._infos(info)
 
     def step(self, actions: dict):
         if not self.agents:
@@ -134,38 +106,24 @@ class MrcovParallelEnv(ParallelEnv):
                 "step() called with no live agents: call reset() first "
                 "(before the first step, and after an episode ends)"
             )
-        controls = self._controls(actions)  # validates everything before any state changes
-        w = self._world
-        record = w.step(controls)
+        controls = self._check_actions(actions)  # validates everything before any state changes
+        obs, rew, terminated, truncated, info = self._engine.step_controls(controls[None])
         if self.render_mode is not None:
-            self._trails.append(w.positions.copy())
-        s = self.scenario
-        rew = step_rewards(s, record)
-        done = w.explored_count >= s.goal_coverage * w.n_free or (
-            s.goal_all_mines and w.n_mines_found == len(w.mine_finder)
-        )
-        trunc = not done and w.step_count >= s.max_steps
+            self._trails.append(self._world.positions.copy())
         agents = self.agents
-        obs = self._observations()
+        observations = self._split(obs)
         rewards = {a: float(rew[self._index[a]]) for a in agents}
-        terminations = dict.fromkeys(agents, bool(done))
-        truncations = dict.fromkeys(agents, bool(trunc))
-        infos = self._infos()
-        if done or trunc:
+        terminations = dict.fromkeys(agents, bool(terminated[0]))
+        truncations = dict.fromkeys(agents, bool(truncated[0]))
+        infos = self._infos(info)
+        if terminated[0] or truncated[0]:
             self.agents = []
         if self.render_mode == "human":
             self.render()
-        return obs, rewards, terminations, truncations, infos
+        return observations, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        w = self._world
-        if w.rng is None:
-            raise RuntimeError("state() called before reset(): call reset() first")
-        out = np.empty((1, self.state_space.shape[0]), np.float32)
-        fill_states_serial(
-            w.positions[None], w.headings[None], w.gplanes[None], w.width, w.height, out
-        )
-        return out[0]
+        return self._engine.state()[0]
 
     def render(self):
         if self.render_mode is None:
@@ -188,16 +146,18 @@ class MrcovParallelEnv(ParallelEnv):
             self._window = None
 
     # ------------------------------------------------------------------ helpers
-    def _observations(self) -> dict:
-        obs = self._encoder.encode(*self._obs.build())
+    def _split(self, obs) -> dict:
+        """The engine's rows, one per robot, as PettingZoo's dict; copied, since the engine
+        reuses its buffers two steps later and a caller may keep what it was given."""
         if isinstance(obs, dict):
+            obs = {k: v.copy() for k, v in obs.items()}
             return {a: {k: v[self._index[a]] for k, v in obs.items()} for a in self.agents}
+        obs = obs.copy()
         return {a: obs[self._index[a]] for a in self.agents}
 
-    def _infos(self) -> dict:
-        w = self._world
-        coverage, found = w.coverage, w.n_mines_found
-        distance, collisions = w.distance.tolist(), w.collisions.tolist()  # Python floats, ints
+    def _infos(self, info: dict) -> dict:
+        coverage, found = float(info["coverage"][0]), int(info["mines_found"][0])
+        distance, collisions = info["distance"][0].tolist(), info["collisions"][0].tolist()
         infos = {
             a: {
                 "coverage": coverage,
@@ -207,20 +167,18 @@ class MrcovParallelEnv(ParallelEnv):
             }
             for a, i in ((a, self._index[a]) for a in self.agents)
         }
-        k = w.knowledge
-        if k is not None:  # limited communication: what each robot knows, and who it talked to
-            names = self.possible_agents
-            known = (k.count / w.n_free).tolist()
-            mines = k.mine_n.tolist()
-            links = k.links.tolist()  # row i: whom robot i exchanged with (Knowledge.neighbours)
-            for a, info in infos.items():
+        if "links" in info:  # limited communication: what each robot knows, and who it talked to
+            known = info["known_coverage"][0].tolist()
+            mines = info["known_mines"][0].tolist()
+            links = info["links"][0]  # row i: whom robot i exchanged with (Knowledge.neighbours)
+            for a, entry in infos.items():
                 i = self._index[a]
-                info["known_coverage"] = known[i]
-                info["known_mines"] = mines[i]
-                info["neighbours"] = [names[j] for j, linked in enumerate(links[i]) if linked]
+                entry["known_coverage"] = known[i]
+                entry["known_mines"] = mines[i]
+                entry["neighbours"] = self._names[links[i]].tolist()
         return infos
 
-    def _controls(self, actions) -> np.ndarray:
+    def _check_actions(self, actions) -> np.ndarray:
         """Check every action and turn them into physical controls; raise before changing anything."""
         if not isinstance(actions, dict):
             raise TypeError(
@@ -235,10 +193,16 @@ class MrcovParallelEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise KeyError(f"no action for agent(s) {missing}: every live agent must act each step")
-        return self._codec.decode(actions, self._index)
+        return self._engine._codec.decode(actions, self._index)
 
     def __getstate__(self):
         state = self.__dict__.copy()
         state["_renderer"] = None
         state["_window"] = None
+        del state["_world"], state["_view"]  # the engine rebuilds its worlds when unpickled
         return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._world = self._engine._batch.worlds[0]
+        self._view = WorldView(self._world)

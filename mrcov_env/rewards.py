@@ -1,14 +1,12 @@
-"""Rewards from a step record: newly explored area and mines found, minus penalties.
+"""Rewards from a step of the engine (``core.batch.BatchRecord``): newly explored area and mines found, minus penalties.
 
 ``individual``: each robot is paid for the cells it explored first and the mines it found, and pays
 for its own collisions, obstacle stops and time. ``team``: every robot gets the mean of those, so the
 reward scale does not grow with the number of robots.
 """
 
-import numpy as np
 from numba import njit
 
-from mrcov_env.core import StepRecord
 from mrcov_env.scenario import Scenario
 
 
@@ -25,20 +23,9 @@ def reward_weights(scenario: Scenario) -> tuple:
     )
 
 
-def step_rewards(scenario: Scenario, record: StepRecord) -> np.ndarray:
-    """(N,) float64 rewards for one step."""
-    out = np.empty(len(record.new_cells))
-    fill_rewards(
-        *reward_weights(scenario),
-        record.new_cells, record.mines_found, record.collisions, record.blocked, out,
-    )  # fmt: skip
-    return out
-
-
 @njit(cache=True, nogil=True)
 def fill_rewards(explore, mine, collision, obstacle, time, team, new, found, coll, blocked, out):
-    """One world's rewards into ``out`` (N,): the single env's and the batched env's kernel, so they
-    agree to the bit (the team mean is a plain sum, numpy's is pairwise)."""
+    """One world's rewards into ``out`` (N,) (the team mean is a plain sum, in robot order)."""
     n = out.shape[0]
     total = 0.0
     for i in range(n):

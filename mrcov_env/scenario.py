@@ -813,6 +813,8 @@ def _memory_parts(s: Scenario) -> tuple[int, dict[str, int], int, int, int]:
     encoded = {"dict": 0, "flat": 4 * (_CHANNELS * (size * size + g * g) + _STATE),
                "image": (2 * _CHANNELS + _STATE) * size * size}[s.obs_mode]  # fmt: skip
     parts["observations"] += 2 * n * encoded
+    # parallel_env copies what it returns (the engine's buffers are reused two steps later)
+    parts["observations"] += n * (encoded or _CHANNELS * (size * size + g * g) + 4 * _STATE)
     run = 0
     if s.comm_range is not None:  # each robot's own planes, log (int32), Phi and mines
         robot = _PLANES * padded + 4 * cells + 8 * cells + 21 * g * g + 56 * m + 1024

@@ -24,10 +24,10 @@ LAYERS = {
     "mrcov_env.observations": 3,
     "mrcov_env.rewards": 3,
     "mrcov_env.render": 3,
-    "mrcov_env.env": 4,
+    "mrcov_env.batched": 4,  # the engine's face: K worlds as one batch of robot slots
+    "mrcov_env.env": 5,  # one world of it, as PettingZoo's ParallelEnv
     "mrcov_env.mrcov_v0": 5,
     "mrcov_env.registration": 5,
-    "mrcov_env.batched": 5,  # the batched env: beside the single one, over core.batch
     "mrcov_env.wrappers": 6,
     "mrcov_env.evaluation": 6,
     "mrcov_env": 7,  # the package's __init__: the public face over all of the above

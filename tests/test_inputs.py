@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 import torch
+from one_world import OneWorld
 
 import mrcov_env
 from mrcov_env.actions import ActionCodec
@@ -82,7 +83,7 @@ def test_sector_detection_is_the_dense_formula_bit_for_bit(monkeypatch, chunk):
     rng = np.random.default_rng(2024)
     for case in range(150):
         s = _random_sector_world(rng)
-        fast, plain = World(s), World(s)
+        fast, plain = OneWorld(s), OneWorld(s)
         fast.reset(np.random.default_rng(case))
         plain.reset(np.random.default_rng(case))
         for _ in range(3):
@@ -93,7 +94,7 @@ def test_sector_detection_is_the_dense_formula_bit_for_bit(monkeypatch, chunk):
             for w in (fast, plain):
                 w.positions[:], w.headings[:] = pos, heads
                 w.mine_finder[found & (w.mine_finder < 0)] = 0
-            assert fast._detect_mines_sector() == _dense_detect(plain), case
+            assert fast.detect_mines_sector() == _dense_detect(plain), case
             np.testing.assert_array_equal(fast.mine_finder, plain.mine_finder)
             assert fast.rng.bit_generator.state == plain.rng.bit_generator.state
 
@@ -110,7 +111,7 @@ def test_sector_detection_evaluates_only_mines_in_range(monkeypatch):
     monkeypatch.setattr(world_module, "sector_qualities", counting)
     s = Scenario(width=200, height=200, n_robots=50, start_positions="spread", n_mines=1000,
                  sensor="sector", vision_radius=5.0, obs_local_size=8, obs_global_size=4)  # fmt: skip
-    w = World(s)
+    w = OneWorld(s)
     w.reset(np.random.default_rng(0))
     # at most the mines whose cells lie in a robot's 11 x 11 box
     in_box = [
@@ -262,11 +263,11 @@ def test_bad_seeds_are_refused_naming_seed_before_anything_changes(seed, error):
     env = mrcov_env.parallel_env("thesis-multi5", n_robots=2, **SMALL)
     env.reset(seed=0)
     env.step({a: np.zeros(1, np.float32) for a in env.agents})
-    before, rng = _poses(env), env._rng.bit_generator.state
+    before, rng = _poses(env), env.np_random.bit_generator.state
     with pytest.raises(error, match="seed"):
         env.reset(seed=seed)
     np.testing.assert_array_equal(_poses(env)[0], before[0])
-    assert env._rng.bit_generator.state == rng and env.world.step_count == 1
+    assert env.np_random.bit_generator.state == rng and env.world.step_count == 1
 
 
 def test_numpy_integer_seeds_are_seeds():

@@ -2,8 +2,9 @@
 
 import numpy as np
 import pytest
+from one_world import OneWorld
 
-from mrcov_env.core import World, WorldView
+from mrcov_env.core import WorldView
 from mrcov_env.core import kernels as K
 from mrcov_env.core import reference as R
 from mrcov_env.observations import OWN_CELL, ObservationBuilder
@@ -46,7 +47,7 @@ def random_controls(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
 def test_incremental_state_matches_reference(seed):
     rng = np.random.default_rng(seed)
     s = random_scenario(rng)
-    world = World(s, pad=s.obs_local_size // 2, global_size=s.obs_global_size)
+    world = OneWorld(s, pad=s.obs_local_size // 2, global_size=s.obs_global_size)
     world.reset(np.random.default_rng(seed))
     view = WorldView(world)
     free = view.free
@@ -94,7 +95,7 @@ def test_incremental_state_matches_reference(seed):
 def test_observation_crops_match_reference(seed):
     rng = np.random.default_rng(1000 + seed)
     s = random_scenario(rng)
-    world = World(s, pad=s.obs_local_size // 2, global_size=s.obs_global_size)
+    world = OneWorld(s, pad=s.obs_local_size // 2, global_size=s.obs_global_size)
     world.reset(np.random.default_rng(seed))
     for _ in range(int(rng.integers(0, 5))):
         world.step(random_controls(s, rng))

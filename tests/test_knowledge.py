@@ -3,6 +3,7 @@ and found mines per robot, recomputed from each step's footprints and the histor
 
 import numpy as np
 import pytest
+from one_world import OneWorld
 
 from mrcov_env.core import World
 from mrcov_env.core import kernels as K
@@ -111,7 +112,7 @@ def random_scenario(rng):
 def test_knowledge_matches_the_history_of_meetings(episode):
     rng = np.random.default_rng(episode)
     s = random_scenario(rng)
-    world = World(s, pad=4, global_size=8)
+    world = OneWorld(s, pad=4, global_size=8)
     world.reset(np.random.default_rng(episode))
     know = world.knowledge
     ref = Reference(world)
@@ -150,7 +151,7 @@ def test_knowledge_matches_the_history_of_meetings(episode):
 
 def test_an_unlimited_range_is_the_shared_map():
     s = Scenario(width=60, height=50, n_robots=4, n_mines=30, comm_range=1e6, obs_local_size=8)
-    world = World(s, pad=4)
+    world = OneWorld(s, pad=4)
     world.reset(np.random.default_rng(3))
     rng = np.random.default_rng(4)
     for _ in range(20):
@@ -170,7 +171,7 @@ def test_a_merge_replays_only_what_changed():
     """Two robots far apart, then one exchange: each replays the other's log, not the map."""
     s = Scenario(width=200, height=40, n_robots=2, start_positions=((10, 20), (190, 20)),
                  n_mines=0, vision_radius=5.0, comm_range=50.0, obs_local_size=8)  # fmt: skip
-    world = World(s, pad=4)
+    world = OneWorld(s, pad=4)
     world.reset(np.random.default_rng(0))
     k = world.knowledge
     assert (k.clock == np.diag(k.log_len)).all()  # out of range: nothing exchanged

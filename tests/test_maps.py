@@ -8,6 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from one_world import OneWorld
 from pettingzoo.test import parallel_api_test
 from scipy import ndimage
 
@@ -228,7 +229,7 @@ def test_random_and_jittered_starts_and_mines_keep_to_free_space(tmp_path):
     for layout, jitter in (("random", 0.0), ("line", 3.0)):
         s = Scenario(map_file=str(path), n_robots=3, start_positions=layout,
                      start_jitter=jitter, n_mines=50, mine_layout="clustered")  # fmt: skip
-        world = World(s)
+        world = OneWorld(s)
         for seed in range(10):
             world.reset(np.random.default_rng(seed))
             cells = np.floor(world.positions).astype(int)
@@ -266,7 +267,7 @@ def test_a_robot_stops_short_of_a_wall(tmp_path):
     walls = [(10, iy) for iy in range(10)]
     s = Scenario(map_file=str(free_map(tmp_path, 20, 10, walls=walls)), n_robots=1,
                  start_positions=((7.5, 5.0),), n_mines=0, speed=4.5)  # fmt: skip
-    world = World(s)
+    world = OneWorld(s)
     world.reset(np.random.default_rng(0))
     rec = world.step(np.array([[0.0, 4.5]]))
     assert rec.blocked[0] and 10.0 - 1e-5 < world.positions[0, 0] < 10.0

@@ -162,7 +162,7 @@ FRAME_SKIPS = {
 def test_np_random_is_the_worlds_seeded_generator():
     env = _env("dict")
     env.reset(seed=5)
-    assert env.np_random is env._rng  # the generator the world draws from
+    assert env.np_random is env.unwrapped._world.rng  # the generator the world draws from
     draws = env.np_random.integers(1 << 30, size=3)
     env.reset(seed=5)
     np.testing.assert_array_equal(env.np_random.integers(1 << 30, size=3), draws)

@@ -7,6 +7,7 @@ import sys
 import cv2
 import numpy as np
 import pytest
+from one_world import OneWorld
 
 from mrcov_env.core import World, WorldView
 from mrcov_env.presets import get_scenario
@@ -34,7 +35,7 @@ def _turns(n: int, t: int) -> np.ndarray:
 
 def _run(scenario, steps: int = 20):
     """A world stepped ``steps`` times and the (T, N, 2) trail of its positions."""
-    world = World(scenario, pad=32, global_size=32)
+    world = OneWorld(scenario, pad=32, global_size=32)
     world.reset(np.random.default_rng(0))
     n = scenario.n_robots
     trails = [world.positions.copy()]
@@ -159,7 +160,7 @@ def test_image_changes_between_steps():
 
 def test_y_axis_up_for_robots():
     scenario = get_scenario("thesis-single", start_headings=np.pi / 2)
-    world = World(scenario, pad=32, global_size=32)
+    world = OneWorld(scenario, pad=32, global_size=32)
     world.reset(np.random.default_rng(0))
     renderer = Renderer(scenario)
     r0, c0 = _pixel(renderer, world.positions[0])
@@ -174,7 +175,7 @@ def test_y_axis_up_for_robots():
 @pytest.mark.parametrize("sensor", ["disk", "sector"])
 def test_footprint_shape(sensor):
     scenario = get_scenario("thesis-multi5", sensor=sensor)
-    world = World(scenario, pad=32, global_size=32)
+    world = OneWorld(scenario, pad=32, global_size=32)
     world.reset(np.random.default_rng(0))
     renderer = Renderer(scenario)
     img = renderer.draw(WorldView(world), None)
@@ -190,12 +191,12 @@ def test_scale_and_bad_input():
     small = get_scenario("thesis-single", width=60, height=30, n_mines=5)
     assert Renderer(small).scale == 10
     assert Renderer(get_scenario("large-10")).scale == 1
-    world = World(small, pad=32, global_size=32)
+    world = OneWorld(small, pad=32, global_size=32)
     world.reset(np.random.default_rng(1))
     img = Renderer(small, scale=3).draw(WorldView(world), np.zeros((4, 1, 2)) + 10.0)
     assert img.shape == (90, 180, 3) and img.dtype == np.uint8
     big = get_scenario("large-10")
-    world = World(big, pad=32, global_size=32)
+    world = OneWorld(big, pad=32, global_size=32)
     world.reset(np.random.default_rng(1))
     assert Renderer(big).draw(WorldView(world), None).shape == (600, 600, 3)
     with pytest.raises(ValueError, match="scale"):
@@ -256,7 +257,7 @@ def test_human_window_agg_backend_subprocess():
 
 def test_trail_layer_incremental_and_reset():
     scenario = get_scenario("thesis-single", start_headings=0.3)
-    world = World(scenario, pad=32, global_size=32)
+    world = OneWorld(scenario, pad=32, global_size=32)
     world.reset(np.random.default_rng(0))
     view = WorldView(world)
     renderer = Renderer(scenario)

@@ -235,9 +235,8 @@ def test_heading_vector_round_trip_and_wrapper_drive_the_same_world():
         vectors = rng.normal(size=(2, 2)).astype(np.float32)
         turns = vector_to_turn(vectors, obs["state"], math.pi)
         obs, *_ = wrapped.step(vectors)
-        twin.step({f"robot_{i}": turns[i] for i in range(2)})
-        assert np.array_equal(obs["local"], np.stack([o["local"] for o in [
-            twin._observations()[a] for a in twin.agents]]))  # fmt: skip
+        seen, *_ = twin.step({f"robot_{i}": turns[i] for i in range(2)})
+        assert np.array_equal(obs["local"], np.stack([seen[a]["local"] for a in twin.agents]))
     wrapped.close()
 
 

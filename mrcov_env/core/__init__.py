@@ -1,6 +1,6 @@
 """The world: pure state and dynamics (no RL vocabulary, no gymnasium import)."""
 
 from mrcov_env.core.view import WorldView
-from mrcov_env.core.world import StepRecord, World
+from mrcov_env.core.world import World
 
-__all__ = ["StepRecord", "World", "WorldView"]
+__all__ = ["World", "WorldView"]

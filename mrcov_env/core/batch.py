@@ -1,12 +1,14 @@
-"""K independent worlds of one scenario in struct-of-arrays form, stepped by one kernel call.
+"""The engine: K independent worlds of one scenario, stepped together; the only world stepper.
 
 Each of the K ``World`` objects keeps its whole state in slice k of (K, ...) arrays (positions
-(K, N, 2), planes (K, C, W, H), ...; ``World(arrays=...)``), so what a single world does in Python
-(reset from its own generator, the sector sensor's chance detections, limited communication) still
-works on it, while :meth:`WorldBatch.step` moves and senses all K worlds with numba kernels that
-run in parallel over the worlds (``prange``, ``nogil``). The kernels call the very functions a
-single world calls, in the same order, so world k of a batch equals a ``World`` stepped alone, to
-the bit (``tests/test_batched.py``).
+(K, N, 2), planes (K, C, W, H), ...; ``World(arrays=...)``), and :meth:`WorldBatch.step` moves and
+senses all K worlds with numba kernels that run in parallel over the worlds (``prange``,
+``nogil``; with ``parallel=False`` or a small batch the same kernels run in the calling thread).
+What a world does in Python is part of the same step, between the kernels: its draws at reset
+(start poses, mines), the sector sensor's chance detections (from the world's generator) and,
+under limited communication, each robot's knowledge. Every env and front end of mrcov steps its
+worlds through this class (a single ``parallel_env`` is a batch of one); the kernels are tested
+against the plain numpy references in ``core/reference.py``.
 """
 
 from __future__ import annotations
@@ -17,11 +19,12 @@ from numba import njit, prange
 from mrcov_env.core import dynamics as D
 from mrcov_env.core import kernels as K
 from mrcov_env.core.gain import add_gaussians, quantise_gain
+from mrcov_env.core.jit import parallel_and_serial
 from mrcov_env.core.walls import stop_at_walls
 from mrcov_env.core.world import World, clear_maps
 from mrcov_env.scenario import Scenario
 
-__all__ = ["PARALLEL_WORLDS", "BatchRecord", "WorldBatch"]
+__all__ = ["PARALLEL_WORLDS", "BatchRecord", "WorldBatch", "run_worlds", "run_worlds_serial"]
 
 # Fewer worlds than this run in the calling thread: waking numba's threads costs ~5 us on an idle
 # machine and up to milliseconds on a busy one, more than a few worlds' step.
@@ -71,6 +74,7 @@ class WorldBatch:
         # world's step; the sector sensor finds mines by chance from the world's generator.
         self.python_step = w.knowledge is not None
         self.sector = w.sensor == K.SENSOR_SECTOR
+        self._all = np.arange(n_worlds, dtype=np.int64)
         self.mines_found = np.zeros((n_worlds, self.n), np.int64)
         self.min_spacing = np.zeros(n_worlds)
         self.n_found = np.zeros(n_worlds, np.int64)
@@ -142,37 +146,36 @@ class WorldBatch:
         return sum(a.nbytes for a in self.arrays.values()) + w.free.nbytes + w.gain.static.nbytes
 
     def reset(self, worlds: np.ndarray, rngs: list[np.random.Generator]) -> None:
-        """Start the next episode of each world ``worlds[j]`` from ``rngs[j]`` (``World.reset``):
-        the draws world by world, the first sensing of all of them in one kernel call."""
-        if self.python_step or self.sector:  # the sensing draws from the world's generator
-            for k, rng in zip(worlds, rngs, strict=True):
-                self.worlds[k].reset(rng)
-            return
-        for k, rng in zip(worlds, rngs, strict=True):
-            self.worlds[k].begin_episode(rng, clear=False)
+        """Start the next episode of each world ``worlds[j]`` from ``rngs[j]``: the draws world by
+        world (start poses, mines), then the first sensing of all of them, from the start poses."""
         worlds = np.asarray(worlds, np.int64)
-        sense = _sense_starts if self.threads(len(worlds)) else _sense_starts_serial
-        sense(worlds, self.clear_args, self.sense_args, self.account_args)
+        for k, rng in zip(worlds, rngs, strict=True):
+            # knowledge copies the cleared maps when it resets: clear them first, in Python
+            self.worlds[k].begin_episode(rng, clear=self.python_step)
+        self._move_and_sense(worlds, None, clear=not self.python_step)
 
     def step(self, controls: np.ndarray) -> BatchRecord:
-        """Move every world's robots by ``controls`` (K, N, C) (``World.step``'s controls) and
-        sense; returns the batch's record of the step."""
-        if self.python_step:
-            for k, w in enumerate(self.worlds):
-                rec = w.step(controls[k])
-                self.mines_found[k] = rec.mines_found
-                self.min_spacing[k] = rec.min_spacing
-            return self.record
-        if not self.sector:
-            step = step_worlds if self.threads(self.n_worlds) else _step_worlds_serial
-            step(controls, self.sense_args, self.account_args)
-            return self.record
-        # the sector sensor: kernels in this thread around each world's draws (which dominate)
-        _move_and_sense_worlds(controls, self.sense_args)
-        for k, world in enumerate(self.worlds):  # chance detections from each world's generator
-            self.n_found[k] += world._detect_mines_sector()
-        _account_worlds(self.account_args)
+        """Move every world's robots by ``controls`` (K, N, C) and sense from the new poses: the
+        thesis's synchronous step. ``controls`` per robot: turn [rad] and speed [m], or
+        holonomic vx, vy [m] and yaw [rad], or diffdrive's wheel torques [N m] with
+        ``action_mode="torque"``. Returns the batch's record of the step."""
+        self._move_and_sense(self._all, controls, clear=False)
         return self.record
+
+    def _move_and_sense(self, worlds: np.ndarray, controls, clear: bool) -> None:
+        run = run_worlds if self.threads(len(worlds)) else run_worlds_serial
+        args = (self.clear_args, self.sense_args, self.account_args)
+        if not (self.python_step or self.sector):  # one kernel call for the whole step
+            run(worlds, controls, clear, True, *args)
+            return
+        run(worlds, controls, clear, False, *args)
+        if self.sector:  # chance detections, from each world's generator in turn
+            for k in worlds:
+                self.n_found[k] += self.worlds[k].detect_mines_sector()
+        run(worlds, None, False, True, *args, False)
+        if self.python_step:  # each robot adds what it sensed, then robots in range exchange
+            for k in worlds:
+                self.worlds[k].knowledge.update()
 
 
 @njit(cache=True, nogil=True)
@@ -248,48 +251,19 @@ def account(
         collisions[k, i] += coll[k, i] > 0
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def step_worlds(controls, sense_args, account_args):
-    """Every world's whole step, in parallel over the worlds."""
-    for k in prange(controls.shape[0]):
-        move_and_sense(k, controls, *sense_args)
-        account(k, *account_args)
-
-
-@njit(cache=True, nogil=True, parallel=True)
-def _sense_starts(worlds, clear_args, sense_args, account_args):
-    """``World.reset`` after its draws, for each world in ``worlds``, in parallel: the maps
-    cleared, then the first sensing."""
+def _run_worlds(worlds, controls, clear, finish, clear_args, sense_args, account_args,
+                sense=True):  # fmt: skip
+    """For each world k in ``worlds``: its maps cleared (``clear``: a reset's), its robots moved
+    by ``controls`` (None: a reset's first sensing) and sensed (``sense``), then, with
+    ``finish``, the step's accounting (explored count, mines and their gain, collisions)."""
     for j in prange(len(worlds)):
-        clear_maps(worlds[j], *clear_args)
-        move_and_sense(worlds[j], None, *sense_args)
-        account(worlds[j], *account_args)
+        k = worlds[j]
+        if clear:
+            clear_maps(k, *clear_args)
+        if sense:
+            move_and_sense(k, controls, *sense_args)
+        if finish:
+            account(k, *account_args)
 
 
-@njit(cache=True, nogil=True)
-def _sense_starts_serial(worlds, clear_args, sense_args, account_args):
-    """:func:`_sense_starts` in the calling thread (see ``PARALLEL_WORLDS``)."""
-    for j in range(len(worlds)):
-        clear_maps(worlds[j], *clear_args)
-        move_and_sense(worlds[j], None, *sense_args)
-        account(worlds[j], *account_args)
-
-
-@njit(cache=True, nogil=True)
-def _step_worlds_serial(controls, sense_args, account_args):
-    """:func:`step_worlds` in the calling thread."""
-    for k in range(controls.shape[0]):
-        move_and_sense(k, controls, *sense_args)
-        account(k, *account_args)
-
-
-@njit(cache=True, nogil=True)
-def _move_and_sense_worlds(controls, sense_args):
-    for k in range(controls.shape[0]):
-        move_and_sense(k, controls, *sense_args)
-
-
-@njit(cache=True, nogil=True)
-def _account_worlds(account_args):
-    for k in range(account_args[0].shape[0]):
-        account(k, *account_args)
+run_worlds, run_worlds_serial = parallel_and_serial(_run_worlds)

@@ -9,7 +9,9 @@ at every newly found mine with amplitude 1 ("unit" mode, eq. 5.5 literally).
 The update and the requantisation are numba kernels (:func:`add_gaussians`, :func:`quantise_gain`)
 that the single world, each robot's knowledge and the batched world (``core.batch``) all call, so
 their fields agree to the bit (numpy's vectorised ``exp`` and sums differ from scalar ones in the
-last place).
+last place). The density count (:func:`count_near`) looks up the found mines near each new one
+through a grid of cells, O(found + new x r^2) a step instead of O(found x new), with exactly the
+counts of the scan over all found mines (``core.reference.add_gaussians``, tests/test_gain.py).
 """
 
 import functools
@@ -78,19 +80,21 @@ def add_gaussians(total, rows, n_rows, found, new, explored, unit, r, max_amplit
     """The VIG update for the newly found mines ``new`` (all found: ``found``), in order: append a
     Gaussian row for each mine that earns one and add it to ``total`` (Phi_static plus the
     Gaussians so far, in the order they came). Fills ``box`` with the (ix0, ix1, iy0, iy1) cells
-    that changed; returns whether any did."""
+    that changed; returns whether any did.
+
+    In "density" mode a mine's count of found mines within ``r`` (``math.hypot(dx, dy) <= r``)
+    comes from :func:`count_near`, which visits only the found mines near it: the same counts as
+    a scan of all found mines (``core.reference.add_gaussians``), in O(found + new x r^2)."""
     density = len(found) / max(explored, 1)  # running mean, mines per m^2
     w, h = total.shape
+    near = np.zeros(0, np.int64) if unit else count_near(found, new, r, w, h)
     changed = False
     for m in range(len(new)):
         x, y = new[m, 0], new[m, 1]
         if unit:
             amplitude = 1.0
         else:
-            n_near = 0
-            for j in range(len(found)):
-                if math.hypot(found[j, 0] - x, found[j, 1] - y) <= r:
-                    n_near += 1
+            n_near = near[m]
             rel = n_near / (density * math.pi * r * r)
             if n_near < 2 or rel < 1.0:
                 continue
@@ -117,6 +121,100 @@ def add_gaussians(total, rows, n_rows, found, new, explored, unit, r, max_amplit
             box[0], box[1] = min(box[0], ix0), max(box[1], ix1)
             box[2], box[3] = min(box[2], iy0), max(box[3], iy1)
     return changed
+
+
+# The bucketed count: boxes with edges this far inside +-2^53 keep floor() and the one-cell
+# margin exact (a mine beyond it is counted by the scan), r * r far from underflow.
+_GRID_LIMIT = 1e12
+_TINY = 1e-100
+
+
+@njit(cache=True, nogil=True)
+def count_near(found, new, r, w, h):
+    """For each row (x, y) of ``new``, how many rows (fx, fy) of ``found`` have
+    ``math.hypot(fx - x, fy - y) <= r``: int64 (len(new),). By :func:`count_near_bucketed` when
+    that does less work than scanning all found mines for each new one (many found and new mines,
+    r small next to the map), else by the scan; the counts are the same either way."""
+    if uses_buckets(len(found), len(new), r, w, h):
+        return count_near_bucketed(found, new, r, w, h)
+    near = np.zeros(len(new), np.int64)
+    for m in range(len(new)):
+        near[m] = _scan(found, new[m, 0], new[m, 1], r)
+    return near
+
+
+@njit(cache=True, nogil=True)
+def uses_buckets(n_found, n_new, r, w, h):
+    """Whether :func:`count_near` buckets: setting up costs about w * h + n_found, then each new
+    mine visits (2 r + 3)^2 cells, against n_found for each in the scan."""
+    side = 2.0 * r + 3.0
+    per_mine = min(side, w) * min(side, h)
+    bucketed = w * h + n_found + n_new * per_mine < n_new * n_found
+    return bucketed and _TINY < r < _GRID_LIMIT
+
+
+@njit(cache=True, nogil=True)
+def count_near_bucketed(found, new, r, w, h):
+    """:func:`count_near` through the w x h grid of cells: the found mines are sorted by the cell
+    that holds them (an edge cell also holds those beyond it) and each new mine tests, with the
+    scan's ``hypot(dx, dy) <= r``, only those in the cells that a point within r of it can lie in,
+    plus one cell each way (in floating point too hypot(dx, dy) >= |dx| and |dy|, so no mine
+    within r is left out). The same counts as the scan for any r and positions."""
+    nf, nn = len(found), len(new)
+    near = np.zeros(nn, np.int64)
+    if nf == 0 or nn == 0:
+        return near
+    # counting sort by cell ix * h + iy: the found mines of cell c are xs, ys[start[c]:start[c + 1]]
+    start = np.zeros(w * h + 1, np.int64)
+    cell = np.empty(nf, np.int64)
+    for j in range(nf):
+        cell[j] = _cell(found[j, 0], w) * h + _cell(found[j, 1], h)
+        start[cell[j] + 1] += 1
+    for c in range(w * h):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    xs, ys = np.empty(nf), np.empty(nf)
+    for j in range(nf):
+        c = cell[j]
+        xs[fill[c]], ys[fill[c]] = found[j, 0], found[j, 1]
+        fill[c] += 1
+    # d2 = dx^2 + dy^2 below inner: surely hypot(dx, dy) <= r; above outer: surely not; between,
+    # hypot decides. The margin, 1e-9 relative, is millions of times the rounding of d2, r * r
+    # and hypot, so the shortcut never disagrees with hypot.
+    fast = _TINY < r < _GRID_LIMIT
+    inner, outer = r * r * (1.0 - 1e-9), r * r * (1.0 + 1e-9)
+    for m in range(nn):
+        x, y = new[m, 0], new[m, 1]
+        if not (fast and abs(x) + r < _GRID_LIMIT and abs(y) + r < _GRID_LIMIT):
+            near[m] = _scan(found, x, y, r)
+            continue
+        ix0, ix1 = _cell(math.floor(x - r) - 1.0, w), _cell(math.floor(x + r) + 1.0, w)
+        iy0, iy1 = _cell(math.floor(y - r) - 1.0, h), _cell(math.floor(y + r) + 1.0, h)
+        n_near = 0
+        for ix in range(ix0, ix1 + 1):
+            for j in range(start[ix * h + iy0], start[ix * h + iy1 + 1]):
+                dx, dy = xs[j] - x, ys[j] - y
+                d2 = dx * dx + dy * dy
+                if d2 < inner or (d2 <= outer and math.hypot(dx, dy) <= r):
+                    n_near += 1
+        near[m] = n_near
+    return near
+
+
+@njit(cache=True, nogil=True)
+def _scan(found, x, y, r):
+    """The found mines within r of (x, y), by scanning them all (the update's original loop)."""
+    n_near = 0
+    for j in range(len(found)):
+        if math.hypot(found[j, 0] - x, found[j, 1] - y) <= r:
+            n_near += 1
+    return n_near
+
+
+@njit(cache=True, nogil=True)
+def _cell(v, n):
+    """The cell of an axis of n cells that holds coordinate v; beyond the axis, the edge cell."""
+    return int(min(max(math.floor(v), 0.0), n - 1.0))
 
 
 @njit(cache=True, nogil=True)

@@ -1,13 +1,12 @@
-"""The world state and its step: robots, explored/frontier grids, mines, the gain field.
+"""One world's state: robots, explored/frontier grids, mines, the gain field.
 
-Pure state + dynamics, no RL vocabulary. The state that observations read lives in uint8 planes
+Pure state, no RL vocabulary; ``core.batch.WorldBatch`` steps it (alone or with others). The state that observations read lives in uint8 planes
 padded by ``pad`` cells (so that crops are slices) and in a block-downsampled copy for the
 whole-map observation; both are updated incrementally by the sensing kernel, never recomputed.
 """
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -19,7 +18,6 @@ from mrcov_env.core.generation import free_cell_count, map_walls, obstacle_mask,
 from mrcov_env.core.geometry import sector_qualities
 from mrcov_env.core.knowledge import Knowledge
 from mrcov_env.core.mines import place_mines
-from mrcov_env.core.walls import stop_at_walls
 from mrcov_env.scenario import Scenario
 
 
@@ -27,18 +25,6 @@ def block_side(width: int, height: int, global_size: int) -> int:
     """Cells (metres) per side of one block of the whole-map image: ``global_size`` blocks per
     side cover the longer of the map's sides."""
     return math.ceil(max(width, height) / global_size)
-
-
-@dataclass(frozen=True)
-class StepRecord:
-    """What one step changed, per robot: the input of rewards and metrics."""
-
-    new_cells: np.ndarray  # (N,) cells this robot explored first
-    mines_found: np.ndarray  # (N,) mines this robot found
-    collisions: np.ndarray  # (N,) other robots now closer than collision_distance
-    blocked: np.ndarray  # (N,) bool: stopped by an obstacle this step
-    distance: np.ndarray  # (N,) metres moved
-    min_spacing: float  # smallest pairwise distance now (inf for one robot)
 
 
 class World:
@@ -125,15 +111,10 @@ class World:
         return int(self._counts[1])
 
     # ------------------------------------------------------------------ lifecycle
-    def reset(self, rng: np.random.Generator) -> StepRecord:
-        """Start a new episode (start poses, mines) from ``rng`` and sense from the start poses."""
-        self.begin_episode(rng)
-        return self._sense()
-
     def begin_episode(self, rng: np.random.Generator, clear: bool = True) -> None:
-        """``reset`` up to the first sensing: the draws from ``rng`` and the cleared state.
-        ``clear=False`` leaves the map-sized arrays to :func:`clear_maps` (``core.batch``
-        clears and senses many worlds' starts in one parallel call)."""
+        """A reset up to the first sensing: the draws from ``rng`` and the cleared state.
+        ``clear=False`` leaves the map-sized arrays to :func:`clear_maps`, which
+        ``core.batch.WorldBatch.reset`` runs with the first sensing, for many worlds at once."""
         s = self.scenario
         self.rng = rng
         self.positions[:], self.headings[:] = start_poses(s, rng)
@@ -164,94 +145,8 @@ class World:
         """What :func:`clear_maps` copies in: Phi_static and its two observation images."""
         return (self.gain.static, *self._static_gain_planes, self.pad)
 
-    def step(self, controls: np.ndarray) -> StepRecord:
-        """Move all robots (``controls``: (N, 2) turn [rad], speed [m], or holonomic (N, 3)
-        vx, vy [m], yaw [rad], or diffdrive's wheel torques (N, 2) [N m] with
-        ``action_mode="torque"``), then sense from all new poses: the thesis's synchronous step."""
-        self._start[:] = self.positions
-        if self.diffdrive:
-            D.move_diffdrive(
-                self.positions,
-                self.headings,
-                self.wheel_speeds,
-                controls,
-                self.torque_mode,
-                self.model,
-                D.SUBSTEPS,
-                self.width,
-                self.height,
-                self.obstacles,
-                self.walls,
-                self._dist,
-                self._blocked,
-            )
-        else:
-            K.move(
-                self.positions,
-                self.headings,
-                controls,
-                self.kinematics,
-                self.width,
-                self.height,
-                self.obstacles,
-                self._dist,
-                self._blocked,
-            )
-        if self.walls is not None and not self.diffdrive:  # diffdrive: in every sub-step
-            stop_at_walls(self._start, self.positions, self.walls, self._dist, self._blocked)
-        self.distance += self._dist
-        self._counts[1] += 1
-        return self._sense()
-
-    # ------------------------------------------------------------------ internals
-    def _sense(self) -> StepRecord:
-        s = self.scenario
-        new = self._new
-        new[:] = 0
-        n_found = K.sense(
-            self.positions,
-            self.headings,
-            self.sensor,
-            s.vision_radius,
-            s.sensor_half_angle,
-            s.sector_coverage_threshold,
-            self.pad,
-            self.planes,
-            self.quality,
-            self.mine_grid,
-            self.mine_finder,
-            new,
-            self.gcounts,
-            self.gplanes,
-            self.block_free_div,
-            self.factor,
-        )
-        if self.sensor == K.SENSOR_SECTOR:
-            n_found += self._detect_mines_sector()
-        self._counts[0] += int(new.sum())
-        mines_found = np.zeros(self.n, np.int64)
-        if n_found:
-            newly = np.flatnonzero((self.mine_finder >= 0) & (self.mine_step < 0))
-            self.mine_step[newly] = self.step_count
-            np.add.at(mines_found, self.mine_finder[newly], 1)
-            found = self.mine_cells[self.mine_finder >= 0] + 0.5
-            box = self.gain.update(found, self.mine_cells[newly] + 0.5, self.explored_count)
-            if box is not None:
-                self._refresh_gain_planes(box)
-        if self.knowledge is not None:
-            self.knowledge.update()
-        _, dmin = K.pair_collisions(self.positions, s.collision_distance, self._coll)
-        self.collisions += self._coll > 0
-        return StepRecord(
-            new.copy(),
-            mines_found,
-            self._coll.copy(),
-            self._blocked.copy(),
-            self._dist.copy(),
-            float(dmin),
-        )
-
-    def _detect_mines_sector(self) -> int:
+    # ------------------------------------------------------------------ per-world sensing
+    def detect_mines_sector(self) -> int:
         """Each unfound mine is found with probability 1 - prod_i(1 - p_i) (one draw per unfound
         mine, in mine order); returns how many were found.
 
