@@ -61,7 +61,9 @@ __all__ = [
     "ENV_ID",
     "CentralisedCoverageEnv",
     "env_factory",
+    "joint_observations",
     "register",
+    "team_infos",
 ]
 
 ENV_ID = "mrcov/Coverage-v0"
@@ -172,26 +174,53 @@ class CentralisedCoverageEnv(gym.Env):
         return a.reshape(self.n_robots, self.robot_action_size)
 
     def _joint_obs(self, obs: dict):
-        per = [obs[r] for r in self.robots]
-        local = np.concatenate([o["local"] for o in per], axis=0)
-        glob = np.concatenate(
-            [per[0]["global"][:ROBOTS]] + [o["global"][ROBOTS:] for o in per], axis=0
-        )
-        state = np.concatenate([o["state"] for o in per])
-        if self._encoder.mode == "dict":
-            return {"local": local, "global": glob, "state": state}
-        return self._encoder.encode(local[None], glob[None], state[None])[0]
+        rows = {key: np.stack([obs[r][key] for r in self.robots]) for key in obs[self.robots[0]]}
+        joint = joint_observations(rows, self.n_robots, self._encoder)
+        return {key: v[0] for key, v in joint.items()} if isinstance(joint, dict) else joint[0]
 
     def _team_info(self, infos: dict) -> dict:
         if not infos:
             return {}
-        first = infos[self.robots[0]]
-        return {
-            "coverage": float(first["coverage"]),
-            "mines_found": int(first["mines_found"]),
-            "distance": float(sum(infos[r]["distance"] for r in self.robots)),
-            "collisions": int(sum(infos[r]["collisions"] for r in self.robots)),
-        }
+        per = [infos[r] for r in self.robots]
+        team = team_infos(
+            np.array([per[0]["coverage"]]), np.array([per[0]["mines_found"]]),
+            np.array([[i["distance"] for i in per]]), np.array([[i["collisions"] for i in per]]),
+        )  # fmt: skip
+        return {key: value[0].item() for key, value in team.items()}
+
+
+def joint_observations(rows: dict, n_robots: int, encoder: ObservationEncoder):
+    """Each world's joint observation from the per-robot rows ``{key: (K N, ...)}`` of the dict
+    observation (world-major, as the engine lays them out), as ``encoder``'s mode gives it:
+    every robot's crop stacked, the shared whole-map planes once then each robot's own, every
+    robot's state in robot order. Fresh arrays, ``(K, ...)``."""
+    n, local = n_robots, rows["local"]
+    k = len(local) // n
+    local = local.reshape(k, n * local.shape[1], *local.shape[2:]).copy()
+    glob = rows["global"].reshape(k, n, *rows["global"].shape[1:])
+    glob = np.concatenate(
+        [glob[:, 0, :ROBOTS], glob[:, :, ROBOTS:].reshape(k, -1, *glob.shape[3:])], axis=1
+    )
+    state = rows["state"].reshape(k, -1).copy()
+    return encoder.encode(local, glob, state)
+
+
+def team_infos(coverage, mines_found, distance, collisions) -> dict[str, np.ndarray]:
+    """The team's infos per world from the engine's ``(K,)`` and ``(K, N)`` arrays: coverage and
+    mines found, distance and collisions summed over the robots in robot order."""
+    distance_sum, collision_sum = (
+        distance[:, 0].astype(np.float64),
+        collisions[:, 0].astype(np.int64),
+    )
+    for i in range(1, distance.shape[1]):
+        distance_sum = distance_sum + distance[:, i]
+        collision_sum = collision_sum + collisions[:, i]
+    return {
+        "coverage": np.asarray(coverage, np.float64),
+        "mines_found": np.asarray(mines_found, np.int64),
+        "distance": distance_sum,
+        "collisions": collision_sum,
+    }
 
 
 def register(env_id: str = ENV_ID) -> bool:

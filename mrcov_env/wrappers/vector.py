@@ -29,8 +29,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from mrcov_env.batched import BatchedEnv
-from mrcov_env.observations import ROBOTS
-from mrcov_env.wrappers.centralised import CentralisedCoverageEnv
+from mrcov_env.wrappers.centralised import CentralisedCoverageEnv, joint_observations, team_infos
 
 __all__ = ["CoverageVectorEnv"]
 
@@ -129,35 +128,18 @@ class CoverageVectorEnv(VectorEnv):
 
     def _joint_obs(self, obs: dict):
         """The batched env's per-robot rows -> each world's joint observation (fresh arrays)."""
-        n = self.n_robots
-        local = obs["local"]
-        k = len(local) // n
-        local = local.reshape(k, n * local.shape[1], *local.shape[2:]).copy()
-        glob = obs["global"].reshape(k, n, *obs["global"].shape[1:])
-        glob = np.concatenate(
-            [glob[:, 0, :ROBOTS], glob[:, :, ROBOTS:].reshape(k, -1, *glob.shape[3:])], axis=1
-        )
-        state = obs["state"].reshape(k, -1).copy()
-        return self._single._encoder.encode(local, glob, state)
+        return joint_observations(obs, self.n_robots, self._single._encoder)
 
     def _infos(self, info: dict, where: np.ndarray | None = None) -> dict:
         """The team infos of ``CentralisedCoverageEnv`` with ``SyncVectorEnv``'s ``_key`` masks;
         ``where``: the envs the rows of ``info`` belong to (the others stay zero)."""
         k = self.num_envs
         rows = np.ones(k, bool) if where is None else where
-        # sums over the robots in robot order, as the single env's Python sum() adds them
-        distance, collisions = info["distance"][:, 0].copy(), info["collisions"][:, 0].copy()
-        for i in range(1, self.n_robots):
-            distance += info["distance"][:, i]
-            collisions += info["collisions"][:, i]
+        team = team_infos(info["coverage"], info["mines_found"], info["distance"],
+                          info["collisions"])  # fmt: skip
         out = {}
-        for key, values, dtype in (
-            ("coverage", info["coverage"], np.float64),
-            ("mines_found", info["mines_found"], np.int64),
-            ("distance", distance, np.float64),
-            ("collisions", collisions, np.int64),
-        ):
-            out[key] = np.zeros(k, dtype)
+        for key, values in team.items():
+            out[key] = np.zeros(k, values.dtype)
             out[key][rows] = values
             out[f"_{key}"] = rows.copy()
         return out
