@@ -1,6 +1,11 @@
 """The part of the VecEnv adapter that steps env copies: shared by the in-process mode and by the
 worker processes. It imports neither torch nor stable-baselines3, so a worker starts in the time it
 takes to import numpy and ``mrcov_env``.
+
+mrcov's own copies (:class:`EnvFactory`, no rendering) are a shard of the engine: one
+``agents.slots.WorldSlots`` of as many worlds as the worker has copies, stepped in one call.
+:class:`EnvCopies` steps any other ``ParallelEnv`` (a wrapped one, another library's, or mrcov's
+with a ``render_mode``) copy by copy, with the same slot conventions.
 """
 
 from __future__ import annotations
@@ -14,7 +19,15 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["EnvCopies", "EnvFactory", "obs_keys", "shared_views", "slot_actions", "worker"]
+__all__ = [
+    "EnvCopies",
+    "EnvFactory",
+    "env_copies",
+    "obs_keys",
+    "shared_views",
+    "slot_actions",
+    "worker",
+]
 
 
 def obs_keys(space) -> dict:
@@ -68,6 +81,17 @@ class EnvFactory:
 
             env = CriticObservation(env)
         return env
+
+    def same_worlds(self, other: Any) -> bool:
+        """Whether ``other`` makes the same env, with nothing to render: copies of it can be
+        worlds of one batch."""
+        return (
+            isinstance(other, EnvFactory)
+            and self.render_mode is None
+            and other.render_mode is None
+            and (self.scenario, self.overrides, self.critic)
+            == (other.scenario, other.overrides, other.critic)
+        )
 
     def __repr__(self) -> str:
         return (
@@ -247,6 +271,24 @@ class EnvCopies:
             env.close()
 
 
+def env_copies(
+    env_fns: Sequence[Callable],
+    monitor: bool = True,
+    out: dict[str, np.ndarray] | None = None,
+    max_episode_steps: int | None = None,
+):
+    """What steps ``env_fns``' copies: a batch of the engine (``WorldSlots``) when they are all
+    mrcov's :class:`EnvFactory` of one scenario without rendering, else :class:`EnvCopies`."""
+    first = env_fns[0]
+    if isinstance(first, EnvFactory) and all(first.same_worlds(f) for f in env_fns):
+        from agents.slots import WorldSlots
+
+        return WorldSlots(first.scenario, len(env_fns), first.overrides, monitor=monitor,
+                          critic=first.critic, max_episode_steps=max_episode_steps,
+                          out=out)  # fmt: skip
+    return EnvCopies(env_fns, monitor=monitor, out=out, max_episode_steps=max_episode_steps)
+
+
 def shared_views(buffers: dict[str, tuple[Any, tuple, str]]) -> dict[str, np.ndarray]:
     """numpy views of ``{key: (RawArray, shape, dtype)}``."""
     return {
@@ -263,7 +305,7 @@ def worker(
     (shared with the main process) before the answer is sent."""
     parent_remote.close()
     try:
-        copies = EnvCopies(
+        copies = env_copies(
             pickle.loads(payload),
             monitor=monitor,
             out=shared_views(buffers),

@@ -1,13 +1,12 @@
 """``mrcov_env.batched.BatchedEnv`` -> stable-baselines3 ``VecEnv``: K worlds stepped in one call.
 
-The same slots and conventions as ``agents.vec_env.MultiAgentVecEnv`` over K ``parallel_env``
-copies (slot ``k * n_robots + i`` is ``robot_i`` of world ``k``; ``terminal_observation``,
-``TimeLimit.truncated``, ``episode`` / ``episode_team`` infos, ``seed()`` giving world ``k`` the
-seed ``seed + k``, ``reset_infos``, ``max_episode_steps``, ``critic=True``), and the same numbers:
-world ``k`` of the batched env is bit-identical to a single env reset with ``seed + k``, so a run
-gives the episodes ``MultiAgentVecEnv`` gives (``tests/test_frontends.py`` checks it step by step).
-What changes is the cost: one batched step instead of a Python loop over K envs and their
-per-robot dicts.
+Slot ``k * n_robots + i`` is ``robot_i`` of world ``k``; the SB3 conventions (``terminal_observation``,
+``TimeLimit.truncated``, ``episode`` / ``episode_team`` infos, ``reset_infos``, ``max_episode_steps``,
+``critic=True``, limited communication's ``known_*`` and ``neighbours`` infos) are
+``agents.slots.WorldSlots``'s, which the worker processes of ``agents.vec_env.MultiAgentVecEnv``
+step too; ``seed()`` gives world ``k`` the seed ``seed + k``. World ``k`` equals a single
+``parallel_env`` reset with ``seed + k``, step by step (``tests/test_frontends.py`` checks it
+against copies of ``parallel_env`` stepped one by one).
 
 ``step()``'s observations are the batched env's own buffers, returned without a copy (copying
 every robot's images each step would cost a good part of the step): one stays valid until the step
@@ -22,20 +21,15 @@ value for the worlds of the slots given. There is nothing to render (``render_mo
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from agents._worker import slot_actions
-from agents.critic_obs import CRITIC_KEY, CriticObservation
-from mrcov_env.batched import BatchedEnv
+from agents.slots import WorldSlots
 
 __all__ = ["BatchedVecEnv"]
-
-_INFO_KEYS = ("coverage", "mines_found", "distance", "collisions")
 
 
 class BatchedVecEnv(VecEnv):
@@ -62,65 +56,20 @@ class BatchedVecEnv(VecEnv):
         max_episode_steps: int | None = None,
         parallel: bool = False,
     ):
-        env = BatchedEnv(
-            scenario, n_envs, max_episode_steps=max_episode_steps, parallel=parallel,
-            **(overrides or {}),
+        self._slots = slots = WorldSlots(
+            scenario, n_envs, overrides, monitor=monitor, critic=critic,
+            max_episode_steps=max_episode_steps, parallel=parallel,
         )  # fmt: skip
-        if critic and env.scenario.obs_mode != "dict":
-            env.close()
-            raise ValueError(
-                f"critic=True needs obs_mode='dict' (the critic's key joins the Dict), got "
-                f"obs_mode={env.scenario.obs_mode!r}"
-            )
-        self._env = env
-        self.n_copies = k = env.n_envs
-        self.n_robots = n = env.n_robots
-        self.possible_agents = list(env.possible_agents)
+        self._env = slots.env
+        self.n_copies = k = slots.k
+        self.n_robots = n = slots.n
+        self.possible_agents = list(slots.agents)
         self.monitor = monitor
         self.critic = critic
         self.closed = False
-        space = env.single_observation_space
-        if critic:
-            size = env.state_space.shape[0] + n
-            space = spaces.Dict(
-                {**space.spaces, CRITIC_KEY: spaces.Box(-1.0, 1.0, (size,), np.float32)}
-            )
-        self._eye = np.tile(np.eye(n, dtype=np.float32), (k, 1))
-        self._attrs: list[dict[str, Any]] = [{} for _ in range(k)]
         self._seed: int | None = None
         self._actions: np.ndarray | None = None
-        self.t_start = time.time()
-        self._returns = np.zeros((k, n))
-        self._lengths = np.zeros(k, np.int64)
-        self._to90 = np.full(k, -1, np.int64)  # step that reached 90 % coverage; -1: not yet
-        super().__init__(k * n, space, env.single_action_space)
-
-    # ------------------------------------------------------------------ helpers
-    def _obs(self, obs, states: np.ndarray | None = None):
-        """The batched observation, with the critic key of ``states`` (default: ``state()``)."""
-        if not self.critic:
-            return obs
-        states = self._env.state() if states is None else states
-        critic = np.concatenate(
-            [np.repeat(states, self.n_robots, axis=0), self._eye[: len(states) * self.n_robots]],
-            axis=1,
-        )
-        return {**obs, CRITIC_KEY: critic}
-
-    def _slot_infos(self, info: dict) -> list[dict]:
-        """One info dict per slot of the worlds in ``info`` (arrays (K,) and (K, N))."""
-        cov, mines = info["coverage"].tolist(), info["mines_found"].tolist()
-        dist, coll = info["distance"].tolist(), info["collisions"].tolist()
-        return [
-            {"coverage": cov[k], "mines_found": mines[k], "distance": d, "collisions": c}
-            for k in range(len(cov))
-            for d, c in zip(dist[k], coll[k], strict=True)
-        ]
-
-    def _start_episodes(self, worlds, coverage: np.ndarray) -> None:
-        self._returns[worlds] = 0.0
-        self._lengths[worlds] = 0
-        self._to90[worlds] = np.where(coverage >= 0.9, 0, -1)
+        super().__init__(k * n, slots.observation_space, slots.action_space)
 
     def _check_open(self, cmd: str) -> None:
         if self.closed:
@@ -136,14 +85,11 @@ class BatchedVecEnv(VecEnv):
 
     def reset(self):
         self._check_open("reset")
-        obs, info = self._env.reset(seed=self._seed)
+        obs, self.reset_infos = self._slots.reset(self._seed)
         self._seed = None
         self._reset_seeds()
         self._reset_options()
-        self._start_episodes(slice(None), info["coverage"])
-        self.reset_infos = self._slot_infos(info)
-        obs = {key: arr.copy() for key, arr in obs.items()} if isinstance(obs, dict) else obs.copy()
-        return self._obs(obs)
+        return obs
 
     def step_async(self, actions: np.ndarray) -> None:
         self._check_open("step_async")
@@ -155,99 +101,38 @@ class BatchedVecEnv(VecEnv):
         if self._actions is None:
             raise RuntimeError("BatchedVecEnv.step_wait called without step_async")
         actions, self._actions = self._actions, None
-        obs, rew, terminated, truncated, info = self._env.step(actions)
-        n = self.n_robots
-        ended = np.flatnonzero(info["final"])
-        step_info = info  # what each slot's info reports: the step's values, terminal ones if ended
-        if len(ended):
-            step_info = {key: info[key].copy() for key in _INFO_KEYS}
-            for key in _INFO_KEYS:
-                step_info[key][ended] = info["final_info"][key]
-        self._returns += rew.reshape(self.n_copies, n)
-        self._lengths += 1
-        reached = (self._to90 < 0) & (step_info["coverage"] >= 0.9)
-        self._to90[reached] = self._lengths[reached]
-        infos = self._slot_infos(step_info)
-        if len(ended):
-            self._end_episodes(ended, infos, terminated, truncated, info)
-        dones = np.repeat(terminated | truncated, n)
-        return self._obs(obs), rew.astype(np.float32), dones, infos
-
-    def _end_episodes(self, ended, infos, terminated, truncated, info) -> None:
-        """SB3's episode-end infos for the slots of ``ended``, and their next episode's start."""
-        n = self.n_robots
-        final = info["final_obs"]
-        if self.critic:
-            final = self._obs(final, info["final_state"])
-        keyed = isinstance(final, dict)
-        new_infos = self._slot_infos({key: info[key][ended] for key in _INFO_KEYS})
-        now = round(time.time() - self.t_start, 6)
-        for j, k in enumerate(ended.tolist()):
-            length = int(self._lengths[k])
-            limit = bool(truncated[k] and not terminated[k])
-            for i in range(n):
-                row, slot = j * n + i, k * n + i
-                slot_info = infos[slot]
-                slot_info["terminal_observation"] = (
-                    {key: arr[row].copy() for key, arr in final.items()}
-                    if keyed
-                    else final[row].copy()
-                )
-                slot_info["TimeLimit.truncated"] = limit
-                if self.monitor:
-                    r = round(float(self._returns[k, i]), 6)
-                    slot_info["episode"] = {"r": r, "l": length, "t": now}
-                self.reset_infos[slot] = new_infos[j * n + i]
-            first = infos[k * n]
-            to90 = int(self._to90[k])
-            first["episode_team"] = {
-                "coverage": first["coverage"],
-                "mines_found": first["mines_found"],
-                "steps": length,
-                "steps_to_90": to90 if to90 >= 0 else None,
-            }
-        self._start_episodes(ended, info["coverage"][ended])
+        obs, rewards, dones, infos, reset_infos = self._slots.step(actions)
+        for slot, info in reset_infos.items():
+            self.reset_infos[slot] = info
+        return obs, rewards, dones, infos
 
     def close(self) -> None:
         """Close the batched env; calling it again does nothing."""
         if not self.closed:
-            self._env.close()
+            self._slots.close()
             self.closed = True
 
     # ------------------------------------------------------------------ per-world access
     def _worlds(self, indices: VecEnvIndices) -> list[int]:
         return [s // self.n_robots for s in self._get_indices(indices)]
 
-    def _attr(self, k: int, name: str) -> Any:
-        if name in self._attrs[k]:
-            return self._attrs[k][name]
-        if name == "world":
-            return self._env.world(k)
-        if name == "render_mode":
-            return None
-        return getattr(self._env, name)
-
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return [self._attr(k, attr_name) for k in self._worlds(indices)]
+        return self._slots.get_attr(attr_name, self._worlds(indices))
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        for k in set(self._worlds(indices)):
-            self._attrs[k][attr_name] = value
+        self._slots.set_attr(attr_name, value, sorted(set(self._worlds(indices))))
 
     def env_method(
         self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs
     ) -> list[Any]:
-        worlds = self._worlds(indices)
-        if method_name == "state" and not method_args and not method_kwargs:
-            states = self._env.state()
-            return [states[k].copy() for k in worlds]
-        return [self._attr(k, method_name)(*method_args, **method_kwargs) for k in worlds]
+        return self._slots.env_method(
+            method_name, method_args, method_kwargs, self._worlds(indices)
+        )
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         """True only for ``CriticObservation`` with ``critic=True`` (what the copies of
         ``MultiAgentVecEnv`` are wrapped in)."""
-        wrapped = self.critic and issubclass(CriticObservation, wrapper_class)
-        return [wrapped] * len(self._worlds(indices))
+        return self._slots.is_wrapped(wrapper_class, self._worlds(indices))
 
     def get_images(self) -> list[None]:
         return [None] * self.num_envs

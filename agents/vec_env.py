@@ -31,7 +31,10 @@ adapter takes about as much code as working around both, and it has neither prob
 
 Modes: ``n_workers=0`` steps every copy in this process; ``n_workers=w`` spreads the copies over ``w``
 worker processes (``multiprocessing``, ``forkserver`` by default) that step in parallel between
-``step_async`` and ``step_wait``. Workers write observations into shared memory (``RawArray``)
+``step_async`` and ``step_wait``. Copies made by mrcov's own :class:`EnvFactory` (no rendering)
+are a shard of the engine in each worker, stepped as one batch (``agents.slots.WorldSlots``, the
+slot conventions ``BatchedVecEnv`` uses too); any other ``ParallelEnv`` factory is stepped copy
+by copy (``agents._worker.EnvCopies``). Workers write observations into shared memory (``RawArray``)
 rather than pickling them through the pipe; only rewards, flags, infos and terminal observations
 travel by pipe. ``env_fns[0]`` is called once in this process as well, to size those buffers.
 The env factories are sent with cloudpickle, so lambdas work. As with any start method other than
@@ -51,7 +54,15 @@ import cloudpickle
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from agents._worker import EnvCopies, EnvFactory, obs_keys, shared_views, slot_actions, worker
+from agents._worker import (
+    EnvCopies,
+    EnvFactory,
+    env_copies,
+    obs_keys,
+    shared_views,
+    slot_actions,
+    worker,
+)
 
 __all__ = ["EnvFactory", "MultiAgentVecEnv", "make_vec_env"]
 
@@ -97,7 +108,7 @@ class MultiAgentVecEnv(VecEnv):
         self._procs: list = []
         self._shared: list[dict[str, np.ndarray]] = []  # per worker: its observation buffers
         if n_workers == 0:
-            self._local = EnvCopies(env_fns, monitor=monitor, max_episode_steps=max_episode_steps)
+            self._local = env_copies(env_fns, monitor=monitor, max_episode_steps=max_episode_steps)
             info = self._local.info()
             self._groups = [list(range(self.n_copies))]
         else:
@@ -215,6 +226,7 @@ class MultiAgentVecEnv(VecEnv):
         """One observation from the groups' parts (None: read the worker's shared buffers,
         copied, since the worker overwrites them at the next step): a dict, or the array of a
         non-Dict space (stored under the key None)."""
+        parts = [{None: p} if isinstance(p, np.ndarray) else p for p in parts]  # a shard's array
         if self._local is None:
             parts = [self._shared[w] if p is None else p for w, p in enumerate(parts)]
             if len(parts) == 1:
@@ -374,22 +386,19 @@ def make_vec_env(
 
     ``seed``: copy ``k`` starts from ``seed + k`` (``PPO(seed=...)`` re-seeds the same way).
     ``n_workers=0`` (default) steps the copies as one ``mrcov_env.batched.BatchedEnv``
-    (``agents.batched_vec_env.BatchedVecEnv``: the same episodes, numbers and infos, one call per
-    step); ``n_workers >= 1`` uses that many worker processes with ``start_method`` (default
-    ``forkserver``), a ``MultiAgentVecEnv``. ``MultiAgentVecEnv`` also serves what the batched
-    env cannot do: ``render_mode`` (it has no renderer) and limited communication
-    (``comm_range``: its infos lack the robots' ``known_*`` and ``neighbours``, and it steps each
-    world in Python anyway). ``critic=True`` adds the centralised critic's ``critic`` key to every
-    observation (``agents.critic_obs``); ``max_episode_steps`` truncates training episodes sooner
-    than the env does.
+    (``agents.batched_vec_env.BatchedVecEnv``: one call per step); ``n_workers >= 1`` spreads
+    them over that many worker processes with ``start_method`` (default ``forkserver``), each
+    stepping its share as one batch (``MultiAgentVecEnv``). ``render_mode`` also takes
+    ``MultiAgentVecEnv``, whose copies of ``parallel_env`` draw themselves. The same seeds give
+    the same episodes, numbers and infos every way. ``critic=True`` adds the centralised
+    critic's ``critic`` key to every observation (``agents.critic_obs``); ``max_episode_steps``
+    truncates training episodes sooner than the env does.
     """
     from agents.batched_vec_env import BatchedVecEnv
-    from mrcov_env.env import resolve_scenario
 
     if not isinstance(n_envs, int) or n_envs < 1:
         raise ValueError(f"n_envs = {n_envs!r}: expected an integer >= 1")
-    batched = n_workers == 0 and render_mode is None
-    if batched and resolve_scenario(scenario, overrides or {}).comm_range is None:
+    if n_workers == 0 and render_mode is None:
         venv = BatchedVecEnv(scenario, n_envs, overrides, monitor=monitor, critic=critic,
                              max_episode_steps=max_episode_steps)  # fmt: skip
     else:

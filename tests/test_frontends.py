@@ -17,6 +17,7 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs.utils import RandomPolicy, check_env_specs
 
+from agents._worker import EnvCopies
 from agents.batched_vec_env import BatchedVecEnv
 from agents.callbacks import TeamMetricsCallback
 from agents.critic_obs import CriticObservation
@@ -94,7 +95,11 @@ def test_sb3_batched_equals_multi_agent_vec_env(case):
     batched = make_vec_env(scenario, n_envs, seed, overrides, **kw)
     assert isinstance(batched, BatchedVecEnv)
     factory = EnvFactory(scenario, overrides, critic=kw.get("critic", False))
-    ref = MultiAgentVecEnv([factory] * n_envs, max_episode_steps=kw.get("max_episode_steps"))
+    # not an EnvFactory: copies of parallel_env stepped one by one (EnvCopies), the reference
+    ref = MultiAgentVecEnv(
+        [lambda: factory()] * n_envs, max_episode_steps=kw.get("max_episode_steps")
+    )
+    assert isinstance(ref._local, EnvCopies)
     ref.seed(seed)
     assert batched.observation_space == ref.observation_space
     assert batched.action_space == ref.action_space
@@ -170,19 +175,38 @@ def test_sb3_attributes_methods_and_errors():
         make_vec_env("thesis-multi5", 1, 0, dict(SMALL, obs_mode="flat"), critic=True)
 
 
-def test_make_vec_env_keeps_multi_agent_vec_env_for_workers_rendering_and_comm():
+def test_make_vec_env_batches_in_process_and_shards_over_workers():
     assert isinstance(make_vec_env("thesis-multi5", 1, 0, SMALL), BatchedVecEnv)
-    for scenario, kw in (
-        ("thesis-multi5", dict(n_workers=1)),
-        ("thesis-multi5", dict(render_mode="rgb_array")),
-        ("comm-5", {}),  # the robots' own knowledge in the infos
-    ):
-        venv = make_vec_env(scenario, 1, 0, SMALL, **kw)
+    comm = make_vec_env("comm-5", 2, 0, SMALL)  # the robots' own knowledge in the infos
+    assert isinstance(comm, BatchedVecEnv)
+    comm.reset()
+    assert "neighbours" in comm.reset_infos[0] and "known_coverage" in comm.reset_infos[1]
+    comm.close()
+    for kw in (dict(n_workers=1), dict(render_mode="rgb_array")):
+        venv = make_vec_env("thesis-multi5", 1, 0, SMALL, **kw)
         assert isinstance(venv, MultiAgentVecEnv)
-        venv.reset()
-        if scenario == "comm-5":
-            assert "neighbours" in venv.reset_infos[0]
         venv.close()
+
+
+@pytest.mark.parametrize("scenario", ["thesis-multi5", "comm-5"])
+def test_worker_shards_equal_the_in_process_batch(scenario):
+    """Two workers, each stepping its copies as one batch of the engine (WorldSlots), give
+    what one in-process batch gives, step by step."""
+    kw = dict(SMALL, max_steps=12)
+    batched = make_vec_env(scenario, 3, 7, kw, critic=scenario == "thesis-multi5")
+    sharded = make_vec_env(scenario, 3, 7, kw, critic=scenario == "thesis-multi5", n_workers=2)
+    assert same_obs(copied(batched.reset()), sharded.reset())
+    assert batched.reset_infos == sharded.reset_infos
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        act = random_actions(batched.action_space, rng, batched.num_envs)
+        got, want = sharded.step(act), batched.step(act)
+        assert same_obs(got[0], want[0]) and np.array_equal(got[1], want[1])
+        assert np.array_equal(got[2], want[2])
+        same_infos(got[3], want[3])
+        assert batched.reset_infos == sharded.reset_infos
+    batched.close()
+    sharded.close()
 
 
 # ---------------------------------------------------------------------- Gymnasium
