@@ -17,7 +17,7 @@ from tqdm.auto import tqdm
 
 from mrcov_env.evaluation.metrics import EpisodeRecorder, EpisodeResult
 from mrcov_env.evaluation.policy import Policy
-from mrcov_env.presets import SCENARIOS
+from mrcov_env.presets import scenario_label
 from mrcov_env.scenario import Scenario
 
 __all__ = ["evaluate"]
@@ -29,10 +29,7 @@ def _policy_name(policy: Any) -> str:
 
 
 def _scenario_name(scenario: str | Scenario, overrides: Mapping[str, Any]) -> str:
-    if isinstance(scenario, str):
-        base = scenario
-    else:
-        base = next((k for k, v in SCENARIOS.items() if v == scenario), "custom")
+    base = scenario_label(scenario)
     if overrides:
         base += "[" + ",".join(f"{k}={v}" for k, v in overrides.items()) + "]"
     return base
