@@ -40,13 +40,24 @@ import zipfile
 from typing import Any
 
 import numpy as np
+import stable_baselines3
 import torch as th
 from gymnasium import spaces
-from stable_baselines3 import PPO
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
-from stable_baselines3.common.save_util import open_path
+from stable_baselines3.common import buffers
 
+from agents import features, ppo
+from agents.checkpoint_format import (  # the writing half, re-exported here
+    _ROLLOUT_STATE,
+    _SCHEDULES,
+    ALGORITHMS,
+    DESCRIPTION,
+    FORMAT,
+    ROLES,
+    _encode_space,  # noqa: F401 -- re-exported (tests round-trip spaces through it)
+    _pickled,
+    save_checkpoint,
+)
+from agents.view import LearnerView
 from mrcov_env.untrusted import check_path_text, read_regular, shorten
 
 __all__ = [
@@ -59,13 +70,6 @@ __all__ = [
     "load_checkpoint",
     "save_checkpoint",
 ]
-
-DESCRIPTION = "mrcov.json"
-FORMAT = 1
-# rollout state: not needed to act, rebuilt by learn()'s reset
-_ROLLOUT_STATE = ("_last_obs", "_last_episode_starts", "_last_original_obs", "ep_info_buffer",
-                  "ep_success_buffer")  # fmt: skip
-_SCHEDULES = ("learning_rate", "lr_schedule", "clip_range", "clip_range_vf")
 
 # Caps on what a checkpoint may make this process read or allocate (docs/loaders.md). mrcov's
 # default model is about 5 MB on disk; the caps leave room for much larger networks.
@@ -162,51 +166,18 @@ _PLAIN = {
 }
 
 
-def _allowed() -> tuple[dict[str, type], dict[str, type]]:
-    """(algorithms, classes) by the names the description uses; nothing else is ever built."""
-    algorithms, roles = _roles()
-    return algorithms, {name: c for group in roles.values() for name, c in group.items()}
-
-
 def _roles() -> tuple[dict[str, type], dict[str, dict[str, type]]]:
-    """The algorithms, and the allowed classes by the role they may play in a model."""
-    from agents.features import CriticExtractor, MrcovExtractor
-    from agents.ppo import MappoPolicy, RegularisedPPO
-
-    groups = {
-        "policy_class": ("agents.ppo", (MappoPolicy,)),
-        "features_extractor_class": ("agents.features", (MrcovExtractor, CriticExtractor)),
-        "activation_fn": (
-            "torch.nn",
-            (th.nn.ReLU, th.nn.Tanh, th.nn.ELU, th.nn.LeakyReLU, th.nn.GELU, th.nn.SiLU),
-        ),  # fmt: skip
-        "optimizer_class": (
-            "torch.optim",
-            (th.optim.Adam, th.optim.AdamW, th.optim.SGD, th.optim.RMSprop),
-        ),  # fmt: skip
-        "rollout_buffer_class": (
-            "stable_baselines3.common.buffers",
-            (RolloutBuffer, DictRolloutBuffer),
-        ),  # fmt: skip
-    }
+    """The algorithms, and the allowed classes by the role they may play in a model (the names
+    of ``agents.checkpoint_format.ROLES``, resolved)."""
+    modules = {"agents.ppo": ppo, "agents.features": features, "torch.nn": th.nn,
+               "torch.optim": th.optim, "stable_baselines3.common.buffers": buffers,
+               "stable_baselines3": stable_baselines3}  # fmt: skip
     roles = {
-        role: {f"{prefix}.{c.__name__}": c for c in cs} for role, (prefix, cs) in groups.items()
+        role: {f"{module}.{name}": getattr(modules[module], name) for name in names}
+        for role, (module, names) in ROLES.items()
     }
-    return {"PPO": PPO, "RegularisedPPO": RegularisedPPO}, roles
-
-
-def _encode_space(space: spaces.Space, key: str) -> dict[str, Any]:
-    if isinstance(space, spaces.Dict):
-        return {"type": "Dict", "spaces": {k: _encode_space(s, key) for k, s in space.items()}}
-    if isinstance(space, spaces.Discrete):
-        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
-    if isinstance(space, spaces.Box):
-        bounds = {}
-        for name in ("low", "high"):
-            a = getattr(space, name)
-            bounds[name] = a.flat[0].item() if a.size and (a == a.flat[0]).all() else a.tolist()
-        return {"type": "Box", "shape": list(space.shape), "dtype": space.dtype.name, **bounds}
-    raise TypeError(f"{key!r}: cannot describe {space} (Box, Discrete and Dict spaces only)")
+    algorithms = {name: getattr(modules[module], name) for name, module in ALGORITHMS.items()}
+    return algorithms, roles
 
 
 def _decode_space(d: Any, where: str, depth: int = 0) -> spaces.Space:
@@ -260,27 +231,6 @@ def _elements(space: spaces.Space) -> int:
     return math.prod(space.shape) if isinstance(space, spaces.Box) else 1
 
 
-def _encode(value: Any, key: str, names: dict[type, str]) -> Any:
-    """``value`` as plain JSON: classes as ``{":class:": name}``, spaces as ``{":space:": ...}``;
-    a ``TypeError`` for anything else, so no checkpoint is written that could not load."""
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, (list, tuple)):
-        return [_encode(v, key, names) for v in value]
-    if isinstance(value, dict) and all(isinstance(k, str) for k in value):
-        return {k: _encode(v, key, names) for k, v in value.items()}
-    if isinstance(value, type) and value in names:
-        return {":class:": names[value]}
-    if isinstance(value, spaces.Space):
-        return {":space:": _encode_space(value, key)}
-    raise TypeError(
-        f"{key!r}: {value!r} cannot be described in plain JSON (classes mrcov loads: "
-        f"{sorted(names.values())})"
-    )
-
-
 def _decode(value: Any, where: str, classes: dict[str, type]) -> Any:
     if isinstance(value, list):
         return [_decode(v, f"{where}[{i}]", classes) for i, v in enumerate(value)]
@@ -297,41 +247,6 @@ def _decode(value: Any, where: str, classes: dict[str, type]) -> Any:
     if ":space:" in value:
         return _decode_space(value[":space:"], where)
     return {k: _decode(v, f"{where}[{k!r}]", classes) for k, v in value.items()}
-
-
-def _pickled(data: dict[str, Any]) -> list[str]:
-    """The ``data`` keys SB3's ``json_to_data`` would unpickle."""
-    return [k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v]
-
-
-def save_checkpoint(model: BaseAlgorithm, path: Any, exclude=None, include=None) -> None:
-    """SB3's ``model.save(path, exclude, include)`` plus the description ``load_checkpoint``
-    rebuilds the pickled entries from (the same path rules: ``.zip`` added to a bare name)."""
-    algorithms, classes = _allowed()
-    if type(model) not in algorithms.values():
-        raise TypeError(f"{type(model).__name__}: mrcov saves {sorted(algorithms)} models only")
-    names = {c: n for n, c in classes.items()}
-    buffer = io.BytesIO()
-    BaseAlgorithm.save(model, buffer, exclude, include)
-    with zipfile.ZipFile(buffer) as archive:
-        data = json.loads(archive.read("data"))
-    objects = {}
-    for key in _pickled(data):
-        if key in _ROLLOUT_STATE:
-            continue
-        value = getattr(model, key)
-        if key in _SCHEDULES and callable(value):
-            value = float(value(model._current_progress_remaining))
-        objects[key] = _encode(value, key, names)
-    description = {"format": FORMAT, "algorithm": type(model).__name__, "objects": objects}
-    with zipfile.ZipFile(buffer, "a") as archive:
-        archive.writestr(DESCRIPTION, json.dumps(description, indent=1))
-    file = open_path(path, "w", verbose=0, suffix="zip")
-    try:
-        file.write(buffer.getvalue())
-    finally:
-        if isinstance(path, (str, pathlib.Path)):
-            file.close()
 
 
 def load_checkpoint(path: str | pathlib.Path, device: str = "cpu", algorithm: Any = None):
@@ -533,9 +448,10 @@ def _of_role(value: Any, allowed: dict[str, type], where: str) -> type:
 
 
 def _policy_kwargs(kwargs: Any, where: str, roles: dict[str, dict[str, type]]) -> dict:
-    """The policy's constructor arguments: known names only, classes in their role, and every
-    other value small (networks larger than their weights are caught by ``_check_network``)."""
-    from agents.ppo import MappoPolicy
+    """The policy's constructor arguments: known names only, classes in their role, the view
+    exactly as ``LearnerView.to_json`` writes it, and every other value small (networks larger
+    than their weights are caught by ``_check_network``)."""
+    MappoPolicy = ppo.MappoPolicy
 
     if not isinstance(kwargs, dict):
         raise ValueError(f"{where} = {shorten(kwargs)}, expected a mapping")
@@ -550,6 +466,8 @@ def _policy_kwargs(kwargs: Any, where: str, roles: dict[str, dict[str, type]]) -
             raise ValueError(f"{at}: not an argument of MappoPolicy ({sorted(accepted)})")
         if key in roles:
             _of_role(value, roles[key], at)
+        elif key == "view":
+            LearnerView.from_json(value, at)
         else:
             _check_small(value, at)
     return kwargs

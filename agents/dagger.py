@@ -105,8 +105,10 @@ def dagger(
 
     Round ``r`` runs seeds ``seed_base + r * episodes + i``; ``max_steps`` cuts its episodes;
     ``turn_rate`` (not None) converts the teacher's heading changes to the direction vectors the
-    model acts with (``mrcov_env.actions.turn_to_vector``); observations are recorded pooled as
-    the model's (``model.policy.observation_pools``). After each round the actor is refit for
+    model acts with (``mrcov_env.actions.turn_to_vector``); observations are recorded as the
+    model reads them (``LearnedPolicy.view``, its ``agents.view.LearnerView``: give ``scenario``
+    at the view, ``LearnerView.env_scenario``, and they come from the env as they are; a plain
+    scenario's are pooled, the same values). After each round the actor is refit for
     ``epochs`` epochs on everything gathered so far (the learning rate annealed to ``final_lr``
     within each fit, if given). ``progress(round)`` is called after each
     round. Returns the aggregated data and one :class:`DaggerRound` per round.

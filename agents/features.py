@@ -8,8 +8,8 @@ or robot cell visible), then three 3x3 convolutions, as many of them with stride
 allows (the map shrinks towards 4x4), an adaptive average pool to 4x4, flatten and a linear layer.
 Any image side >= 4 works. 1-D keys (``state``) go through a two-layer MLP.
 
-The training pipeline pools the images before they reach the network (``agents.obs_pool``: the
-crop 4x to 16x16, the 36x36 map 2x to 18x18), so by default no pooling happens here; channels
+Training reads the images at coarse cells built by the env (``agents.view.LearnerView``: the
+64 m crop at 4 m, 16x16; the 36x36 map at 2 blocks, 18x18), so by default no pooling happens here; channels
 default to (16, 16, 32), and training's actor uses (8, 16, 16) (``agents.ppo.default_ppo_kwargs``).
 ``python benchmarks/bench_training.py`` measures the options (BENCHMARKS.md §5).
 
@@ -110,7 +110,7 @@ class MrcovExtractor(BaseFeaturesExtractor):
     :param state_features: output size of each vector key's MLP.
     :param cnn_channels: output channels of the three convolutions.
     :param pools: max-pool factor per image key inside the network (default: none; training
-        pools the observations once instead, ``agents.obs_pool``); never below a 4x4 result.
+        reads the env's coarse images instead, ``agents.view``); never below a 4x4 result.
     :param scale_images: divide image inputs by 255 here, after pooling (only with the policy's
         ``normalize_images=False``).
     """

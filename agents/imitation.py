@@ -198,7 +198,8 @@ def collect_labelled(
     ``numpy.random.default_rng(rng_seed)``), while the recorded label is always the teacher's.
     ``max_steps`` ends an episode early (the states after it are not needed); ``stride=k`` records
     every k-th step; ``transform`` maps each recorded step's ``{key: (robots, ...)}`` batch (e.g.
-    ``agents.obs_pool.pool_observations``). Each episode's record has its ``seed``, ``steps``, final ``coverage``,
+    ``LearnedPolicy.view``, the learner's view of the env's batch). Each episode's record has its
+    ``seed``, ``steps``, final ``coverage``,
     ``coverage_200`` (None if it ended sooner without covering the map) and ``mines_found``.
     The episodes run through ``mrcov_env.evaluation.evaluate``, the rollout of every evaluation.
     """

@@ -1,16 +1,14 @@
-"""The learned policy's view of an observation: image keys block-max-pooled once, where the
-observation enters the agent (the training VecEnv, the imitation data, ``LearnedPolicy``).
+"""Block-max pooling of a batch of observations, and the VecEnv wrapper that did it for training
+before the env could build its observation at the resolution the learner reads.
 
-The env's local crop is 7 x 64 x 64 at 1 m; pooled 4x it is 7 x 16 x 16 at 4 m, with each cell
-the max over its block, so a single frontier, mine or robot cell stays visible. Pooling once per
-sample, in numpy on the uint8 bytes, instead of inside the network on every PPO epoch and every
-imitation minibatch, is what makes the default PPO several times faster than mrcov 0.1's
-(BENCHMARKS.md §5); the rollout buffer and the DAgger data shrink by the same factor. The pools
-travel with the model (``MappoPolicy(observation_pools=...)``), so a checkpoint pools the env's
-observation the way it was trained. The same view adds the ``frontier`` key
-(``agents.frontier_features``) for a model trained with it (``MappoPolicy(frontier_features=True)``),
-computed from the unpooled images, and the ``mine_frontier`` key for one trained with
-``MappoPolicy(mine_features=True)``.
+Training no longer pools: ``agents.view.LearnerView`` asks the env for the cells it reads
+(``Scenario.obs_local_cell`` / ``obs_global_cell``, bit-identical to pooling the 1 m
+observation) and for the frontier keys (``Scenario.obs_frontier``), and ``LearnedPolicy`` pools
+only an env that gives finer images than its model reads (an evaluation on the plain scenario).
+What is here stays for code written against it: :func:`pool_observations` (a numba block max on
+the uint8 bytes: a single frontier, mine or robot cell stays visible) and
+:class:`PooledObservationVecEnv`, whose pools and frontier keys ``agents.ppo.make_ppo`` records in
+the model's view like an env's own.
 """
 
 from __future__ import annotations
@@ -19,14 +17,15 @@ from collections.abc import Mapping
 
 import numpy as np
 from gymnasium import spaces
-from numba import njit
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from agents.frontier_features import (
+from agents.view import DEFAULT_POOLS
+from mrcov_env.observations import (
     FRONTIER_KEY,
     FRONTIER_SPACE,
     MINE_KEY,
     MINE_SPACE,
+    block_max,
     frontier_features,
     mine_features,
 )
@@ -38,8 +37,6 @@ __all__ = [
     "pool_observations",
     "pooled_space",
 ]
-
-DEFAULT_POOLS: dict[str, int] = {"local": 4, "global": 2}
 
 
 def _check(space: spaces.Dict, pools: Mapping[str, int]) -> None:
@@ -57,7 +54,7 @@ def _check(space: spaces.Dict, pools: Mapping[str, int]) -> None:
 def fit_pools(space: spaces.Dict, wanted: Mapping[str, int] = DEFAULT_POOLS) -> dict[str, int]:
     """For each wanted key, the largest pool up to the wanted one that divides the image's sides
     and leaves them at least 8 (SB3 takes a 7-channel image smaller than that for channel-last),
-    so any obs_local_size / obs_global_size can be pooled."""
+    so any obs_local_size / obs_global_size can be pooled (``LearnerView.fit``'s rule)."""
     out = {}
     for key, want in wanted.items():
         sub = space.spaces.get(key)
@@ -72,7 +69,7 @@ def pooled_space(
     space: spaces.Dict, pools: Mapping[str, int], frontier: bool = False, mines: bool = False
 ) -> spaces.Dict:
     """``space`` with each pooled image key's sides divided by its pool (and, with ``frontier``
-    and ``mines``, the ``frontier`` and ``mine_frontier`` keys of ``agents.frontier_features``)."""
+    and ``mines``, the ``frontier`` and ``mine_frontier`` keys)."""
     _check(space, pools)
     out = {}
     for key, sub in space.spaces.items():
@@ -88,24 +85,6 @@ def pooled_space(
     return spaces.Dict(out)
 
 
-@njit(cache=True, nogil=True)
-def _block_max(x: np.ndarray, p: int) -> np.ndarray:
-    k, c, h, w = x.shape
-    out = np.empty((k, c, h // p, w // p), x.dtype)
-    for a in range(k):
-        for b in range(c):
-            for i in range(h // p):
-                for j in range(w // p):
-                    m = x[a, b, i * p, j * p]
-                    for di in range(p):
-                        for dj in range(p):
-                            v = x[a, b, i * p + di, j * p + dj]
-                            if v > m:
-                                m = v
-                    out[a, b, i, j] = m
-    return out
-
-
 def pool_observations(
     obs: Mapping[str, np.ndarray],
     pools: Mapping[str, int],
@@ -113,9 +92,9 @@ def pool_observations(
     mine_geometry: tuple | None = None,
 ) -> dict:
     """A batch ``{key: (K, *shape)}`` with the pooled keys block-max-pooled (others as they are,
-    not copied). A numba loop: numpy's ``max`` over the strided block axes was 10x slower.
-    ``geometry`` (``agents.frontier_features.geometry``): also add the ``frontier`` key, computed
-    from the unpooled images; ``mine_geometry`` (the same): the ``mine_frontier`` key."""
+    not copied; ``mrcov_env.observations.block_max``). ``geometry``
+    (``agents.frontier_features.geometry``): also add the ``frontier`` key, computed from the
+    unpooled images; ``mine_geometry`` (the same): the ``mine_frontier`` key."""
     out = dict(obs)
     if geometry is not None:
         out[FRONTIER_KEY] = frontier_features(obs["local"], obs["global"], obs["state"], geometry)
@@ -123,7 +102,7 @@ def pool_observations(
         out[MINE_KEY] = mine_features(obs["local"], obs["state"], mine_geometry)
     for key, p in pools.items():
         if p > 1:
-            out[key] = _block_max(np.ascontiguousarray(obs[key]), int(p))
+            out[key] = block_max(obs[key], int(p))
     return out
 
 

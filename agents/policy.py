@@ -19,8 +19,7 @@ from gymnasium import spaces
 from agents import heading_vector
 from agents.checkpoint import load_checkpoint
 from agents.critic_obs import CRITIC_KEY
-from agents.frontier_features import FRONTIER_KEY, MINE_KEY, geometry
-from agents.obs_pool import pool_observations, pooled_space
+from agents.view import LearnerView
 from mrcov_env.actions import vector_to_turn
 
 __all__ = ["LearnedPolicy", "load_policy"]
@@ -29,8 +28,12 @@ __all__ = ["LearnedPolicy", "load_policy"]
 class LearnedPolicy:
     """Wraps an SB3 actor-critic model as a ``Policy``: one batched actor forward for all live
     robots per step. Only the actor runs, on the keys it reads, so a model trained with the
-    centralised critic's ``critic`` key acts on the plain env's observation, pooled as the model
-    was trained (``model.policy.observation_pools``, ``agents.obs_pool``)."""
+    centralised critic's ``critic`` key acts on the plain env's observation. What it reads is
+    the model's view (``model.policy.view``, ``agents.view.LearnerView``; a model without one is
+    read by its spaces, ``LearnerView.of``): an env that gives that view already (its
+    ``Scenario.obs_local_cell`` ... set so, as training's) is read as it is, a finer one (the
+    plain scenario at 1 m) is pooled and gets the frontier keys computed from its crop, the same
+    values."""
 
     def __init__(self, model: Any, deterministic: bool = True):
         self.model = model
@@ -38,42 +41,41 @@ class LearnedPolicy:
         self._rng_state: th.Tensor | None = None
         self._turn_rate: float | None = None  # set when the model acts with direction vectors
         self.keys = [k for k in model.observation_space.spaces if k != CRITIC_KEY]
-        self.env_keys = [k for k in self.keys if k not in (FRONTIER_KEY, MINE_KEY)]  # the env's
-        self.pools = dict(getattr(model.policy, "observation_pools", None) or {})
-        self.frontier = bool(getattr(model.policy, "frontier_features", False))
-        self.mines = bool(getattr(model.policy, "mine_features", False))
-        self._geometry: tuple | None = None  # the env's, set in reset, when the model reads it
+        view = getattr(model.policy, "view", None)
+        self.learner_view = (
+            view
+            if isinstance(view, LearnerView)
+            else LearnerView.of(model.observation_space, model.action_space)
+        )
+        self._source = None  # the env's scenario, set in reset: what its observations are
+        self._spaces: dict = {}  # the last env's scenario -> the model's view of it
 
     def reset(self, env: Any, seed: int | None) -> None:
         env = getattr(env, "unwrapped", env)
         agents = getattr(env, "possible_agents", None)
         if agents:
+            scenario = env.scenario
+            self._source = None
             mine = spaces.Dict({k: self.model.observation_space[k] for k in self.keys})
             theirs = env.observation_space(agents[0])
             if not isinstance(theirs, spaces.Dict):
-                mode = getattr(getattr(env, "scenario", None), "obs_mode", None)
                 raise ValueError(
                     f"mrcov's learned policies act on obs_mode='dict' observations, the env has "
-                    f"obs_mode={mode!r} ({theirs})"
+                    f"obs_mode={scenario.obs_mode!r} ({theirs})"
                 )
-            theirs = spaces.Dict({k: v for k, v in theirs.spaces.items() if k != CRITIC_KEY})
-            if self.frontier or self.mines:
-                self._geometry = geometry(env.scenario)
-            try:
-                theirs = pooled_space(theirs, self.pools, self.frontier, self.mines)
-            except ValueError:
-                pass  # an image side the pool does not divide: the comparison below says so
+            view = self.learner_view
+            theirs = self._spaces.get(scenario) or self._actor_space(scenario, theirs)
             if mine != theirs:
                 raise ValueError(
                     f"the model was trained on observations {mine}, the env gives {theirs} "
                     "(check obs_local_size / obs_global_size)"
                 )
+            self._spaces = {scenario: theirs}  # an evaluation resets the same env many times
+            self._source = scenario
             act = env.action_space(agents[0])
             self._turn_rate = None
-            if self.model.action_space == heading_vector.VECTOR_SPACE and heading_vector.supports(
-                act
-            ):
-                self._turn_rate = env.scenario.max_turn_rate  # trained with direction vectors
+            if view.heading_vector and heading_vector.supports(act):
+                self._turn_rate = scenario.max_turn_rate  # trained with direction vectors
             elif act != self.model.action_space:
                 raise ValueError(
                     f"the model acts in {self.model.action_space}, the env expects {act}"
@@ -86,14 +88,19 @@ class LearnedPolicy:
                 gen.manual_seed(int(seed))
             self._rng_state = gen.get_state()
 
+    def _actor_space(self, scenario: Any, given: spaces.Space) -> spaces.Space | str:
+        """What the model's view makes of ``scenario``'s observations, or why it cannot."""
+        try:
+            self.learner_view.check_source(scenario)
+            return self.learner_view.actor_space(scenario)
+        except ValueError as exc:
+            return f"{given} ({exc})"
+
     def view(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """A batch of the env's observations as the model reads them: pooled, and with the
-        ``frontier`` and ``mine_frontier`` keys where the model was trained with them (after
-        :meth:`reset`)."""
-        if (self.frontier or self.mines) and self._geometry is None:
-            raise ValueError("this model reads the frontier keys: call reset(env, seed) first")
-        return pool_observations(batch, self.pools, self._geometry if self.frontier else None,
-                                 self._geometry if self.mines else None)  # fmt: skip
+        """A batch of the env's observations as the model reads them
+        (``LearnerView.transform``: pooled to its cells, with its frontier keys); before
+        :meth:`reset`, the batch is taken for a 1 m env's."""
+        return self.learner_view.transform(batch, self._source)
 
     def _forward(self, batch: dict[str, np.ndarray]) -> np.ndarray:
         policy = self.model.policy
@@ -106,9 +113,8 @@ class LearnedPolicy:
         agents = list(observations)
         if not agents:
             return {}
-        batch = self.view(
-            {k: np.stack([observations[a][k] for a in agents]) for k in self.env_keys}
-        )
+        first = observations[agents[0]]
+        batch = self.view({k: np.stack([observations[a][k] for a in agents]) for k in first})
         if self.deterministic or self._rng_state is None:
             actions = self._forward(batch)
         else:

@@ -39,8 +39,12 @@ from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
 
+from agents import heading_vector
+from agents.checkpoint_format import save_checkpoint
 from agents.critic_obs import CRITIC_KEY
 from agents.features import CriticExtractor, MrcovExtractor
+from agents.view import LearnerView
+from mrcov_env.observations import GLOBAL_KEY, MAP_PLANES
 
 __all__ = [
     "MappoPolicy",
@@ -55,16 +59,19 @@ __all__ = [
 class MappoPolicy(MultiInputActorCriticPolicy):
     """Actor and critic with their own features extractors; a centralised critic when the
     observation has the ``critic`` key (``critic_planes`` gives the map planes' shape in it).
-    ``observation_pools``: how the observations it was trained on were pooled from the env's
-    (``agents.obs_pool``); ``LearnedPolicy`` pools the same way. ``critic_pool``: the critic
-    averages its map planes over blocks of this side (1, the default here, for checkpoints
-    written before it existed; :func:`default_ppo_kwargs` trains with 2)."""
+    ``view``: what the policy reads and how (``agents.view.LearnerView``, as its plain JSON),
+    saved with it; ``LearnedPolicy`` makes an env's observations into it. Checkpoints written
+    before views existed give ``observation_pools``, ``frontier_features`` and ``mine_features``
+    instead (``LearnerView.legacy``). ``critic_pool``: the critic averages its map planes over
+    blocks of this side (1, the default here, for checkpoints written before it existed;
+    :func:`default_ppo_kwargs` trains with 2)."""
 
     def __init__(
         self,
         *args,
         critic_planes: tuple[int, int, int] | None = None,
         critic_pool: int = 1,
+        view: dict[str, Any] | LearnerView | None = None,
         observation_pools: dict[str, int] | None = None,
         frontier_features: bool = False,
         mine_features: bool = False,
@@ -73,10 +80,43 @@ class MappoPolicy(MultiInputActorCriticPolicy):
         kwargs["share_features_extractor"] = False
         self._critic_planes = critic_planes  # read by _build, which SB3 calls from __init__
         self._critic_pool = critic_pool
-        self.observation_pools = dict(observation_pools or {})  # agents.obs_pool, saved with it
-        self.frontier_features = bool(frontier_features)  # agents.frontier_features, saved too
-        self.mine_features = bool(mine_features)  # its mine_frontier key, saved too
         super().__init__(*args, **kwargs)
+        space = self.observation_space.spaces
+        if view is None:
+            view = LearnerView.legacy(
+                observation_pools, bool(frontier_features), bool(mine_features),
+                critic=CRITIC_KEY in space,
+                heading_vector=self.action_space == heading_vector.VECTOR_SPACE,
+            )  # fmt: skip
+        elif observation_pools or frontier_features or mine_features:
+            raise ValueError(
+                "give the view or the pre-view observation_pools / frontier_features / "
+                "mine_features, not both"
+            )
+        elif not isinstance(view, LearnerView):
+            view = LearnerView.from_json(view)
+        keys = ((view.frontier, "frontier"), (view.mine_frontier, "mine_frontier"),
+                (view.critic, CRITIC_KEY))  # fmt: skip
+        wrong = [key for wanted, key in keys if wanted != (key in space)]
+        if wrong:
+            raise ValueError(
+                f"the view {view} does not match the observation space's keys "
+                f"{sorted(space)} (keys {wrong})"
+            )
+        self.view = view  # saved with the policy (its plain JSON, _get_constructor_parameters)
+
+    @property
+    def observation_pools(self) -> dict[str, int]:
+        """The view's cells: how a 1 m env's images are pooled for it (``LearnerView.pools``)."""
+        return self.view.pools
+
+    @property
+    def frontier_features(self) -> bool:
+        return self.view.frontier
+
+    @property
+    def mine_features(self) -> bool:
+        return self.view.mine_frontier
 
     def _build(self, lr_schedule) -> None:
         if CRITIC_KEY in self.observation_space.spaces:
@@ -109,9 +149,7 @@ class MappoPolicy(MultiInputActorCriticPolicy):
         data = super()._get_constructor_parameters()
         data.pop("share_features_extractor", None)
         return {**data, "critic_planes": self._critic_planes, "critic_pool": self._critic_pool,
-                "observation_pools": self.observation_pools,
-                "frontier_features": self.frontier_features,
-                "mine_features": self.mine_features}  # fmt: skip
+                "view": self.view.to_json()}  # fmt: skip
 
 
 def actor_parameters(policy, with_std: bool = False) -> list[th.nn.Parameter]:
@@ -154,8 +192,6 @@ class RegularisedPPO(PPO):
     def save(self, path, exclude=None, include=None) -> None:
         """SB3's zip plus the plain-JSON description ``agents.checkpoint`` loads it from
         without unpickling anything (``agents.load_policy`` refuses files without it)."""
-        from agents.checkpoint import save_checkpoint  # it imports this module
-
         save_checkpoint(self, path, exclude, include)
 
     def _excluded_save_params(self) -> list[str]:
@@ -287,7 +323,9 @@ def _check_images(space: spaces.Space) -> None:
                 )
 
 
-def make_ppo(vec_env: VecEnv, seed: int | None = None, **overrides) -> RegularisedPPO:
+def make_ppo(
+    vec_env: VecEnv, seed: int | None = None, view: LearnerView | None = None, **overrides
+) -> RegularisedPPO:
     """``RegularisedPPO(MappoPolicy, vec_env, seed=seed, **(default_ppo_kwargs() | overrides))``.
 
     ``policy_kwargs`` in ``overrides`` update the default ones key by key (so
@@ -296,12 +334,16 @@ def make_ppo(vec_env: VecEnv, seed: int | None = None, **overrides) -> Regularis
     scaling (``normalize_images=True``) unless told otherwise. Everything else replaces. Unless
     ``batch_size`` is given, the default one shrinks to the largest divisor of the rollout size
     (``n_steps * num_envs``) not above it, so no minibatch is truncated (if that divisor is not
-    below a quarter of it). With a ``critic`` key in the observation, the critic's map planes are
-    the first ``5 x G x G`` values of it (``G`` = the env's ``global`` image side). The pools of
-    an ``agents.obs_pool.PooledObservationVecEnv`` in ``vec_env`` are recorded in the policy.
+    below a quarter of it). ``view``: what the observations are (``agents.view.LearnerView``),
+    saved with the model; default: what ``vec_env``'s spaces are relative to its scenario
+    (``LearnerView.of``: image cells, the keys it holds, direction-vector actions). With a
+    ``critic`` key in the observation, the critic's map planes are the first ``5 x G x G``
+    values of it (``G`` = the scenario's ``obs_global_size``).
     """
     space = vec_env.observation_space
     _check_images(space)
+    if view is None:
+        view = LearnerView.of(space, vec_env.action_space, _scenario_of(vec_env))
     kwargs = default_ppo_kwargs()
     pk = copy.deepcopy(overrides.pop("policy_kwargs", None) or {})
     fx = pk.pop("features_extractor_kwargs", {})
@@ -313,14 +355,9 @@ def make_ppo(vec_env: VecEnv, seed: int | None = None, **overrides) -> Regularis
     else:
         kwargs["policy_kwargs"]["features_extractor_kwargs"].update(fx)
     if isinstance(space, spaces.Dict) and CRITIC_KEY in space.spaces:
-        g = getattr(vec_env, "observation_pools", {}).get("global", 1) * space["global"].shape[-1]
-        kwargs["policy_kwargs"].setdefault("critic_planes", (5, g, g))
-    for key, default in (
-        ("observation_pools", None),
-        ("frontier_features", False),
-        ("mine_features", False),
-    ):
-        kwargs["policy_kwargs"].setdefault(key, getattr(vec_env, key, default))
+        g = view.global_cell * space[GLOBAL_KEY].shape[-1]
+        kwargs["policy_kwargs"].setdefault("critic_planes", (MAP_PLANES, g, g))
+    kwargs["policy_kwargs"].setdefault("view", view.to_json())
     kwargs.update(overrides)
     if "batch_size" not in overrides:
         rollout = kwargs["n_steps"] * vec_env.num_envs
@@ -330,3 +367,14 @@ def make_ppo(vec_env: VecEnv, seed: int | None = None, **overrides) -> Regularis
         if batch >= min(kwargs["batch_size"], rollout) // 4:  # else keep it (SB3 warns)
             kwargs["batch_size"] = batch
     return RegularisedPPO(MappoPolicy, vec_env, seed=seed, **kwargs)
+
+
+def _scenario_of(vec_env: VecEnv) -> Any:
+    """The scenario of ``vec_env``'s worlds (mrcov's VecEnvs have one), or None."""
+    try:
+        scenario = vec_env.get_attr("scenario", indices=[0])[0]
+    except (AttributeError, IndexError, TypeError):
+        return None
+    from mrcov_env.scenario import Scenario
+
+    return scenario if isinstance(scenario, Scenario) else None

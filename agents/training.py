@@ -20,19 +20,16 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from gymnasium import spaces as gym_spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
-from agents import heading_vector
 from agents.callbacks import TeamMetricsCallback
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.dagger import dagger, default_teacher
-from agents.frontier_features import geometry as frontier_geometry
-from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools, pooled_space
 from agents.policy import LearnedPolicy
 from agents.ppo import actor_parameters, default_ppo_kwargs, make_ppo
 from agents.vec_env import make_vec_env
+from agents.view import LearnerView
 from mrcov_env.evaluation import (
     evaluate,
     paired_differences,
@@ -221,22 +218,30 @@ class TrainConfig:
         "custom": it names the run folder, the tables' scenario and the default teacher."""
         return scenario_label(self.scenario)
 
+    def view(self, scenario: Scenario) -> LearnerView:
+        """What the learned policy reads on ``scenario`` (``agents.view.LearnerView.fit``): the
+        default pools as cells, the frontier keys asked for, the critic's key, direction vectors
+        where the actions allow them. The training envs, DAgger and the learned policy's
+        evaluations are built at it (``LearnerView.env_scenario``)."""
+        return LearnerView.fit(scenario, frontier=self.frontier_features,
+                               mine_frontier=self.reads_mines(), critic=True,
+                               heading_vector=self.heading_vector)  # fmt: skip
+
     def memory_estimate(self, scenario: Scenario) -> int:
         """Bytes the run's two big buffers take, about: PPO's rollout buffer (``n_steps`` x
-        ``n_envs`` x robots observations, pooled, float32, with the critic's key) and, with a
-        teacher, DAgger's labels (every round's episodes' steps x robots pooled observations,
+        ``n_envs`` x robots observations at the learner's view, float32, with the critic's key)
+        and, with a teacher, DAgger's labels (every round's episodes' steps x robots observations,
         twice while they are concatenated). The worlds are ``check_memory``'s."""
-        from mrcov_env.observations import robot_encoder, state_space
-
-        space = robot_encoder(scenario.obs_local_size, scenario.obs_global_size,
-                              scenario.obs_mode).space  # fmt: skip
-        if not isinstance(space, gym_spaces.Dict):
+        if scenario.obs_mode != "dict":
             return 0
-        pooled = pooled_space(space, fit_pools(space, DEFAULT_POOLS), self.frontier_features,
-                              self.reads_mines()).spaces.values()  # fmt: skip
-        elements = sum(math.prod(b.shape) for b in pooled)
-        label_bytes = sum(math.prod(b.shape) * b.dtype.itemsize for b in pooled)
-        critic = state_space(scenario).shape[0] + scenario.n_robots
+        view = self.view(scenario)
+        try:
+            space = view.actor_space(scenario).spaces.values()
+        except ValueError:  # sizes the view does not fit: validate's own check says so
+            return 0
+        elements = sum(math.prod(b.shape) for b in space)
+        label_bytes = sum(math.prod(b.shape) * b.dtype.itemsize for b in space)
+        critic = view.observation_space(scenario)["critic"].shape[0]
         slots = self.n_envs * scenario.n_robots
         rollout = default_ppo_kwargs()["n_steps"] * slots * 4 * (elements + critic)
         labels = 0
@@ -572,20 +577,18 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     out = new_folder_path(config.out) if config.out is not None else config.fresh_run_folder()
     out.mkdir(parents=True, exist_ok=config.out is not None)  # a fresh folder must be new
     say = print if config.progress else (lambda *a, **k: None)
-    inner = make_vec_env(scenario, config.n_envs, config.seed, n_workers=config.n_workers,
-                         critic=True, max_episode_steps=config.train_max_steps)  # fmt: skip
-    turn_rate = scenario.max_turn_rate
-    vector = config.heading_vector and heading_vector.supports(inner.action_space)
-    geom = frontier_geometry(scenario)
-    mine_geom = geom if config.reads_mines() else None
-    pools = fit_pools(inner.observation_space, DEFAULT_POOLS)
-    venv = PooledObservationVecEnv(inner, pools, geom if config.frontier_features else None,
-                                   mine_geom)  # fmt: skip
-    venv = heading_vector.HeadingVectorVecEnv(venv, turn_rate) if vector else venv
+    # The learner's view: the envs build the observation at the resolution it reads, with its
+    # frontier keys (no pooling after them); the same world as ``scenario``'s.
+    view = config.view(scenario)
+    seen = view.env_scenario(scenario)
+    venv = view.wrap(make_vec_env(seen, config.n_envs, config.seed, n_workers=config.n_workers,
+                                  critic=view.critic, max_episode_steps=config.train_max_steps),
+                     scenario)  # fmt: skip
     venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
-    model = make_ppo(venv, config.seed, tensorboard_log=str(out / "tb"))
+    model = make_ppo(venv, config.seed, view=view, tensorboard_log=str(out / "tb"))
     report: dict[str, Any] = {"config": dataclasses.asdict(config),
-                              "mine_features": mine_geom is not None}  # fmt: skip
+                              "mine_features": view.mine_frontier,
+                              "view": view.to_json()}  # fmt: skip
     files = list(RUN_FILES)
 
     spec = config.teacher_spec()
@@ -602,11 +605,12 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
                                 f"coverage@200 {cov}, loss {r.loss:.3f}")  # fmt: skip
             bar.update(1)
 
-        data, rounds = dagger(model, baselines.make_policy(name, **params), scenario, None,
+        turn_rate = scenario.max_turn_rate if view.heading_vector else None
+        data, rounds = dagger(model, baselines.make_policy(name, **params), seen, None,
                               rounds=config.dagger_rounds,
                               episodes=config.dagger_episodes, epochs=config.dagger_epochs,
                               seed_base=DAGGER_SEED_BASE, max_steps=config.dagger_max_steps,
-                              turn_rate=turn_rate if vector else None, seed=config.seed,
+                              turn_rate=turn_rate, seed=config.seed,
                               progress=progress)  # fmt: skip
         bar.close()
         report["dagger"] = {"teacher": label, "rounds": [dataclasses.asdict(r) for r in rounds]}
@@ -618,9 +622,9 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     _learning_rate_schedule(model, config)
 
     say("learning curve: the imitated policy before PPO")
-    start = _curve_point(model, config, scenario, 0)
+    start = _curve_point(model, config, seen, 0)  # at the view: the world is scenario's
     bar = tqdm(total=config.total_timesteps, unit="step", desc="PPO", disable=not config.progress)
-    curve = _Curve(config, scenario, bar, out / "model.zip")
+    curve = _Curve(config, seen, bar, out / "model.zip")
     curve.model = model  # SB3 sets it again in learn(); add() saves through it
     curve.add(start)
     callbacks = [TeamMetricsCallback(), curve]
@@ -659,7 +663,10 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     results = []
     for name, policy in tqdm(policies, desc=f"final table ({len(seeds)} seeds)", unit="policy",
                              disable=not config.progress):  # fmt: skip
-        results += evaluate(policy, scenario, seeds, policy_name=name,
+        # the learned policies observe at their view, the scripted ones read the world: the same
+        # worlds and episodes as on scenario itself
+        where = seen if isinstance(policy, LearnedPolicy) else scenario
+        results += evaluate(policy, where, seeds, policy_name=name,
                             scenario_name=config.label())  # fmt: skip
     rows = summarise(results)
     paired = paired_differences(results, LEARNED)

@@ -10,7 +10,10 @@ world or robot on the hot path. It is the engine under the front ends for other 
 Layout: slot ``k * N + i`` is ``robot_i`` of world ``k``. ``reset(seed)`` / ``step(actions)``:
 
 - observations: ``obs_mode="dict"``: ``{"local": (K N, 7, S, S) uint8, "global": (K N, 7, G, G)
-  uint8, "state": (K N, 7) float32}``; ``"flat"`` / ``"image"``: one array ``(K N, *shape)``. Row
+  uint8, "state": (K N, 7) float32}`` (S, G: the images' sides at the scenario's
+  ``obs_local_cell`` / ``obs_global_cell``; with ``obs_frontier`` / ``obs_mine_frontier`` also
+  ``"frontier"`` (K N, 8) and ``"mine_frontier"`` (K N, 5) float32, ``mrcov_env.observations``);
+  ``"flat"`` / ``"image"``: one array ``(K N, *shape)``. Row
   ``k N + i`` is what ``parallel_env`` gives ``robot_i`` of world k. The arrays are two sets of
   preallocated buffers used in turn: an observation stays valid until the step after next (what
   SB3's algorithms need: they store the previous observation after the next step); copy it to keep
@@ -59,15 +62,18 @@ from mrcov_env.core import WorldView
 from mrcov_env.core.batch import WorldBatch, account, move_and_sense
 from mrcov_env.core.jit import parallel_and_serial
 from mrcov_env.observations import (
+    _NO_FEATURES,
     CHANNELS,
     STATE_FIELDS,
     ObservationBuilder,
+    extra_keys,
     fill_states,
     fill_states_serial,
     observe_world,
     observe_worlds,
     observe_worlds_serial,
-    robot_encoder,
+    observed_sizes,
+    scenario_encoder,
     state_space,
 )
 from mrcov_env.presets import resolve_scenario
@@ -136,22 +142,25 @@ class BatchedEnv:
         self.max_episode_steps = max_episode_steps
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self._codec = ActionCodec(s)
-        self._encoder = robot_encoder(s.obs_local_size, s.obs_global_size, s.obs_mode)
+        self._encoder = scenario_encoder(s)
         self.single_observation_space: spaces.Space = self._encoder.space
         self.single_action_space: spaces.Space = self._codec.space
         self.state_space = state_space(s)
         self._batch = WorldBatch(
             s, k, pad=s.obs_local_size // 2, global_size=s.obs_global_size, parallel=parallel
         )
-        size, g = s.obs_local_size, s.obs_global_size
+        size, g = observed_sizes(s)  # the images' sides at the scenario's cells
         self._buffers = [
             {
                 "local": np.zeros((k * n, len(CHANNELS), size, size), np.uint8),
                 "global": np.zeros((k * n, len(CHANNELS), g, g), np.uint8),
                 "state": np.zeros((k * n, len(STATE_FIELDS)), np.float32),
+                # the frontier keys (obs_frontier, obs_mine_frontier; obs_mode "dict" only)
+                **{key: np.zeros((k * n, *box.shape), box.dtype)
+                   for key, box in extra_keys(s).items()},
             }
             for _ in range(2)
-        ]
+        ]  # fmt: skip
         if s.obs_mode != "dict":  # the parts, then the mode's one array, per buffer set
             space = self.single_observation_space
             for b in self._buffers:
@@ -359,13 +368,12 @@ class BatchedEnv:
         return seeds
 
     def _observe(self, worlds: np.ndarray, buffers: dict) -> None:
-        local, glob, state = buffers["local"], buffers["global"], buffers["state"]
         if self._batch.python_step:  # limited communication: each robot's own knowledge
             n = self.n_robots
             for k in worlds:
                 rows = slice(k * n, (k + 1) * n)
-                built = ObservationBuilder(self._batch.worlds[k]).build()
-                local[rows], glob[rows], state[rows] = built
+                for key, part in ObservationBuilder(self._batch.worlds[k]).parts().items():
+                    buffers[key][rows] = part
             return
         observe = observe_worlds if self._batch.threads(len(worlds)) else observe_worlds_serial
         observe(worlds, *self._obs_args(buffers))
@@ -380,11 +388,13 @@ class BatchedEnv:
         return out
 
     def _obs_args(self, buffers: dict) -> tuple:
-        a, w = self._batch.arrays, self._batch.worlds[0]
+        a, w, s = self._batch.arrays, self._batch.worlds[0], self.scenario
+        frontier = buffers.get("frontier", _NO_FEATURES[0])  # (0, F): the key is not observed
+        mines = buffers.get("mine_frontier", _NO_FEATURES[1])
         return (
             a["positions"], a["headings"], a["planes"], a["gplanes"], a["counts"],
-            a["mine_finder"], w.n_free, self.scenario.max_steps, w.factor, buffers["local"],
-            buffers["global"], buffers["state"],
+            a["mine_finder"], w.n_free, s.max_steps, w.factor, s.obs_local_size,
+            buffers["local"], buffers["global"], buffers["state"], frontier, mines,
         )  # fmt: skip
 
     def _encode(self, buffers: dict):
@@ -413,26 +423,26 @@ class BatchedEnv:
 @njit(nogil=True, inline="always")
 def _step_and_observe_world(
     k, controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
-    mine_finder, n_free, max_steps, factor, local, glob, state,
+    mine_finder, n_free, max_steps, factor, size, local, glob, state, frontier, mines,
 ):  # fmt: skip
     move_and_sense(k, controls, *sense_args)
     account(k, *account_args)
     observe_world(
         k, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
-        local, glob, state,
+        size, local, glob, state, frontier, mines,
     )  # fmt: skip
 
 
 def _step_and_observe_impl(
     controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
-    mine_finder, n_free, max_steps, factor, local, glob, state,
+    mine_finder, n_free, max_steps, factor, size, local, glob, state, frontier, mines,
 ):  # fmt: skip
     """``WorldBatch.step`` and ``observe_worlds`` fused, world by world: each world is observed
     while its planes are still in cache."""
     for k in prange(controls.shape[0]):
         _step_and_observe_world(
             k, controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
-            mine_finder, n_free, max_steps, factor, local, glob, state,
+            mine_finder, n_free, max_steps, factor, size, local, glob, state, frontier, mines,
         )  # fmt: skip
 
 

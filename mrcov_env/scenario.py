@@ -246,6 +246,14 @@ class Scenario:
     # the smallest image SB3's NatureCNN (MultiInputPolicy) takes
     obs_global_size: int = _f(36, _ints(4, MAX_OBS_SIZE))
     obs_mode: str = _f("dict", choices=OBS_MODES)
+    # metres per cell of the crop (it covers obs_local_size metres: obs_local_size / obs_local_cell
+    # cells, each the max over its cells' values) and map blocks per cell of the map image
+    # (obs_global_size / obs_global_cell cells); 1: every observation as before they existed
+    obs_local_cell: int = _f(1, _ints(1, MAX_OBS_SIZE))
+    obs_global_cell: int = _f(1, _ints(1, MAX_OBS_SIZE))
+    # the observation also holds the "frontier" / "mine_frontier" keys (obs_mode "dict" only)
+    obs_frontier: bool = _f(False)
+    obs_mine_frontier: bool = _f(False)
 
     # ------------------------------------------------------------------ construction
 
@@ -294,12 +302,29 @@ class Scenario:
         for spec in _SPECS:  # each field alone, against its declaration, in the fields' order
             spec.check(getattr(self, spec.name))
 
-        if self.obs_mode == "image" and self.obs_global_size > self.obs_local_size:
+        for cell, side in (("obs_local_cell", "obs_local_size"),
+                           ("obs_global_cell", "obs_global_size")):  # fmt: skip
+            if getattr(self, side) % getattr(self, cell):
+                raise ValueError(
+                    f"Scenario.{cell} = {getattr(self, cell)} is invalid with {side} = "
+                    f"{getattr(self, side)}: expected a divisor of {side} (its image has "
+                    f"{side} / {cell} cells a side)"
+                )
+        local_side = self.obs_local_size // self.obs_local_cell
+        global_side = self.obs_global_size // self.obs_global_cell
+        if self.obs_mode == "image" and global_side > local_side:
             raise ValueError(
                 f"Scenario.obs_global_size = {self.obs_global_size} is invalid with "
-                f"obs_mode='image': expected at most obs_local_size = {self.obs_local_size} (the "
-                "map is padded into the crop's channels, not shrunk)"
+                f"obs_mode='image': expected its image side ({global_side}) at most the crop's "
+                f"({local_side}, obs_local_size = {self.obs_local_size}) (the map is padded into "
+                "the crop's channels, not shrunk)"
             )
+        for name in ("obs_frontier", "obs_mine_frontier"):
+            if getattr(self, name) and self.obs_mode != "dict":
+                raise ValueError(
+                    f"Scenario.{name} = True is invalid with obs_mode={self.obs_mode!r}: the "
+                    "frontier keys exist in obs_mode='dict' only"
+                )
 
         self._validate_dynamics()
         self._validate_comm()

@@ -1,5 +1,6 @@
-"""agents/checkpoint.py: checkpoints load without running code from the file, and a real one
-from mrcov's training acts exactly as the model that was saved."""
+"""agents/checkpoint.py: checkpoints load without running code from the file, a real one from
+mrcov's training acts exactly as the model that was saved, and one saved before the learner's view
+existed (``observation_pools`` ... in its policy kwargs) acts as it did then."""
 
 import base64
 import json
@@ -15,11 +16,13 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 import mrcov_env
 from agents.checkpoint import DESCRIPTION, _decode_space, _encode_space, save_checkpoint
-from agents.frontier_features import FRONTIER_KEY, MINE_KEY, geometry
-from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools
+from agents.frontier_features import FRONTIER_KEY, MINE_KEY
 from agents.policy import LearnedPolicy, load_policy
 from agents.ppo import RegularisedPPO, make_ppo
 from agents.vec_env import make_vec_env
+from agents.view import LearnerView
+
+DATA = __import__("pathlib").Path(__file__).parent / "data"
 
 TINY = dict(width=40, height=40, n_robots=2, n_mines=5, obs_local_size=16, obs_global_size=8,
             max_steps=30)  # fmt: skip
@@ -28,23 +31,26 @@ TINY = dict(width=40, height=40, n_robots=2, n_mines=5, obs_local_size=16, obs_g
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def trained(overrides=TINY, frontier=False, mines=False, **ppo):
-    """A model made as ``agents.training.train`` makes it (critic key, pooled observations, the
-    frontier key with ``frontier``, the mine_frontier key with ``mines``, normalised rewards),
-    after two PPO updates."""
-    inner = make_vec_env("thesis-multi5", 1, 0, overrides, critic=True)
-    geom = geometry(mrcov_env.get_scenario("thesis-multi5", **overrides))
-    venv = PooledObservationVecEnv(inner, fit_pools(inner.observation_space, DEFAULT_POOLS),
-                                   geom if frontier else None, geom if mines else None)  # fmt: skip
-    venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99)
-    model = make_ppo(venv, 0, n_steps=16, batch_size=16, **ppo)
+def trained(overrides=TINY, frontier=False, mines=False, vector=False, **ppo):
+    """A model made as ``agents.training.train`` makes it (the learner's view: the env at its
+    cells, the critic key, the frontier key with ``frontier``, the mine_frontier key with
+    ``mines``, direction vectors with ``vector``; normalised rewards), after two PPO updates."""
+    s = mrcov_env.get_scenario("thesis-multi5", **overrides)
+    view = LearnerView.fit(s, frontier=frontier, mine_frontier=mines, critic=True,
+                           heading_vector=vector)  # fmt: skip
+    venv = VecNormalize(view.make_vec_env(s, 1, 0), norm_obs=False, norm_reward=True, gamma=0.99)
+    model = make_ppo(venv, 0, view=view, n_steps=16, batch_size=16, **ppo)
     model.learn(64)
     venv.close()
     return model
 
 
-def episode(policy, overrides=TINY, seed=3):
+def episode(policy, overrides=TINY, seed=3, view=None):
+    """The actions of one episode; with ``view``, on the env built at it (the coarse images and
+    the frontier keys from the env), else on the plain one (1 m)."""
     env = mrcov_env.parallel_env("thesis-multi5", **overrides)
+    if view is not None:
+        env = mrcov_env.parallel_env(view.env_scenario(env.scenario))
     obs, _ = env.reset(seed=seed)
     policy.reset(env, seed)
     trace = []
@@ -124,13 +130,97 @@ def test_a_training_checkpoint_loads_and_acts_as_before(tmp_path, overrides, fro
         assert getattr(loaded.model, name) == getattr(model, name), name
     assert loaded.model.clip_range(1.0) == model.clip_range(1.0)
 
+    assert loaded.model.policy.view == model.policy.view
     reference = episode(LearnedPolicy(model), overrides)
     assert len(reference) == TINY["max_steps"]
     assert episode(loaded, overrides) == reference == episode(LearnedPolicy(before), overrides)
+    # on the env built at the model's view the same actions: the same observations
+    assert episode(loaded, overrides, view=loaded.model.policy.view) == reference
     draws = [
         episode(LearnedPolicy(m, deterministic=False), overrides, 5) for m in (model, loaded.model)
     ]
     assert draws[0] == draws[1]
+
+
+def test_a_checkpoint_saved_before_views_existed_acts_as_it_did():
+    """tests/data/legacy-checkpoint.zip: written by mrcov before the learner's view (its policy
+    kwargs: observation_pools {local: 2, global: 1}, frontier_features, mine_features; direction
+    vectors; the zip's members as that version wrote them, recompressed), with the actions it
+    took then (tests/data/legacy-checkpoint-actions.json): it still takes them, on the plain env
+    (pooling and the frontier keys in the policy) and on the env built at its view."""
+    recorded = json.loads((DATA / "legacy-checkpoint-actions.json").read_text())
+    overrides = recorded["overrides"]
+    with zipfile.ZipFile(DATA / "legacy-checkpoint.zip") as archive:
+        kwargs = json.loads(archive.read(DESCRIPTION))["objects"]["policy_kwargs"]
+    assert "view" not in kwargs and kwargs["observation_pools"] == {"local": 2, "global": 1}
+    policy = load_policy(str(DATA / "legacy-checkpoint.zip"))
+    view = policy.model.policy.view
+    assert view == LearnerView(2, 1, frontier=True, mine_frontier=True, critic=True,
+                               heading_vector=True)  # fmt: skip
+    assert policy.model.policy.observation_pools == {"local": 2, "global": 1}
+    assert episode(policy, overrides) == recorded["deterministic"]
+    assert episode(policy, overrides, view=view) == recorded["deterministic"]
+    stochastic = load_policy(str(DATA / "legacy-checkpoint.zip"), deterministic=False)
+    assert episode(stochastic, overrides, 5) == recorded["stochastic"]
+    assert episode(stochastic, overrides, 5, view=view) == recorded["stochastic"]
+
+
+@pytest.mark.parametrize("frontier, mines", [(False, False), (True, True)])
+def test_pre_view_policy_kwargs_give_the_same_view(tmp_path, frontier, mines):
+    """A description with the pre-view kwargs instead of the view (what older mrcov wrote) loads
+    with the view they mean and acts the same."""
+    overrides = dict(TINY, mine_layout="clustered") if mines else TINY
+    model = trained(overrides, frontier, mines, vector=True)
+    path = tmp_path / "model.zip"
+    save_checkpoint(model, path)
+
+    def older(desc):
+        kw = desc["objects"]["policy_kwargs"]
+        view = kw.pop("view")
+        kw.update(observation_pools={"local": view["local_cell"], "global": view["global_cell"]},
+                  frontier_features=frontier, mine_features=mines)  # fmt: skip
+
+    old = load_policy(str(rewrite(path, tmp_path / "old.zip", description=older)))
+    assert old.model.policy.view == model.policy.view
+    reference = episode(LearnedPolicy(model), overrides)
+    assert episode(old, overrides) == reference
+    assert episode(old, overrides, view=model.policy.view) == reference
+
+
+def test_the_view_in_a_checkpoint_is_checked_strictly(tmp_path):
+    path = tmp_path / "model.zip"
+    save_checkpoint(trained(frontier=True), path)
+    view = LearnerView.fit(mrcov_env.get_scenario("thesis-multi5", **TINY), frontier=True,
+                           critic=True).to_json()  # fmt: skip
+
+    def with_view(**changes):
+        def edit(desc):
+            desc["objects"]["policy_kwargs"]["view"] = {**view, **changes}
+
+        return edit
+
+    cases = [
+        (with_view(local_cell=True), r"\['view'\]\['local_cell'\] = True: expected an integer"),
+        (with_view(local_cell=0), r"LearnerView.local_cell = 0 is invalid"),
+        (with_view(frontier=1), r"\['view'\]\['frontier'\] = 1: expected a bool"),
+        (with_view(format=2), r"\['view'\]\['format'\] = 2"),
+        (with_view(evil="x"), r"\['view'\] = .*expected a mapping of exactly"),
+        (with_view(frontier=False), "do not build a policy.*the view LearnerView"),
+        (
+            lambda d: d["objects"]["policy_kwargs"].update(frontier_features=True),
+            "not both",
+        ),  # fmt: skip
+    ]
+    for i, (edit, match) in enumerate(cases):
+        bad = rewrite(path, tmp_path / f"bad{i}.zip", description=edit)
+        with pytest.raises(ValueError, match=match):
+            load_policy(str(bad))
+    # a view of other cells is a model of another scenario: refused where it would act
+    other = load_policy(str(rewrite(path, tmp_path / "other.zip", description=with_view(
+        local_cell=4))))  # fmt: skip
+    env = mrcov_env.parallel_env("thesis-multi5", **TINY)  # 16 m at 4 m: 4 x 4, not its 8 x 8
+    with pytest.raises(ValueError, match="trained on observations"):
+        other.reset(env, 0)
 
 
 def test_pickled_entries_never_run(tmp_path):

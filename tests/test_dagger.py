@@ -76,22 +76,33 @@ def test_dagger_aggregates_every_round_and_fits_the_teacher():
 
 
 def test_dagger_records_the_frontier_key_of_a_model_that_reads_it():
-    from agents.frontier_features import FRONTIER_KEY, geometry
-    from agents.obs_pool import PooledObservationVecEnv
+    from agents.frontier_features import FRONTIER_KEY
+    from agents.view import LearnerView
 
-    inner = make_vec_env("thesis-multi5", 1, 0, TINY, critic=True)
-    geom = geometry(mrcov_env.get_scenario("thesis-multi5", **TINY))
-    model = make_ppo(PooledObservationVecEnv(inner, {"local": 2}, geom), 0, n_steps=16,
-                     batch_size=16)  # fmt: skip
-    assert model.policy.frontier_features
-    with pytest.raises(ValueError, match="reset"):  # the view needs the env's geometry
-        LearnedPolicy(model).view({k: v[:1] for k, v in inner.reset().items()})
-    data, _ = dagger(model, Turn(0.3), "thesis-multi5", TINY, rounds=1, episodes=1, epochs=1,
-                     seed_base=100)  # fmt: skip
-    got = data.observations[FRONTIER_KEY]
-    assert got.shape == (len(data), 8) and got[:, 7].all()  # the map has a frontier early on
-    assert data.observations["local"].shape[1:] == (7, 8, 8)  # recorded as the model reads them
+    s = mrcov_env.get_scenario("thesis-multi5", **TINY)
+    view = LearnerView.fit(s, frontier=True, critic=True)  # 16 m -> 8 x 8, as training's
+    inner = view.make_vec_env(s, 1, 0)
+    model = make_ppo(inner, 0, view=view, n_steps=16, batch_size=16)
+    assert model.policy.frontier_features and model.policy.view == view
+    plain = make_vec_env(s, 1, 0)  # a 1 m env: the key is computed from its crop
+    with pytest.raises(ValueError, match="reset"):  # which needs the env's geometry
+        LearnedPolicy(model).view({k: v[:1] for k, v in plain.reset().items()})
+    start = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    for scenario in (s, view.env_scenario(s)):  # the plain env, and the one at the view
+        model.policy.load_state_dict(start)  # each run refits the actor
+        data, _ = dagger(model, Turn(0.3), scenario, None, rounds=1, episodes=1, epochs=1,
+                         seed_base=100)  # fmt: skip
+        got = data.observations[FRONTIER_KEY]
+        assert got.shape == (len(data), 8) and got[:, 7].all()  # the map has a frontier early on
+        assert data.observations["local"].shape[1:] == (7, 8, 8)  # recorded as the model reads
+        if scenario is s:
+            first = data.observations
+        else:  # the same labels either way
+            assert first.keys() == data.observations.keys()
+            for key, value in first.items():
+                assert np.array_equal(value, data.observations[key]), key
     inner.close()
+    plain.close()
 
 
 def test_default_teachers_idle_on_observable_targets():

@@ -41,8 +41,10 @@ def test_field_order_and_names():
         "start_headings",
         "start_jitter",
     ]
-    assert names[-4:] == ["max_steps", "obs_local_size", "obs_global_size", "obs_mode"]
-    assert len(names) == 54
+    assert names[-8:] == ["max_steps", "obs_local_size", "obs_global_size", "obs_mode",
+                          "obs_local_cell", "obs_global_cell", "obs_frontier",
+                          "obs_mine_frontier"]  # fmt: skip
+    assert len(names) == 58
 
 
 def test_frozen_hashable_picklable():
@@ -497,6 +499,7 @@ def test_get_scenario():
             goal_all_mines=True,
             reward_mode="individual",
         ),
+        Scenario(obs_local_cell=4, obs_global_cell=2, obs_frontier=True, obs_mine_frontier=True),
     ],
 )
 def test_toml_round_trip(tmp_path, scenario):

@@ -36,6 +36,7 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
         assert str(out / name) in closing  # the closing line lists every file written
     assert closing.startswith(f"run folder {out}: wrote ")
     # resolved once, at the edge: the envs, DAgger, the curve and the table got that Scenario
+    # (the learned policy's at its view: the same world, observed at the resolution it reads)
     assert len(replaced) == 1 and replaced[0]["start_jitter"] == 5.0
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))
@@ -60,8 +61,15 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
     assert curve[0].startswith("timesteps,coverage_200,coverage_200_se")
     assert len(curve) == 4  # after DAgger, after the first update, the end
     from agents.policy import load_policy
+    from agents.view import LearnerView
 
-    assert "frontier" in load_policy(str(out / "model.zip")).model.observation_space.spaces
+    model = load_policy(str(out / "model.zip")).model
+    assert "frontier" in model.observation_space.spaces
+    # the learner's view, saved whole: the envs gave 8 x 8 crops (16 m at 2 m) and the 8 x 8
+    # map, with the frontier key, and the policy acted with direction vectors
+    view = LearnerView(2, 1, frontier=True, critic=True, heading_vector=True)
+    assert model.policy.view == view and report["view"] == view.to_json()
+    assert model.observation_space["local"].shape == (7, 8, 8)
 
 
 def test_without_the_frontier_key_the_policy_reads_the_images_and_state_only(tmp_path):
