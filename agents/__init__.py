@@ -9,6 +9,11 @@
   the centralised critic's (``agents.features``; its input: ``agents.critic_obs``);
 * ``default_ppo_kwargs`` / ``make_ppo`` / ``MappoPolicy`` / ``RegularisedPPO`` -- PPO with separate
   actor and centralised critic and an annealed imitation term (``agents.ppo``);
+* ``LearnerView`` -- what the learned policy reads (cell sizes of its crop and map, the frontier
+  and mine keys, the critic key, the heading vector), one object that builds the env's scenario
+  and the spaces and is saved whole with the checkpoint (``agents.view``);
+* ``WorldSlots`` -- K worlds of the engine as SB3's slots, what ``BatchedVecEnv`` and every worker
+  process step (``agents.slots``, torch-free);
 * ``PooledObservationVecEnv`` -- images block-max-pooled once for the network (``agents.obs_pool``),
   with the ``frontier`` key: where the nearest frontier of the robot's own cell and of the map is,
   from its observation (``frontier_features``, ``agents.frontier_features``);
@@ -40,6 +45,8 @@ _EXPORTS = {
     "MappoPolicy": "agents.ppo",
     "RegularisedPPO": "agents.ppo",
     "PooledObservationVecEnv": "agents.obs_pool",
+    "LearnerView": "agents.view",
+    "WorldSlots": "agents.slots",
     "frontier_features": "agents.frontier_features",
     "dagger": "agents.dagger",
     "default_teacher": "agents.dagger",

@@ -353,3 +353,19 @@ def test_torchrl_random_rollout_collector_and_partial_reset():
     after = env.reset(TensorDict({"_reset": th.tensor([[False], [True], [False], [False]])}, [4]))
     obs, was = after["agents", "observation", "state"], before["agents", "observation", "state"]
     assert th.equal(obs[1], was[1]) and not th.equal(obs[0], was[0])
+
+
+def test_the_centralised_envs_take_coarse_cells():
+    """With obs_local_cell / obs_global_cell the joint images have the coarse sides, and the
+    vector env equals the single one."""
+    kw = dict(SMALL, obs_local_size=16, obs_local_cell=4, obs_global_size=8, obs_global_cell=2)
+    single = gym.make("mrcov/Coverage-v0", **kw)
+    obs, _ = single.reset(seed=2)
+    n = single.unwrapped.n_robots
+    assert obs["local"].shape == (7 * n, 4, 4) and obs["global"].shape[1:] == (4, 4)
+    assert single.observation_space.contains(obs)
+    envs = gym.make_vec("mrcov/Coverage-v0", num_envs=1, vectorization_mode="vector_entry_point",
+                        **kw)  # fmt: skip
+    vobs, _ = envs.reset(seed=2)
+    assert all(np.array_equal(vobs[k][0], obs[k]) for k in obs)
+    envs.close()

@@ -55,7 +55,13 @@ from gymnasium import spaces
 
 from mrcov_env.actions import as_action_array
 from mrcov_env.mrcov_v0 import parallel_env
-from mrcov_env.observations import CHANNELS, ROBOTS, STATE_LOW, ObservationEncoder
+from mrcov_env.observations import (
+    CHANNELS,
+    ROBOTS,
+    STATE_LOW,
+    ObservationEncoder,
+    observed_sizes,
+)
 
 __all__ = [
     "ENV_ID",
@@ -95,7 +101,7 @@ class CentralisedCoverageEnv(gym.Env):
         self.robot_action_size = a = int(per_robot.shape[0])
         self.action_space = spaces.Box(-1.0, 1.0, (n * a,), np.float32)
         n_ch = len(CHANNELS)
-        size, g = s.obs_local_size, s.obs_global_size
+        size, g = observed_sizes(s)  # the images at their cell sizes (obs_local_cell, ...)
         self.global_channels = tuple(CHANNELS[:ROBOTS]) + tuple(
             f"{name}[{i}]" for i in range(n) for name in CHANNELS[ROBOTS:]
         )
