@@ -70,6 +70,12 @@ class WorldSlots:
         self.observation_space = space
         self.action_space = env.single_action_space
         self._eye = np.tile(np.eye(n, dtype=np.float32), (k, 1))
+        if critic:  # two buffers used in turn: the robot's one-hot index written once
+            size = env.state_space.shape[0]
+            self._critic = [np.empty((k * n, size + n), np.float32) for _ in range(2)]
+            for buffer in self._critic:
+                buffer[:, size:] = self._eye
+            self._turn = 0
         self._comm = env.scenario.comm_range is not None
         self._attrs: list[dict[str, Any]] = [{} for _ in range(k)]  # set_attr's, per world
         self.t_start = time.time()
@@ -79,13 +85,21 @@ class WorldSlots:
 
     # ------------------------------------------------------------------ helpers
     def with_critic(self, obs, states: np.ndarray | None = None):
-        """``obs`` with the critic key of ``states`` (default: every world's ``state()``)."""
+        """``obs`` with the critic key of ``states`` (default: every world's ``state()``, written
+        into one of two preallocated buffers used in turn, like the batched env's observations;
+        given ``states`` get a fresh array)."""
         if not self.critic:
             return obs
+        fresh = states is not None
         states = self.env.state() if states is None else states
-        critic = np.concatenate(
-            [np.repeat(states, self.n, axis=0), self._eye[: len(states) * self.n]], axis=1
-        )
+        k, size = len(states), states.shape[1]
+        if fresh:
+            critic = np.empty((k * self.n, size + self.n), np.float32)
+            critic[:, size:] = self._eye[: k * self.n]
+        else:
+            critic = self._critic[self._turn]
+            self._turn ^= 1
+        critic.reshape(k, self.n, -1)[:, :, :size] = states[:, None, :]
         return {**obs, CRITIC_KEY: critic}
 
     def slot_infos(self, info: dict, worlds=None) -> list[dict]:
@@ -132,7 +146,8 @@ class WorldSlots:
         obs, info = self.env.reset(seed=seeds)
         self._start_episodes(slice(None), info["coverage"])
         obs = {key: arr.copy() for key, arr in obs.items()} if isinstance(obs, dict) else obs.copy()
-        return self._emit(self.with_critic(obs)), self.slot_infos(info)
+        states = self.env.state() if self.critic else None  # a fresh critic key: a copy too
+        return self._emit(self.with_critic(obs, states)), self.slot_infos(info)
 
     def step(self, actions: np.ndarray):
         """``(obs, rewards, dones, infos, reset_infos)``; ended worlds are already reset and
