@@ -84,9 +84,9 @@ def extra_keys(scenario) -> dict[str, spaces.Box]:
     """The frontier keys the scenario's observation holds (``obs_frontier``,
     ``obs_mine_frontier``), by name."""
     keys = {}
-    if getattr(scenario, "obs_frontier", False):
+    if scenario.obs_frontier:
         keys[FRONTIER_KEY] = FRONTIER_SPACE
-    if getattr(scenario, "obs_mine_frontier", False):
+    if scenario.obs_mine_frontier:
         keys[MINE_KEY] = MINE_SPACE
     return keys
 
