@@ -13,7 +13,7 @@ a map cell and the first five channels are the world's padded planes; at c > 1 e
 the max over its c x c map cells -- exactly the block max of the 1 m crop (a single frontier, mine
 or robot cell stays visible) -- and the map image's cell is the max over p x p of its G x G blocks.
 Every coarse image is built from the world directly (the own cell as one interval per crop column,
-:func:`own_intervals`; the map image's planes and Voronoi labels once per world), never at 1 m
+:func:`~mrcov_env.core.kernels.own_intervals`; the map image's planes and Voronoi labels once per world), never at 1 m
 first. ``state`` is ``STATE_FIELDS``: x / width, y / height, cos and sin of the heading, team
 coverage, time left, fraction of mines found; each in [``STATE_LOW``, 1] (0 or -1 to 1).
 
@@ -211,84 +211,6 @@ def block_max(images: np.ndarray, p: int) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- the own Voronoi cell
-@njit(cache=True, nogil=True)
-def own_intervals(positions, i, x0, y0, size_x, size_y, lo_out, hi_out):
-    """Robot i's Voronoi cell on the ``size_x`` x ``size_y`` crop whose corner is map cell
-    ``(x0, y0)``: crop column a holds it at rows ``lo_out[a] .. hi_out[a]`` (none where
-    ``lo_out[a] > hi_out[a]``), exactly the cells ``core.kernels.own_cell_crop`` lights (the same
-    arithmetic: the bisector bounds of each column settled by the exact nearest-robot test, ties
-    to the lower index). A Voronoi cell is convex, so each column is one interval: the own cell
-    costs O(robots) per column, not per cell, and a coarse crop is drawn from the intervals."""
-    n = positions.shape[0]
-    xi, yi = positions[i, 0], positions[i, 1]
-    reach = math.sqrt(float(size_x * size_x + size_y * size_y)) + 2.0
-    near = np.empty(n, np.int64)
-    k = 0
-    for j in range(n):
-        if j != i:
-            dx = positions[j, 0] - xi
-            dy = positions[j, 1] - yi
-            if dx * dx + dy * dy <= reach * reach:
-                near[k] = j
-                k += 1
-    if k == 0:  # no robot can own a cell of the crop
-        for a in range(size_x):
-            lo_out[a], hi_out[a] = 0, size_y - 1
-        return
-    slope = np.empty(k)
-    inv = np.empty(k)
-    c0 = np.empty(k)
-    c1 = np.empty(k)
-    for m in range(k):
-        xj, yj = positions[near[m], 0], positions[near[m], 1]
-        slope[m] = 2.0 * (yi - yj)
-        inv[m] = 1.0 / slope[m] if slope[m] != 0.0 else 0.0
-        c0[m] = xj * xj - xi * xi + yj * yj - yi * yi
-        c1[m] = -2.0 * (xj - xi)
-    for a in range(size_x):
-        lo_out[a], hi_out[a] = 0, -1
-        cx = x0 + a + 0.5
-        lo_y, hi_y = -np.inf, np.inf
-        for m in range(k):
-            c = c0[m] + c1[m] * cx
-            if slope[m] > 0.0:
-                lo_y = max(lo_y, -c * inv[m])
-            elif slope[m] < 0.0:
-                hi_y = min(hi_y, -c * inv[m])
-            elif c < 0.0:
-                lo_y, hi_y = np.inf, -np.inf
-        fl = min(max(lo_y - y0 - 0.5, -2.0), size_y + 2.0)
-        fh = min(max(hi_y - y0 - 0.5, -2.0), size_y + 2.0)
-        lo = max(int(math.ceil(fl)), 0)
-        hi = min(int(math.floor(fh)), size_y - 1)
-        if lo <= hi:
-            while lo <= hi and not K._owns(positions, i, near, k, cx, y0 + lo + 0.5):
-                lo += 1
-            while lo > 0 and K._owns(positions, i, near, k, cx, y0 + lo - 0.5):
-                lo -= 1
-            while hi >= lo and not K._owns(positions, i, near, k, cx, y0 + hi + 0.5):
-                hi -= 1
-            while hi >= lo and hi < size_y - 1 and K._owns(positions, i, near, k, cx,
-                                                            y0 + hi + 1.5):  # fmt: skip
-                hi += 1
-        else:
-            # The interval is empty, unless rounding hid a cell next to where the bounds cross
-            # (bound errors are ~1e-11 m, so a gap of more than a cell is a truly empty column).
-            if not (lo_y - hi_y < 2.0):
-                continue
-            seed = -1
-            for b in range(max(min(lo, hi) - 1, 0), min(max(lo, hi) + 2, size_y)):
-                if K._owns(positions, i, near, k, cx, y0 + b + 0.5):
-                    seed = b
-                    break
-            if seed < 0:
-                continue
-            lo = hi = seed
-            while hi < size_y - 1 and K._owns(positions, i, near, k, cx, y0 + hi + 1.5):
-                hi += 1
-        lo_out[a], hi_out[a] = lo, hi
-
-
 # ---------------------------------------------------------------------- 1 m builders (comm_range)
 @njit(cache=True, nogil=True)
 def _robots_and_own_cells(known, origins, width, height, out):
@@ -305,7 +227,7 @@ def _robots_and_own_cells(known, origins, width, height, out):
             b = min(max(int(math.floor(known[i, j, 1])), 0), height - 1) - y0
             if 0 <= a < size and 0 <= b < size:
                 out[i, ROBOTS, a, b] = 128 if j == i else 255
-        own_intervals(known[i], i, x0, y0, size, size, lo, hi)
+        K.own_intervals(known[i], i, x0, y0, size, size, lo, hi)
         _draw_own(lo, hi, size, 1, out[i, OWN_CELL])
 
 
@@ -832,7 +754,7 @@ def observe_world(
         ox = _crop_origin(positions[k, i, 0], width, size)
         oy = _crop_origin(positions[k, i, 1], height, size)
         _crop_planes(planes[k], ox + pad, oy + pad, size, cell, pooled_rows, local[r])
-        own_intervals(positions[k], i, ox, oy, size, size, lo, hi)
+        K.own_intervals(positions[k], i, ox, oy, size, size, lo, hi)
         _draw_robots(positions[k], i, ox, oy, width, height, size, cell, fine, local[r, ROBOTS])
         _draw_own(lo, hi, size, cell, local[r, OWN_CELL])
         if frontier.shape[0]:

@@ -16,7 +16,6 @@ from mrcov_env.observations import (
     MINE_KEY,
     frontier_geometry,
     observed_sizes,
-    own_intervals,
     scenario_encoder,
 )
 
@@ -150,7 +149,7 @@ def test_own_cell_intervals_are_the_own_cell_crop(seed):
     for i in range(n):
         out = np.zeros((sx, sy), np.uint8)
         K.own_cell_crop(positions, i, x0, y0, out)
-        own_intervals(positions, i, x0, y0, sx, sy, lo, hi)
+        K.own_intervals(positions, i, x0, y0, sx, sy, lo, hi)
         b = np.arange(sy)
         mine = np.where((lo[:, None] <= b) & (b <= hi[:, None]), 255, 0)
         assert np.array_equal(mine, out), f"robot {i}"

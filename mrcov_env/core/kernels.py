@@ -321,16 +321,12 @@ def _owns(positions, i, near, k, cx, cy):
 
 
 @njit(cache=True, nogil=True)
-def own_cell_crop(positions, i, x0, y0, out):
-    """Fill ``out[a, b] = 255`` where map cell ``(x0 + a, y0 + b)`` belongs to robot i's Voronoi cell.
-
-    Only robots that can own a crop cell are compared: a robot farther than twice the crop's
-    half-diagonal from robot i is farther than robot i from every cell in the crop. A Voronoi cell is
-    convex, so each crop column is one interval: its ends come from the linear bisector inequalities
-    and are then settled by the exact test (the same arithmetic as ``voronoi_labels``), so the result
-    equals the brute-force labels while costing O(k) per column instead of O(k) per cell.
-    """
-    size_x, size_y = out.shape
+def own_intervals(positions, i, x0, y0, size_x, size_y, lo_out, hi_out):
+    """Robot i's Voronoi cell on the ``size_x`` x ``size_y`` crop whose corner is map cell
+    ``(x0, y0)``: crop column a holds it at rows ``lo_out[a] .. hi_out[a]`` (none where
+    ``lo_out[a] > hi_out[a]``), the bisector bounds of each column settled by the exact nearest-robot
+    test (the arithmetic of ``voronoi_labels``, ties to the lower index). A Voronoi cell is convex, so each column is one interval: the own cell
+    costs O(robots) per column, not per cell, and a coarse crop is drawn from the intervals."""
     n = positions.shape[0]
     xi, yi = positions[i, 0], positions[i, 1]
     reach = math.sqrt(float(size_x * size_x + size_y * size_y)) + 2.0
@@ -344,10 +340,9 @@ def own_cell_crop(positions, i, x0, y0, out):
                 near[k] = j
                 k += 1
     if k == 0:  # no robot can own a cell of the crop
-        out[:, :] = 255
+        for a in range(size_x):
+            lo_out[a], hi_out[a] = 0, size_y - 1
         return
-    # robot j does not beat i at (cx, y) iff  2 y (yi - yj) + c_j(cx) >= 0, with c_j linear in
-    # cx: c_j = c0_j + c1_j cx. Only the bounds use these (the exact tests below settle them).
     slope = np.empty(k)
     inv = np.empty(k)
     c0 = np.empty(k)
@@ -359,8 +354,7 @@ def own_cell_crop(positions, i, x0, y0, out):
         c0[m] = xj * xj - xi * xi + yj * yj - yi * yi
         c1[m] = -2.0 * (xj - xi)
     for a in range(size_x):
-        row = out[a]
-        row[:] = 0
+        lo_out[a], hi_out[a] = 0, -1
         cx = x0 + a + 0.5
         lo_y, hi_y = -np.inf, np.inf
         for m in range(k):
@@ -382,7 +376,8 @@ def own_cell_crop(positions, i, x0, y0, out):
                 lo -= 1
             while hi >= lo and not _owns(positions, i, near, k, cx, y0 + hi + 0.5):
                 hi -= 1
-            while hi >= lo and hi < size_y - 1 and _owns(positions, i, near, k, cx, y0 + hi + 1.5):
+            while hi >= lo and hi < size_y - 1 and _owns(positions, i, near, k, cx,
+                                                            y0 + hi + 1.5):  # fmt: skip
                 hi += 1
         else:
             # The interval is empty, unless rounding hid a cell next to where the bounds cross
@@ -399,4 +394,17 @@ def own_cell_crop(positions, i, x0, y0, out):
             lo = hi = seed
             while hi < size_y - 1 and _owns(positions, i, near, k, cx, y0 + hi + 1.5):
                 hi += 1
-        row[lo : hi + 1] = 255
+        lo_out[a], hi_out[a] = lo, hi
+
+
+@njit(cache=True, nogil=True)
+def own_cell_crop(positions, i, x0, y0, out):
+    """Fill ``out[a, b] = 255`` where map cell ``(x0 + a, y0 + b)`` belongs to robot i's Voronoi
+    cell (:func:`own_intervals` drawn at 1 m; equal to the brute-force ``voronoi_labels``)."""
+    size_x, size_y = out.shape
+    lo = np.empty(size_x, np.int64)
+    hi = np.empty(size_x, np.int64)
+    own_intervals(positions, i, x0, y0, size_x, size_y, lo, hi)
+    for a in range(size_x):
+        out[a, :] = 0
+        out[a, lo[a] : hi[a] + 1] = 255
