@@ -53,6 +53,7 @@ from numba import njit, prange
 
 from mrcov_env.core import World
 from mrcov_env.core import kernels as K
+from mrcov_env.core.jit import parallel_and_serial
 from mrcov_env.core.world import block_side
 
 # ---------------------------------------------------------------------- the observation contract
@@ -314,18 +315,13 @@ def _fill_state_row(k, positions, headings, gplanes, width, height, out):
             out[k, n_planes + 4 * i + f] = min(max(v, np.float32(-1.0)), np.float32(1.0))
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def fill_states(positions, headings, gplanes, width, height, out):
+def _fill_states(positions, headings, gplanes, width, height, out):
     """Every world's ``state()`` into ``out`` (K, 5 G^2 + 4 N), from (K, ...) world arrays."""
     for k in prange(out.shape[0]):
         _fill_state_row(k, positions, headings, gplanes, width, height, out)
 
 
-@njit(cache=True, nogil=True)
-def fill_states_serial(positions, headings, gplanes, width, height, out):
-    """:func:`fill_states` in the calling thread (as ``observe_worlds_serial``)."""
-    for k in range(out.shape[0]):
-        _fill_state_row(k, positions, headings, gplanes, width, height, out)
+fill_states, fill_states_serial = parallel_and_serial(_fill_states)
 
 
 # ---------------------------------------------------------------------- the frontier keys
@@ -766,12 +762,13 @@ def observe_world(
                          float(height), mx, my, mines[r])  # fmt: skip
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def observe_worlds(
+def _observe_worlds(
     worlds, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
     size, local, glob, state, frontier, mines,
 ):  # fmt: skip
-    """:func:`observe_world` for each world index in ``worlds``, in parallel."""
+    """:func:`observe_world` for each world index in ``worlds`` (``observe_worlds`` on numba's
+    threads; ``observe_worlds_serial`` in the calling thread, for a single env or a few worlds,
+    whose observation is too short to pay for waking the threads)."""
     for j in prange(len(worlds)):
         observe_world(
             worlds[j], positions, headings, planes, gplanes, counts, mine_finder, n_free,
@@ -779,18 +776,7 @@ def observe_worlds(
         )  # fmt: skip
 
 
-@njit(cache=True, nogil=True)
-def observe_worlds_serial(
-    worlds, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
-    size, local, glob, state, frontier, mines,
-):  # fmt: skip
-    """:func:`observe_worlds` in the calling thread: a single env's or a few worlds' observation
-    is too short to pay for waking numba's threads (up to milliseconds on a busy machine)."""
-    for j in range(len(worlds)):
-        observe_world(
-            worlds[j], positions, headings, planes, gplanes, counts, mine_finder, n_free,
-            max_steps, factor, size, local, glob, state, frontier, mines,
-        )  # fmt: skip
+observe_worlds, observe_worlds_serial = parallel_and_serial(_observe_worlds)
 
 
 _WORLD_0 = np.zeros(1, np.int64)  # a single world is world 0 of a batch of one
