@@ -131,3 +131,34 @@ def test_own_cell_crop_with_coincident_robots():
             gy[None] - positions[:, 1, None, None]
         ) ** 2
         assert np.array_equal(out, np.where(np.argmin(d2, axis=0) == i, 255, 0))
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_incremental_sensing_is_the_full_scan_bit_for_bit(seed):
+    """A step's disk sensing skips the cells deep inside the last sensing's disk; on random worlds
+    and moves (none, small, larger than the radius, robots on the map's edge) every plane, count
+    and finder equals the full scan's."""
+    rng = np.random.default_rng(seed)
+    s = random_scenario(rng).replace(sensor="disk")
+    world = OneWorld(s, pad=s.obs_local_size // 2, global_size=s.obs_global_size)
+    world.reset(np.random.default_rng(seed))
+    for _ in range(int(rng.integers(0, 4))):
+        world.step(random_controls(s, rng))
+    w = world.world
+    scale = float(rng.choice([0.0, 0.3, 1.0, 3.0])) * s.vision_radius
+    moved = w.positions + rng.uniform(-scale, scale, w.positions.shape)
+    moved[rng.random(len(moved)) < 0.2] = 0.0  # some on the corner
+    moved = np.clip(moved, 0.0, [s.width - 1e-9, s.height - 1e-9])
+    results = []
+    for incremental in (True, False):
+        arrays = [a.copy() for a in (w.planes, w.quality, w.mine_grid, w.mine_finder, w.gcounts,
+                                     w.gplanes)]  # fmt: skip
+        planes, quality, grid, finder, gcounts, gplanes = arrays
+        new = np.zeros(s.n_robots, np.int64)
+        found = K.sense(moved, w.headings, K.SENSOR_DISK, s.vision_radius, s.sensor_half_angle,
+                        s.sector_coverage_threshold, w.pad, planes, quality, grid, finder, new,
+                        gcounts, gplanes, w.block_free_div, w.factor, w._sensed.copy(),
+                        incremental)  # fmt: skip
+        results.append((found, new, *arrays))
+    for a, b in zip(*results, strict=True):
+        assert np.array_equal(a, b)

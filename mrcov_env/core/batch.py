@@ -87,7 +87,7 @@ class WorldBatch:
             a["mine_finder"], a["gcounts"], a["gplanes"], self.n_found, w.kinematics, w.diffdrive,
             w.torque_mode, w.model, w.width, w.height, w.obstacles, w.walls, w.sensor,
             float(s.vision_radius), float(s.sensor_half_angle), float(s.sector_coverage_threshold),
-            w.pad, w.block_free_div, w.factor,
+            w.pad, w.block_free_div, w.factor, a["sensed"],
         )  # fmt: skip
         names = ("planes", "gplanes", "gcounts", "quality", "gain_total")
         self.clear_args = (*(a[name] for name in names), *w.map_templates())
@@ -183,10 +183,11 @@ def move_and_sense(
     k, controls, positions, headings, wheel_speeds, start, dist, blocked, distance, counts, new,
     planes, quality, mine_grid, mine_finder, gcounts, gplanes, n_found, kinematics, diffdrive,
     torque_mode, model, width, height, obstacles, walls, sensor, radius, half_angle, threshold,
-    pad, block_free_div, factor,
+    pad, block_free_div, factor, sensed,
 ):  # fmt: skip
-    """``World.step`` up to the sensing, for world k; ``controls`` None: the sensing alone, from
-    the start poses (``World.reset``'s)."""
+    """A step of world k up to the sensing; ``controls`` None: the sensing alone, from the start
+    poses (a reset's). A step's sensing visits only the cells its moves can bring into range
+    (``K.sense``'s ``incremental``), from where the last sensing was made (``sensed``)."""
     if controls is not None:
         start[k] = positions[k]
         if diffdrive:
@@ -207,8 +208,9 @@ def move_and_sense(
     n_found[k] = K.sense(
         positions[k], headings[k], sensor, radius, half_angle, threshold, pad, planes[k],
         quality[k], mine_grid[k], mine_finder[k], new[k], gcounts[k], gplanes[k], block_free_div,
-        factor,
+        factor, sensed[k], controls is not None,
     )  # fmt: skip
+    sensed[k, :, :] = positions[k]
 
 
 @njit(cache=True, nogil=True)

@@ -168,8 +168,16 @@ def sense(
     gplanes,
     gfree,
     factor,
+    sensed,
+    incremental,
 ):
     """Sense from every robot's pose, in robot order; count each robot's newly explored cells.
+
+    ``sensed`` (N, 2): the poses the last sensing was made from; with ``incremental`` (a step,
+    not a reset) the disk sensor skips, column by column, the cells at least a cell inside that
+    last disk: they were explored then (or are obstacles), so the full scan would skip each of
+    them too, and the result is the same to the bit; only the cells a move can bring into range
+    are visited.
 
     disk: a cell is explored when its centre lies within ``radius``; a mine is found with its cell.
     sector: each cell in the footprint accumulates ``q = 1 - (1 - q)(1 - p)`` with the quality
@@ -193,38 +201,55 @@ def sense(
             half = math.sqrt(max(r2 - dx * dx, 0.0))
             lo = max(iy0, int(math.floor(y - half - 0.5)) - 1)
             hi = min(iy1, int(math.ceil(y + half - 0.5)) + 1)
-            for iy in range(lo, hi + 1):
-                if sensor == SENSOR_DISK and planes[EXPLORED, ix + pad, iy + pad] != 0:
-                    continue  # nothing left to do (obstacle cells are never explored)
-                dy = iy + 0.5 - y
-                d2 = dx * dx + dy * dy
-                if d2 > r2:
-                    continue
-                if planes[OBSTACLE, ix + pad, iy + pad] != 0:
-                    continue
-                if sensor == SENSOR_SECTOR:
-                    p = sector_quality_at(dx, dy, ch, sh, radius, half_angle)
-                    if p <= 0.0:
+            skip_lo, skip_hi = hi + 1, hi  # none: the whole run is scanned
+            if incremental and sensor == SENSOR_DISK:
+                dxo = ix + 0.5 - sensed[i, 0]
+                rest = r2 - dxo * dxo
+                if (
+                    rest > 4.0
+                ):  # |dy| <= half_old - 1 gives d^2 <= r^2 - 3: inside, whatever rounding
+                    half_old = math.sqrt(rest)
+                    skip_lo = int(math.ceil(sensed[i, 1] - half_old - 0.5)) + 1
+                    skip_hi = int(math.floor(sensed[i, 1] + half_old - 0.5)) - 1
+            for part in range(2):
+                if part == 0:
+                    a0, a1 = lo, min(hi, skip_lo - 1)
+                elif skip_lo <= skip_hi:
+                    a0, a1 = max(lo, skip_hi + 1), hi
+                else:
+                    break
+                for iy in range(a0, a1 + 1):
+                    if sensor == SENSOR_DISK and planes[EXPLORED, ix + pad, iy + pad] != 0:
+                        continue  # nothing left to do (obstacle cells are never explored)
+                    dy = iy + 0.5 - y
+                    d2 = dx * dx + dy * dy
+                    if d2 > r2:
                         continue
-                    quality[ix, iy] = 1.0 - (1.0 - quality[ix, iy]) * (1.0 - p)
-                    if quality[ix, iy] < threshold:
+                    if planes[OBSTACLE, ix + pad, iy + pad] != 0:
                         continue
-                if planes[EXPLORED, ix + pad, iy + pad] == 0:
-                    found += _mark_explored(
-                        ix,
-                        iy,
-                        i,
-                        pad,
-                        planes,
-                        mine_grid,
-                        sensor == SENSOR_DISK,
-                        mine_finder,
-                        new_cells,
-                        gcounts,
-                        gplanes,
-                        gfree,
-                        factor,
-                    )
+                    if sensor == SENSOR_SECTOR:
+                        p = sector_quality_at(dx, dy, ch, sh, radius, half_angle)
+                        if p <= 0.0:
+                            continue
+                        quality[ix, iy] = 1.0 - (1.0 - quality[ix, iy]) * (1.0 - p)
+                        if quality[ix, iy] < threshold:
+                            continue
+                    if planes[EXPLORED, ix + pad, iy + pad] == 0:
+                        found += _mark_explored(
+                            ix,
+                            iy,
+                            i,
+                            pad,
+                            planes,
+                            mine_grid,
+                            sensor == SENSOR_DISK,
+                            mine_finder,
+                            new_cells,
+                            gcounts,
+                            gplanes,
+                            gfree,
+                            factor,
+                        )
     return found
 
 

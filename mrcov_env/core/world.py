@@ -51,6 +51,7 @@ class World:
         self.obstacles = np.array(scenario.obstacles, np.float64).reshape(-1, 3)
         self.walls = map_walls(scenario)  # the map file's blocked cells, or None
         self._start = alloc("start", (n, 2), np.float64)  # positions before a step, for walls
+        self._sensed = alloc("sensed", (n, 2), np.float64)  # where the last sensing was made
         self.sensor = K.SENSOR_SECTOR if scenario.sensor == "sector" else K.SENSOR_DISK
         self.kinematics = K.HOLONOMIC if scenario.kinematics == "holonomic" else K.UNICYCLE
         self.diffdrive = scenario.kinematics == "diffdrive"
