@@ -165,8 +165,8 @@ def test_the_link_check_sees_links_and_anchors():
 
 @pytest.mark.parametrize("page", PAGES, ids=_name)
 def test_every_relative_link_points_into_the_repository(page):
-    """A relative link names an existing file inside the repository (nothing outside it, such as
-    ``../shared``), and a ``#heading`` a heading of that markdown file."""
+    """A relative link names an existing file inside the repository (nothing beside or above
+    it), and a ``#heading`` a heading of that markdown file."""
     broken = []
     for line, target in _links(page):
         path, _, anchor = target.partition("#")
@@ -183,5 +183,10 @@ def test_every_relative_link_points_into_the_repository(page):
 
 @pytest.mark.parametrize("page", PAGES, ids=_name)
 def test_no_page_cites_files_outside_the_repository(page):
+    """Every path in the text that climbs with ``..`` stays inside the repository, and no page
+    names the folder the repository sits in: the repository stands alone."""
     text = page.read_text(encoding="utf-8")
-    assert "../shared" not in text and "/work/" not in text, _name(page)
+    outside = [m for m in re.findall(r"(?:\.\./)+[\w.-]+", text)
+               if not (page.parent / m).resolve().is_relative_to(ROOT)]  # fmt: skip
+    assert not outside, f"{_name(page)} cites {outside}"
+    assert str(ROOT.parent) + "/" not in text, _name(page)
