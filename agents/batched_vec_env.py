@@ -60,7 +60,6 @@ class BatchedVecEnv(VecEnv):
             scenario, n_envs, overrides, monitor=monitor, critic=critic,
             max_episode_steps=max_episode_steps, parallel=parallel,
         )  # fmt: skip
-        self._env = slots.env
         self.n_copies = k = slots.k
         self.n_robots = n = slots.n
         self.possible_agents = list(slots.agents)

@@ -293,6 +293,18 @@ class BatchedEnv:
         return self._rngs[k]
 
     @property
+    def codec(self) -> ActionCodec:
+        """The scenario's action codec (a front end that checks actions its own way decodes with
+        it, then calls :meth:`step_controls`)."""
+        return self._codec
+
+    @property
+    def worlds(self) -> list:
+        """The worlds' own state objects (``core.World``), for faces that draw trails or hand
+        out a ``WorldView``; read them, the engine writes them."""
+        return self._batch.worlds
+
+    @property
     def nbytes(self) -> int:
         """Bytes of the worlds' state plus the observation buffers."""
         buffers = sum(arr.nbytes for b in self._buffers for arr in b.values())

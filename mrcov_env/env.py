@@ -51,7 +51,7 @@ class MrcovParallelEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(s.n_robots)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        self._world = engine._batch.worlds[0]  # the world's state, for the view and the trails
+        self._world = engine.worlds[0]  # the world's state, for the view and the trails
         self._view = WorldView(self._world)
         self._names = np.array(self.possible_agents)
         self._trails: list[np.ndarray] = []
@@ -193,7 +193,7 @@ class MrcovParallelEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise KeyError(f"no action for agent(s) {missing}: every live agent must act each step")
-        return self._engine._codec.decode(actions, self._index)
+        return self._engine.codec.decode(actions, self._index)
 
     def __getstate__(self):
         state = self.__dict__.copy()
@@ -204,5 +204,5 @@ class MrcovParallelEnv(ParallelEnv):
 
     def __setstate__(self, state):
         self.__dict__.update(state)
-        self._world = self._engine._batch.worlds[0]
+        self._world = self._engine.worlds[0]
         self._view = WorldView(self._world)
