@@ -211,12 +211,15 @@ class BatchedEnv:
                 f"actions are for {len(controls)} worlds, expected {self.n_envs} "
                 f"({self.n_envs} x {self.n_robots} = {self.num_slots} slots)"
             )
-        return self.step_controls(controls)
+        return self._step(controls)
 
     def step_controls(self, controls: np.ndarray):
         """:meth:`step` from physical controls ``(K, N, C)`` already decoded and checked (what
         ``ActionCodec.decode`` gives a front end that checks actions its own way)."""
         self._check_steppable()
+        return self._step(controls)
+
+    def _step(self, controls: np.ndarray):
         batch = self._batch
         if batch.python_step or batch.sector:
             rec = batch.step(controls)
