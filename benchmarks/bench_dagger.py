@@ -22,7 +22,7 @@ import torch as th
 
 def direction_errors(model, obs: dict, vectors: np.ndarray) -> np.ndarray:
     """Degrees between the model's direction (its Gaussian's mean) and the labelled one."""
-    from agents.ppo import actor_mean
+    from agents.learning.ppo import actor_mean
 
     means = []
     for start in range(0, len(vectors), 1024):
@@ -40,15 +40,15 @@ def error_row(name: str, errors: np.ndarray, share: float) -> str:
 
 
 def main(argv=None) -> None:
-    from agents.dagger import dagger, default_teacher
-    from agents.frontier_features import geometry
-    from agents.heading_vector import HeadingVectorVecEnv
-    from agents.imitation import collect_labelled
-    from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv
-    from agents.policy import LearnedPolicy
-    from agents.ppo import make_ppo
-    from agents.training import CURVE_SEED_BASE, DAGGER_SEED_BASE, TrainConfig
-    from agents.vec_env import make_vec_env
+    from agents.envs.heading_vector import HeadingVectorVecEnv
+    from agents.envs.vec_env import make_vec_env
+    from agents.learning.dagger import dagger, default_teacher
+    from agents.learning.imitation import collect_labelled
+    from agents.learning.policy import LearnedPolicy
+    from agents.learning.ppo import make_ppo
+    from agents.learning.training import CURVE_SEED_BASE, DAGGER_SEED_BASE, TrainConfig
+    from agents.observation.frontier_features import geometry
+    from agents.observation.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv
     from baselines import make_policy
     from mrcov_cli.args import parse_assignment
     from mrcov_env.actions import turn_to_vector
@@ -64,7 +64,7 @@ def main(argv=None) -> None:
     p.add_argument("--epochs", type=int, default=d.dagger_epochs, help="refit epochs per round")
     p.add_argument("--max-steps", type=int, default=d.dagger_max_steps, help="steps per episode")
     p.add_argument("--pools", nargs="*", default=[f"{k}={v}" for k, v in DEFAULT_POOLS.items()],
-                   metavar="KEY=POOL", help="observation pools (agents.obs_pool)")  # fmt: skip
+                   metavar="KEY=POOL", help="observation pools (agents.observation.obs_pool)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="network initialisation and shuffling")
     p.add_argument("--final-lr", type=float, default=None, help="anneal each fit's lr to this")
     p.add_argument("--episodes-eval", type=int, default=d.curve_episodes, help="curve seeds")
@@ -72,7 +72,7 @@ def main(argv=None) -> None:
         "--frontier",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="the frontier observation key (agents.frontier_features), as train.py",
+        help="the frontier observation key (agents.observation.frontier_features), as train.py",
     )
     p.add_argument(
         "--teacher-param",

@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 import mrcov_env
-from agents.training import TrainConfig
+from agents.learning.training import TrainConfig
 
 
 def parallel_env_rate(scenario, seconds: float, episode_steps: int, seed: int) -> float:

@@ -4,12 +4,12 @@
     python benchmarks/bench_training.py --timesteps 20000
 
 1. Network options: forward + backward samples/s of the actor's features extractor at batch 256
-   (one torch thread) for several observation poolings (``agents.obs_pool``) and channel widths,
+   (one torch thread) for several observation poolings (``agents.observation.obs_pool``) and channel widths,
    and of the centralised critic's, on the full and the averaged state planes.
 2. PPO samples/s on thesis-multi5 (2 env copies x 5 robots, in-process), side by side:
    mrcov 0.1's setup (its 32 x 32 map, one shared full-resolution extractor, SB3's ``PPO``,
    5 epochs, torch's default threads), today's pipeline with its earlier, wider networks, today's
-   without the ``frontier`` key (``agents.frontier_features``), and today's (``train.py``'s:
+   without the ``frontier`` key (``agents.observation.frontier_features``), and today's (``train.py``'s:
    observations pooled once, the frontier key, separate actor and centralised critic, the
    imitation term on, 3 epochs, one thread).
 3. A learned policy's evaluation speed (env steps/s with 5 robots through the harness), with one
@@ -34,9 +34,9 @@ BEFORE_NARROWING = {"critic_pool": 1, "features_extractor_kwargs": {"cnn_channel
 def network_options(seconds: float) -> list[tuple[str, float, int]]:
     from gymnasium import spaces
 
-    from agents.critic_obs import CRITIC_KEY
-    from agents.features import CriticExtractor, MrcovExtractor
-    from agents.obs_pool import pool_observations, pooled_space
+    from agents.envs.critic_obs import CRITIC_KEY
+    from agents.learning.features import CriticExtractor, MrcovExtractor
+    from agents.observation.obs_pool import pool_observations, pooled_space
     from mrcov_env import parallel_env
 
     env = parallel_env("thesis-multi5")
@@ -69,7 +69,7 @@ def network_options(seconds: float) -> list[tuple[str, float, int]]:
         nets.append((name, net, batch))
     # the centralised critic: state() (5 map planes, every robot's pose) + the robot's index
     planes = (5, side, side)
-    n = env.state_space.shape[0] + len(env.possible_agents)  # as agents.critic_obs builds it
+    n = env.state_space.shape[0] + len(env.possible_agents)  # as agents.envs.critic_obs builds it
     critic_space = spaces.Dict({CRITIC_KEY: spaces.Box(-1.0, 1.0, (n,), np.float32)})
     critic_batch = {CRITIC_KEY: th.as_tensor(rng.random((256, n), np.float32))}
     features = nets[-1][1].features_dim  # the critic's output matches the actor's
@@ -100,17 +100,21 @@ def ppo_throughput(
     timesteps: int, old: bool, policy_kwargs: dict | None = None, frontier: bool = True
 ) -> float:
     """PPO samples/s: mrcov 0.1's setup (``old``) or today's, its ``policy_kwargs`` overridden,
-    with or without the ``frontier`` key (``agents.frontier_features``)."""
+    with or without the ``frontier`` key (``agents.observation.frontier_features``)."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.features import MrcovExtractor
-    from agents.frontier_features import geometry
-    from agents.heading_vector import HeadingVectorVecEnv
-    from agents.imitation import collect_demonstrations
-    from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, pool_observations
-    from agents.ppo import make_ppo
-    from agents.vec_env import make_vec_env
+    from agents.envs.heading_vector import HeadingVectorVecEnv
+    from agents.envs.vec_env import make_vec_env
+    from agents.learning.features import MrcovExtractor
+    from agents.learning.imitation import collect_demonstrations
+    from agents.learning.ppo import make_ppo
+    from agents.observation.frontier_features import geometry
+    from agents.observation.obs_pool import (
+        DEFAULT_POOLS,
+        PooledObservationVecEnv,
+        pool_observations,
+    )
     from baselines import make_policy
     from mrcov_env.actions import turn_to_vector
     from mrcov_env.presets import get_scenario
@@ -143,12 +147,12 @@ def ppo_throughput(
 
 
 def evaluation_speed(threads: int, episodes: int) -> float:
-    from agents.frontier_features import geometry
-    from agents.heading_vector import HeadingVectorVecEnv
-    from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv
-    from agents.policy import LearnedPolicy
-    from agents.ppo import make_ppo
-    from agents.vec_env import make_vec_env
+    from agents.envs.heading_vector import HeadingVectorVecEnv
+    from agents.envs.vec_env import make_vec_env
+    from agents.learning.policy import LearnedPolicy
+    from agents.learning.ppo import make_ppo
+    from agents.observation.frontier_features import geometry
+    from agents.observation.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv
     from mrcov_env.evaluation import evaluate
     from mrcov_env.presets import get_scenario
 

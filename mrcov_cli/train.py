@@ -24,7 +24,7 @@ import dataclasses
 import sys
 import typing
 
-from agents.training import LIMITS, TrainConfig
+from agents.learning.training import LIMITS, TrainConfig
 from mrcov_cli import run_folder
 from mrcov_cli.args import OneLineParser, error_line, parse_assignment
 
@@ -33,7 +33,7 @@ KEY_VALUE_FIELDS = ("overrides", "teacher_param")  # repeatable KEY=VALUE, parse
 
 def build_parser() -> argparse.ArgumentParser:
     """One option per ``TrainConfig`` field, its help from the field's metadata (and its range,
-    ``agents.training.LIMITS``)."""
+    ``agents.learning.training.LIMITS``)."""
     p = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     hints = typing.get_type_hints(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
@@ -90,7 +90,7 @@ def main(argv=None) -> int:
             run_folder.check_writable(config.fresh_run_folder(), "the run folder")
     except (ValueError, TypeError, OSError) as exc:
         parser.exit(2, f"{parser.prog}: error: {error_line(exc)}\n")
-    from agents.training import train
+    from agents.learning.training import train
 
     result = train(config, scenario)
     t = result["throughput"]

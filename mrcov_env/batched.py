@@ -5,7 +5,7 @@
 observation straight into preallocated ``(K * N, ...)`` buffers, so there is no Python loop per
 world or robot on the hot path. It is the engine under the front ends for other libraries
 (``agents.make_vec_env``'s SB3 ``VecEnv``, the Gymnasium ``VectorEnv`` of ``mrcov/Coverage-v0``,
-``agents.torchrl_env``); use it directly for custom training loops.
+``agents.envs.torchrl_env``); use it directly for custom training loops.
 
 Layout: slot ``k * N + i`` is ``robot_i`` of world ``k``. ``reset(seed)`` / ``step(actions)``:
 
@@ -83,6 +83,7 @@ from mrcov_env.untrusted import shorten
 
 __all__ = ["BatchedEnv", "batched_env", "check_seed", "resolve_scenario"]
 
+
 def check_seed(seed) -> None:
     """Gymnasium's and PettingZoo's seeds: None or a non-negative integer (numpy would also take
     sequences and say nothing of ``seed`` when refusing the rest)."""
@@ -131,7 +132,9 @@ class BatchedEnv:
             )
         parallel = bool(parallel)
         if not isinstance(autoreset, (bool, np.bool_)):
-            raise TypeError(f"autoreset must be a bool, got {type(autoreset).__name__} {shorten(autoreset)}")
+            raise TypeError(
+                f"autoreset must be a bool, got {type(autoreset).__name__} {shorten(autoreset)}"
+            )
         self.autoreset = bool(autoreset)
         s = resolve_scenario(scenario, overrides)
         check_memory(s, n_envs)  # before anything is allocated: refuses naming n_envs

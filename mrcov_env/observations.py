@@ -22,7 +22,7 @@ and with ``obs_mine_frontier`` ``mine_frontier`` (float32 (5,), :data:`MINE_KEY`
 frontier cell of the robot's own Voronoi cell and of the whole map are, and the nearest own-cell
 frontier cell beside a found mine (:func:`frontier_features`, :func:`mine_features`). They are
 searched on the 1 m crop and the G x G map image whatever the cells, so their values do not depend
-on ``obs_local_cell`` / ``obs_global_cell``; the learned policy reads them (``agents.view``).
+on ``obs_local_cell`` / ``obs_global_cell``; the learned policy reads them (``agents.observation.view``).
 
 With ``comm_range`` set, each robot reads its own knowledge (``mrcov_env.core.knowledge``): its
 planes, the other robots where it last knew them, its Voronoi cell from those positions, and in

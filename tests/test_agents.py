@@ -13,12 +13,12 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 import mrcov_env
-from agents.callbacks import TeamMetricsCallback
-from agents.features import MrcovExtractor
-from agents.imitation import Demonstrations, collect_demonstrations, pretrain_bc
-from agents.policy import LearnedPolicy, load_policy
-from agents.ppo import default_ppo_kwargs, make_ppo
-from agents.vec_env import MultiAgentVecEnv, make_vec_env
+from agents.envs.vec_env import MultiAgentVecEnv, make_vec_env
+from agents.learning.callbacks import TeamMetricsCallback
+from agents.learning.features import MrcovExtractor
+from agents.learning.imitation import Demonstrations, collect_demonstrations, pretrain_bc
+from agents.learning.policy import LearnedPolicy, load_policy
+from agents.learning.ppo import default_ppo_kwargs, make_ppo
 from mrcov_env.evaluation import Policy
 
 SMALL = dict(width=60, height=60, n_robots=2, obs_local_size=16, obs_global_size=8, max_steps=50)

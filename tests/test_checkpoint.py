@@ -1,4 +1,4 @@
-"""agents/checkpoint.py: checkpoints load without running code from the file, a real one from
+"""agents/learning/checkpoint.py: checkpoints load without running code from the file, a real one from
 mrcov's training acts exactly as the model that was saved, and one saved before the learner's view
 existed (``observation_pools`` ... in its policy kwargs) acts as it did then."""
 
@@ -15,12 +15,12 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
 import mrcov_env
-from agents.checkpoint import DESCRIPTION, _decode_space, _encode_space, save_checkpoint
-from agents.frontier_features import FRONTIER_KEY, MINE_KEY
-from agents.policy import LearnedPolicy, load_policy
-from agents.ppo import RegularisedPPO, make_ppo
-from agents.vec_env import make_vec_env
-from agents.view import LearnerView
+from agents.envs.vec_env import make_vec_env
+from agents.learning.checkpoint import DESCRIPTION, _decode_space, _encode_space, save_checkpoint
+from agents.learning.policy import LearnedPolicy, load_policy
+from agents.learning.ppo import RegularisedPPO, make_ppo
+from agents.observation.frontier_features import FRONTIER_KEY, MINE_KEY
+from agents.observation.view import LearnerView
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"
 
@@ -32,7 +32,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def trained(overrides=TINY, frontier=False, mines=False, vector=False, **ppo):
-    """A model made as ``agents.training.train`` makes it (the learner's view: the env at its
+    """A model made as ``agents.learning.training.train`` makes it (the learner's view: the env at its
     cells, the critic key, the frontier key with ``frontier``, the mine_frontier key with
     ``mines``, direction vectors with ``vector``; normalised rewards), after two PPO updates."""
     s = mrcov_env.get_scenario("thesis-multi5", **overrides)

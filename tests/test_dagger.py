@@ -7,13 +7,13 @@ from pettingzoo.test import parallel_api_test
 from test_agents import TurnPolicy as Turn  # a fixed turn for every robot
 
 import mrcov_env
-from agents.critic_obs import CRITIC_KEY, CriticObservation
-from agents.dagger import betas, dagger, default_teacher
-from agents.features import CriticExtractor, MrcovExtractor
-from agents.imitation import collect_labelled
-from agents.policy import LearnedPolicy
-from agents.ppo import actor_mean, actor_parameters, make_ppo
-from agents.vec_env import make_vec_env
+from agents.envs.critic_obs import CRITIC_KEY, CriticObservation
+from agents.envs.vec_env import make_vec_env
+from agents.learning.dagger import betas, dagger, default_teacher
+from agents.learning.features import CriticExtractor, MrcovExtractor
+from agents.learning.imitation import collect_labelled
+from agents.learning.policy import LearnedPolicy
+from agents.learning.ppo import actor_mean, actor_parameters, make_ppo
 
 SMALL = dict(width=60, height=60, n_robots=2, obs_local_size=16, obs_global_size=8, max_steps=50)
 TINY = dict(SMALL, n_mines=10, max_steps=8)
@@ -76,8 +76,8 @@ def test_dagger_aggregates_every_round_and_fits_the_teacher():
 
 
 def test_dagger_records_the_frontier_key_of_a_model_that_reads_it():
-    from agents.frontier_features import FRONTIER_KEY
-    from agents.view import LearnerView
+    from agents.observation.frontier_features import FRONTIER_KEY
+    from agents.observation.view import LearnerView
 
     s = mrcov_env.get_scenario("thesis-multi5", **TINY)
     view = LearnerView.fit(s, frontier=True, critic=True)  # 16 m -> 8 x 8, as training's
@@ -118,8 +118,8 @@ def test_default_teachers_idle_on_observable_targets():
 
 
 def test_teachers_are_chosen_on_seeds_no_training_or_evaluation_uses():
-    from agents import training
-    from agents.dagger import TEACHER_SELECTION_SEEDS
+    from agents.learning import training
+    from agents.learning.dagger import TEACHER_SELECTION_SEEDS
 
     bases = (training.DAGGER_SEED_BASE, training.EVAL_SEED_BASE, training.CURVE_SEED_BASE)
     # each range holds far fewer than 10,000 seeds in any run of train.py's defaults
@@ -163,7 +163,7 @@ def test_actor_and_critic_have_separate_features_and_the_value_loss_spares_the_a
 
 
 def test_imitation_term_anneals_and_pulls_the_actor_towards_the_targets():
-    from agents.imitation import collect_demonstrations
+    from agents.learning.imitation import collect_demonstrations
 
     demos = collect_demonstrations(Turn(0.6), "thesis-multi5", (0, 1), TINY)
     runs = {}
@@ -185,7 +185,7 @@ def test_imitation_term_anneals_and_pulls_the_actor_towards_the_targets():
 
 
 def test_saved_model_leaves_the_imitation_data_out(tmp_path):
-    from agents.imitation import collect_demonstrations
+    from agents.learning.imitation import collect_demonstrations
 
     demos = collect_demonstrations(Turn(0.6), "thesis-multi5", (0,), TINY)
     venv = make_vec_env("thesis-multi5", 1, 0, TINY, critic=True)
@@ -217,8 +217,8 @@ def test_adapter_time_limit_truncates_and_bootstraps():
 
 
 def test_labels_of_the_wrong_shape_are_refused():
-    from agents.heading_vector import HeadingVectorVecEnv
-    from agents.imitation import collect_demonstrations, pretrain_bc
+    from agents.envs.heading_vector import HeadingVectorVecEnv
+    from agents.learning.imitation import collect_demonstrations, pretrain_bc
 
     demos = collect_demonstrations(Turn(0.3), "thesis-multi5", (0,), TINY)  # (M, 1) turns
     venv = HeadingVectorVecEnv(make_vec_env("thesis-multi5", 1, 0, TINY), np.pi)
@@ -229,7 +229,7 @@ def test_labels_of_the_wrong_shape_are_refused():
 
 
 def test_fit_learning_rate_anneals_to_final_lr():
-    from agents.imitation import collect_demonstrations, pretrain_bc
+    from agents.learning.imitation import collect_demonstrations, pretrain_bc
 
     demos = collect_demonstrations(Turn(0.3), "thesis-multi5", (0,), TINY)
     fits = {}
@@ -280,7 +280,7 @@ def test_the_critic_averages_its_map_planes_over_blocks():
 
 
 def test_ppo_builds_a_pooled_critic_and_checkpoints_keep_its_pool(tmp_path):
-    from agents.checkpoint import load_checkpoint, save_checkpoint
+    from agents.learning.checkpoint import load_checkpoint, save_checkpoint
 
     venv = make_vec_env("thesis-multi5", 1, 0, dict(SMALL, obs_global_size=16), critic=True)
     model = make_ppo(venv, seed=0, n_steps=16, batch_size=16)

@@ -509,8 +509,8 @@ def test_paired_differences_pair_the_same_seeds(mixed_results):
 def test_cli_evaluates_a_checkpoint_like_a_controller(tmp_path, capsys):
     import torch as th
 
-    from agents.ppo import make_ppo
-    from agents.vec_env import make_vec_env
+    from agents.envs.vec_env import make_vec_env
+    from agents.learning.ppo import make_ppo
 
     tiny = dict(width=40, height=40, n_robots=2, n_mines=5, obs_local_size=16, obs_global_size=8,
                 max_steps=20)  # fmt: skip

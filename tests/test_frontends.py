@@ -1,6 +1,6 @@
-"""The batched env's front ends: SB3's ``VecEnv`` (``agents.batched_vec_env``, what
+"""The batched env's front ends: SB3's ``VecEnv`` (``agents.envs.batched_vec_env``, what
 ``make_vec_env`` gives by default), Gymnasium's ``VectorEnv`` (``mrcov_env.wrappers.vector``) and
-TorchRL's ``EnvBase`` (``agents.torchrl_env``), each checked by its library's tools and against the
+TorchRL's ``EnvBase`` (``agents.envs.torchrl_env``), each checked by its library's tools and against the
 single env it batches, step by step."""
 
 import gymnasium as gym
@@ -17,13 +17,13 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs.utils import RandomPolicy, check_env_specs
 
-from agents._worker import EnvCopies
-from agents.batched_vec_env import BatchedVecEnv
-from agents.callbacks import TeamMetricsCallback
-from agents.critic_obs import CriticObservation
-from agents.ppo import make_ppo
-from agents.torchrl_env import MrcovTorchRLEnv
-from agents.vec_env import EnvFactory, MultiAgentVecEnv, make_vec_env
+from agents.envs._worker import EnvCopies
+from agents.envs.batched_vec_env import BatchedVecEnv
+from agents.envs.critic_obs import CriticObservation
+from agents.envs.torchrl_env import MrcovTorchRLEnv
+from agents.envs.vec_env import EnvFactory, MultiAgentVecEnv, make_vec_env
+from agents.learning.callbacks import TeamMetricsCallback
+from agents.learning.ppo import make_ppo
 from mrcov_env.batched import BatchedEnv
 from mrcov_env.wrappers.centralised import ENV_ID, CentralisedCoverageEnv
 from mrcov_env.wrappers.vector import CoverageVectorEnv

@@ -1,4 +1,4 @@
-"""agents/frontier_features.py: the nearest frontier cells and the nearest one beside a find,
+"""agents/observation/frontier_features.py: the nearest frontier cells and the nearest one beside a find,
 against plain numpy searches on the observations of random rollouts, and the keys' path through
 the pooled view and the policy."""
 
@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import mrcov_env
-from agents.frontier_features import (
+from agents.envs.vec_env import make_vec_env
+from agents.observation.frontier_features import (
     FRONTIER_KEY,
     FRONTIER_SPACE,
     MINE_KEY,
@@ -18,8 +19,7 @@ from agents.frontier_features import (
     geometry,
     mine_features,
 )
-from agents.obs_pool import PooledObservationVecEnv, pool_observations, pooled_space
-from agents.vec_env import make_vec_env
+from agents.observation.obs_pool import PooledObservationVecEnv, pool_observations, pooled_space
 
 SMALL = dict(width=60, height=60, n_robots=3, obs_local_size=16, obs_global_size=8, max_steps=40)
 WORLDS = {

@@ -32,9 +32,13 @@ LAYERS = {
     "mrcov_env.evaluation": 6,
     "mrcov_env": 7,  # the package's __init__: the public face over all of the above
     "baselines": 8,
-    "agents": 9,
-    "experiments": 10,
-    "mrcov_cli": 11,
+    "agents.envs": 9,  # env adapters
+    "agents.observation": 10,  # the learner's view
+    "agents.learning": 11,  # the algorithm
+    "agents.integrations": 12,  # other libraries' trainers
+    "agents": 13,  # the package's lazy exports and the modules' old paths
+    "experiments": 14,
+    "mrcov_cli": 15,
 }
 
 
@@ -71,7 +75,7 @@ def test_every_import_goes_down_or_stays_in_its_room():
 
 def test_the_layer_check_sees_an_upward_import():
     assert _room("mrcov_env.core.world") == "mrcov_env.core"
-    assert LAYERS[_room("agents.policy")] > LAYERS[_room("mrcov_env.evaluation.rollout")]
+    assert LAYERS[_room("agents.learning.policy")] > LAYERS[_room("mrcov_env.evaluation.rollout")]
 
 
 @pytest.mark.parametrize("module", ["mrcov_env", "mrcov_env.evaluation", "mrcov_env.wrappers"])
@@ -84,3 +88,20 @@ def test_import_loads_no_plotting_or_learning_library(module):
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert out.strip() == "[]", f"import {module} loaded {out.strip()}"
+
+
+def test_every_old_agents_path_imports_as_the_module_it_moved_to():
+    import importlib
+
+    import agents
+
+    for old, new in agents.MOVED.items():
+        assert (ROOT / (new.replace(".", "/") + ".py")).is_file(), new
+        assert not (ROOT / (old.replace(".", "/") + ".py")).exists(), old
+        assert importlib.import_module(old) is importlib.import_module(new)
+    from agents.ppo import MappoPolicy
+
+    from agents import training  # the `from package import module` form too
+
+    assert training is importlib.import_module("agents.learning.training")
+    assert MappoPolicy.__module__ == "agents.learning.ppo"

@@ -1,13 +1,13 @@
 """Observations built at the resolution the learner reads (``obs_local_cell``,
 ``obs_global_cell``) and the frontier keys the env computes (``obs_frontier``,
-``obs_mine_frontier``): bit-identical to pooling the 1 m observation with ``agents.obs_pool`` and
-searching it with ``agents.frontier_features``, on many random worlds."""
+``obs_mine_frontier``): bit-identical to pooling the 1 m observation with ``agents.observation.obs_pool`` and
+searching it with ``agents.observation.frontier_features``, on many random worlds."""
 
 import numpy as np
 import pytest
 
-from agents.frontier_features import frontier_features, mine_features
-from agents.obs_pool import pool_observations
+from agents.observation.frontier_features import frontier_features, mine_features
+from agents.observation.obs_pool import pool_observations
 from mrcov_env import Scenario
 from mrcov_env.batched import BatchedEnv
 from mrcov_env.core import kernels as K

@@ -41,7 +41,7 @@ def test_obs_mode_is_validated_and_round_trips(tmp_path):
 
 
 def test_default_sizes_take_sb3_nature_cnn_and_the_training_pools():
-    from agents.obs_pool import DEFAULT_POOLS, fit_pools
+    from agents.observation.obs_pool import DEFAULT_POOLS, fit_pools
 
     s = Scenario()
     assert (s.obs_local_size, s.obs_global_size) == (64, 36)  # NatureCNN's minimum is 36

@@ -1,16 +1,16 @@
-"""The learned policy's pooled view of the observation (agents.obs_pool)."""
+"""The learned policy's pooled view of the observation (agents.observation.obs_pool)."""
 
 import numpy as np
 import pytest
 
 import mrcov_env
-from agents.obs_pool import (
+from agents.envs.vec_env import make_vec_env
+from agents.observation.obs_pool import (
     PooledObservationVecEnv,
     fit_pools,
     pool_observations,
     pooled_space,
 )
-from agents.vec_env import make_vec_env
 
 SMALL = dict(width=60, height=60, n_robots=2, obs_local_size=16, obs_global_size=8, max_steps=6)
 

@@ -42,13 +42,13 @@ def test_check_new_refuses_a_non_empty_folder(tmp_path):
 
 
 def test_train_cli_unwritable_out_exits_2_before_any_work(tmp_path, monkeypatch, capsys):
-    import agents.training
+    import agents.learning.training
     from mrcov_cli import train
 
     def no_training(*args, **kwargs):
         raise AssertionError("training started before --out was checked")
 
-    monkeypatch.setattr(agents.training, "train", no_training)
+    monkeypatch.setattr(agents.learning.training, "train", no_training)
     (tmp_path / "f").write_text("x")
     for out, message in (("", "empty"), (str(tmp_path / "f"), "is a file"),
                          (str(tmp_path / "f" / "run"), "on the way"),

@@ -13,7 +13,7 @@ import tomli_w
 
 import mrcov_env
 from agents import make_vec_env
-from agents.training import TrainConfig
+from agents.learning.training import TrainConfig
 from mrcov_cli import evaluate as evaluate_cli
 from mrcov_env.presets import (
     DEFAULT_START_JITTER,

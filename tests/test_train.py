@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from agents.training import selection_key
+from agents.learning.training import selection_key
 from mrcov_cli import train
 from mrcov_env.presets import DEFAULT_START_JITTER
 
@@ -60,8 +60,8 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
     curve = (out / "learning_curve.csv").read_text().splitlines()
     assert curve[0].startswith("timesteps,coverage_200,coverage_200_se")
     assert len(curve) == 4  # after DAgger, after the first update, the end
-    from agents.policy import load_policy
-    from agents.view import LearnerView
+    from agents.learning.policy import load_policy
+    from agents.observation.view import LearnerView
 
     model = load_policy(str(out / "model.zip")).model
     assert "frontier" in model.observation_space.spaces
@@ -73,7 +73,7 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
 
 
 def test_without_the_frontier_key_the_policy_reads_the_images_and_state_only(tmp_path):
-    from agents.policy import load_policy
+    from agents.learning.policy import load_policy
 
     out = tmp_path / "run"
     argv = ["--set", *TINY, "--total-timesteps", "256", "--n-envs", "1", "--dagger-rounds", "0",
@@ -87,7 +87,7 @@ def test_without_the_frontier_key_the_policy_reads_the_images_and_state_only(tmp
 
 
 def test_the_mine_key_follows_a_teacher_that_weighs_finds_unless_told():
-    from agents.training import TrainConfig
+    from agents.learning.training import TrainConfig
 
     assert TrainConfig(scenario="clustered-5").reads_mines()  # its default teacher has mine_gain
     assert not TrainConfig(scenario="clustered-5", mine_features=False).reads_mines()
@@ -123,7 +123,7 @@ def test_bad_options_exit_with_a_message(capsys):
     with pytest.raises(SystemExit):
         train.main(["--select-by", "mines"])
     assert "mines_100" in capsys.readouterr().err  # argparse lists the choices
-    from agents.training import TrainConfig
+    from agents.learning.training import TrainConfig
 
     with pytest.raises(ValueError, match="select_by = 'mines' is invalid.*mines_100"):
         TrainConfig(select_by="mines").validate()
@@ -153,7 +153,7 @@ def test_repeated_set_accumulates_and_toml_scenarios_load(tmp_path):
 
 
 def test_config_from_python_resolves_to_one_scenario():
-    from agents.training import TrainConfig
+    from agents.learning.training import TrainConfig
     from mrcov_env.presets import SCENARIOS
 
     s = TrainConfig(scenario="clustered-5").validate()
@@ -177,7 +177,7 @@ def test_config_from_python_resolves_to_one_scenario():
 
 
 def test_run_folders_are_fresh_and_never_silently_overwritten(tmp_path, capsys):
-    from agents.training import TrainConfig
+    from agents.learning.training import TrainConfig
 
     folder = TrainConfig(scenario="clustered-5", exp_name="probe", seed=3).fresh_run_folder()
     assert re.fullmatch(r"clustered-5__probe__3__\d+", folder.name) and folder.parent.name == "runs"
@@ -193,9 +193,9 @@ def test_run_folders_are_fresh_and_never_silently_overwritten(tmp_path, capsys):
 
 
 def test_critic_warmup_freezes_the_actor_then_releases_it():
-    from agents.ppo import make_ppo
-    from agents.training import _CriticWarmup
-    from agents.vec_env import make_vec_env
+    from agents.envs.vec_env import make_vec_env
+    from agents.learning.ppo import make_ppo
+    from agents.learning.training import _CriticWarmup
     from mrcov_cli.args import parse_assignment
 
     venv = make_vec_env("thesis-multi5", 1, 0, dict(parse_assignment(a) for a in TINY))
@@ -220,8 +220,8 @@ def test_heading_vector_round_trip_and_wrapper_drive_the_same_world():
     import numpy as np
 
     import mrcov_env
-    from agents import heading_vector as hv
-    from agents.vec_env import make_vec_env
+    from agents.envs import heading_vector as hv
+    from agents.envs.vec_env import make_vec_env
     from mrcov_cli.args import parse_assignment
     from mrcov_env.actions import turn_to_vector, vector_to_turn
 
@@ -271,9 +271,9 @@ def test_curve_points_can_be_ranked_by_mines_or_coverage_then_t90():
 
 @pytest.mark.parametrize("anneal", [True, False])
 def test_anneal_lr_takes_ppo_learning_rate_linearly_to_zero(anneal):
-    from agents.ppo import make_ppo
-    from agents.training import TrainConfig, _learning_rate_schedule
-    from agents.vec_env import make_vec_env
+    from agents.envs.vec_env import make_vec_env
+    from agents.learning.ppo import make_ppo
+    from agents.learning.training import TrainConfig, _learning_rate_schedule
     from mrcov_cli.args import parse_assignment
 
     venv = make_vec_env("thesis-multi5", 1, 0, dict(parse_assignment(a) for a in TINY))

@@ -13,15 +13,15 @@ import pytest
 import torch as th
 from test_checkpoint import CreatesFile, payload, rewrite, trained
 
-from agents.checkpoint import (
+from agents.learning.checkpoint import (
     DESCRIPTION,
     MAX_CHECKPOINT_BYTES,
     MAX_JSON_BYTES,
     load_checkpoint,
     save_checkpoint,
 )
-from agents.imitation import Demonstrations
-from agents.policy import load_policy
+from agents.learning.imitation import Demonstrations
+from agents.learning.policy import load_policy
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -79,7 +79,7 @@ def test_the_env_key_never_reaches_gym_make(good, tmp_path):
     run = run_isolated(
         f"""
         import sys
-        from agents.policy import load_policy
+        from agents.learning.policy import load_policy
         try:
             load_policy({str(evil)!r})
         except ValueError as e:
@@ -104,7 +104,7 @@ def test_a_module_beside_the_checkpoint_never_runs(good, tmp_path):
     rewrite(good, folder / "model.zip", data=lambda d: d.update(env="runs.evil.payload:X"))
     run = run_isolated(
         """
-        from agents.policy import load_policy
+        from agents.learning.policy import load_policy
         try:
             load_policy("runs/evil/model.zip")
         except ValueError as e:
@@ -235,7 +235,7 @@ def test_a_network_larger_than_its_weights_is_refused_before_it_is_allocated(goo
     assert "485,235 in policy.pth" in message
     run = run_isolated(
         f"""
-        from agents.policy import load_policy
+        from agents.learning.policy import load_policy
         try:
             load_policy({str(evil)!r})
         except ValueError as e:
@@ -335,7 +335,7 @@ def test_a_good_checkpoint_still_loads_after_the_checks(good):
     assert model.policy.observation_pools == {"local": 2, "global": 1}
 
 
-# --- demonstrations (agents.imitation.Demonstrations.load) ---------------------------------
+# --- demonstrations (agents.learning.imitation.Demonstrations.load) ---------------------------------
 
 
 def demonstrations_file(path, **arrays):

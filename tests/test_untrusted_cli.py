@@ -15,7 +15,7 @@ import pytest
 
 import mrcov_env
 import mrcov_env.scenario
-from agents import training
+from agents.learning import training
 from mrcov_cli import args as cli_args
 from mrcov_cli import evaluate, run_folder, train
 from mrcov_env.untrusted import new_folder_path
@@ -328,9 +328,9 @@ def test_bad_scenario_files_are_refused_in_one_line(cwd, capsys):
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory, one_torch_thread):
     """A tiny untrained checkpoint for TINY (obs_local_size 16, obs_global_size 8)."""
-    from agents.checkpoint import save_checkpoint
-    from agents.ppo import make_ppo
-    from agents.vec_env import make_vec_env
+    from agents.envs.vec_env import make_vec_env
+    from agents.learning.checkpoint import save_checkpoint
+    from agents.learning.ppo import make_ppo
 
     path = tmp_path_factory.mktemp("ckpt") / "model.zip"
     venv = make_vec_env("thesis-multi5", 1, 0, TINY, critic=True)

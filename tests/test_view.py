@@ -1,4 +1,4 @@
-"""agents/view.py: the learner's view -- its JSON, its spaces, the envs built at it, the transform
+"""agents/observation/view.py: the learner's view -- its JSON, its spaces, the envs built at it, the transform
 of a finer env's batches (bit-identical to the env built at it) -- and the one-way imports of the
 checkpoint's writer and loader."""
 
@@ -12,13 +12,18 @@ import pytest
 from gymnasium import spaces
 
 import mrcov_env
-from agents.critic_obs import CRITIC_KEY
-from agents.frontier_features import FRONTIER_KEY, MINE_KEY, geometry
-from agents.heading_vector import VECTOR_SPACE, HeadingVectorVecEnv
-from agents.obs_pool import DEFAULT_POOLS, PooledObservationVecEnv, fit_pools, pool_observations
-from agents.ppo import make_ppo
-from agents.vec_env import make_vec_env
-from agents.view import LearnerView
+from agents.envs.critic_obs import CRITIC_KEY
+from agents.envs.heading_vector import VECTOR_SPACE, HeadingVectorVecEnv
+from agents.envs.vec_env import make_vec_env
+from agents.learning.ppo import make_ppo
+from agents.observation.frontier_features import FRONTIER_KEY, MINE_KEY, geometry
+from agents.observation.obs_pool import (
+    DEFAULT_POOLS,
+    PooledObservationVecEnv,
+    fit_pools,
+    pool_observations,
+)
+from agents.observation.view import LearnerView
 from mrcov_env.batched import BatchedEnv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -146,16 +151,18 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_the_checkpoint_loader_imports_ppo_and_ppo_only_the_writer():
-    """One way: agents.checkpoint (the loader) imports agents.ppo; agents.ppo saves through
-    agents.checkpoint_format, which imports neither, anywhere in its code."""
-    ppo = _imports(ROOT / "agents" / "ppo.py")
-    writer = _imports(ROOT / "agents" / "checkpoint_format.py")
-    assert not any(n.startswith("agents.checkpoint") and n.split(".")[1] == "checkpoint"
+    """One way: the loader (agents.learning.checkpoint) imports agents.learning.ppo, which saves
+    through agents.learning.checkpoint_format, which imports neither, anywhere in its code."""
+    ppo = _imports(ROOT / "agents" / "learning" / "ppo.py")
+    writer = _imports(ROOT / "agents" / "learning" / "checkpoint_format.py")
+    assert not any(n.startswith("agents.learning.checkpoint") and n.split(".")[2] == "checkpoint"
                    for n in ppo)  # fmt: skip
-    assert "agents.checkpoint_format" in ppo
-    assert not any(n.startswith(("agents.ppo", "agents.checkpoint")) for n in writer)
-    assert {"agents.ppo", "agents"} & _imports(ROOT / "agents" / "checkpoint.py")
-    code = "import sys, agents.ppo; print('agents.checkpoint' in sys.modules)"
+    assert "agents.learning.checkpoint_format" in ppo
+    assert not any(
+        n.startswith(("agents.learning.ppo", "agents.learning.checkpoint")) for n in writer
+    )
+    assert "agents.learning.ppo" in _imports(ROOT / "agents" / "learning" / "checkpoint.py")
+    code = "import sys, agents.learning.ppo; print('agents.learning.checkpoint' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, check=True)  # fmt: skip
     assert out.stdout.strip() == "False"

@@ -2,7 +2,7 @@
 :class:`~mrcov_env.evaluation.policy.Policy` through ``env.reset`` / ``env.step`` only and
 records each episode's metrics (:class:`~mrcov_env.evaluation.metrics.EpisodeRecorder`).
 
-Evaluation, the thesis's experiments and the imitation data (``agents.imitation``: demonstrations
+Evaluation, the thesis's experiments and the imitation data (``agents.learning.imitation``: demonstrations
 and DAgger's relabelled states, recorded by a policy that wraps the teacher) all go through it, so
 seeding, the episode's end and the metrics are the same for every use.
 """

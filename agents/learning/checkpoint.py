@@ -45,8 +45,8 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common import buffers
 
-from agents import features, ppo
-from agents.checkpoint_format import (  # the writing half, re-exported here
+from agents.learning import features, ppo
+from agents.learning.checkpoint_format import (  # the writing half, re-exported here
     _ROLLOUT_STATE,
     _SCHEDULES,
     ALGORITHMS,
@@ -57,7 +57,7 @@ from agents.checkpoint_format import (  # the writing half, re-exported here
     _pickled,
     save_checkpoint,
 )
-from agents.view import LearnerView
+from agents.observation.view import LearnerView
 from mrcov_env.untrusted import check_path_text, read_regular, shorten
 
 __all__ = [
@@ -168,7 +168,7 @@ _PLAIN = {
 
 def _roles() -> tuple[dict[str, type], dict[str, dict[str, type]]]:
     """The algorithms, and the allowed classes by the role they may play in a model (the names
-    of ``agents.checkpoint_format.ROLES``, resolved)."""
+    of ``agents.learning.checkpoint_format.ROLES``, resolved)."""
     modules = {"agents.ppo": ppo, "agents.features": features, "torch.nn": th.nn,
                "torch.optim": th.optim, "stable_baselines3.common.buffers": buffers,
                "stable_baselines3": stable_baselines3}  # fmt: skip
@@ -275,7 +275,7 @@ def load_checkpoint(path: str | pathlib.Path, device: str = "cpu", algorithm: An
             f"{where}: no {DESCRIPTION} in it, so its entries {pickled} could only be restored "
             "by unpickling them, which can run any code and which mrcov does not do. It was "
             "saved by SB3's own save, another program or an older mrcov. If you trust the file, "
-            "convert it once: agents.checkpoint.save_checkpoint(agents.ppo.RegularisedPPO."
+            "convert it once: agents.save_checkpoint(agents.RegularisedPPO."
             "load(path), path); otherwise retrain."
         )
     if not isinstance(description, dict) or description.get("format") != FORMAT:

@@ -8,14 +8,14 @@ or robot cell visible), then three 3x3 convolutions, as many of them with stride
 allows (the map shrinks towards 4x4), an adaptive average pool to 4x4, flatten and a linear layer.
 Any image side >= 4 works. 1-D keys (``state``) go through a two-layer MLP.
 
-Training reads the images at coarse cells built by the env (``agents.view.LearnerView``: the
+Training reads the images at coarse cells built by the env (``agents.observation.view.LearnerView``: the
 64 m crop at 4 m, 16x16; the 36x36 map at 2 blocks, 18x18), so by default no pooling happens here; channels
-default to (16, 16, 32), and training's actor uses (8, 16, 16) (``agents.ppo.default_ppo_kwargs``).
+default to (16, 16, 32), and training's actor uses (8, 16, 16) (``agents.learning.ppo.default_ppo_kwargs``).
 ``python benchmarks/bench_training.py`` measures the options (BENCHMARKS.md §5).
 
 Inputs arrive preprocessed by SB3 (``preprocess_obs``). With the policy's ``normalize_images=True``
 (SB3's default) uint8 images are cast to float and divided by 255 there and this module does not
-divide again, like ``NatureCNN``. ``agents.ppo``'s ``MappoPolicy`` skips that preprocessing and
+divide again, like ``NatureCNN``. ``agents.learning.ppo``'s ``MappoPolicy`` skips that preprocessing and
 passes the uint8 images as they are, with ``scale_images=True``: the max-pool runs on the bytes and
 the conversion to float comes after it, on 1/16 of the local crop's values (SB3's preprocessing of
 the full-size images was a third of PPO's time).
@@ -31,7 +31,7 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-from agents.critic_obs import CRITIC_KEY
+from agents.envs.critic_obs import CRITIC_KEY
 
 __all__ = ["CRITIC_KEY", "CriticExtractor", "MrcovExtractor", "image_cnn"]
 
@@ -110,7 +110,7 @@ class MrcovExtractor(BaseFeaturesExtractor):
     :param state_features: output size of each vector key's MLP.
     :param cnn_channels: output channels of the three convolutions.
     :param pools: max-pool factor per image key inside the network (default: none; training
-        reads the env's coarse images instead, ``agents.view``); never below a 4x4 result.
+        reads the env's coarse images instead, ``agents.observation.view``); never below a 4x4 result.
     :param scale_images: divide image inputs by 255 here, after pooling (only with the policy's
         ``normalize_images=False``).
     """
@@ -183,7 +183,7 @@ class MrcovExtractor(BaseFeaturesExtractor):
 class CriticExtractor(BaseFeaturesExtractor):
     """The centralised critic's features from the ``critic`` key: the env's ``state()`` (the
     whole map's planes, flattened, then every robot's pose) followed by the robot's one-hot index
-    (see ``agents.critic_obs``). The planes go through a small CNN, poses and index through an
+    (see ``agents.envs.critic_obs``). The planes go through a small CNN, poses and index through an
     MLP.
 
     :param planes: the planes' shape (C, G, G) inside the flat vector.

@@ -23,13 +23,13 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
-from agents.callbacks import TeamMetricsCallback
-from agents.checkpoint import load_checkpoint, save_checkpoint
-from agents.dagger import dagger, default_teacher
-from agents.policy import LearnedPolicy
-from agents.ppo import actor_parameters, default_ppo_kwargs, make_ppo
-from agents.vec_env import make_vec_env
-from agents.view import LearnerView
+from agents.envs.vec_env import make_vec_env
+from agents.learning.callbacks import TeamMetricsCallback
+from agents.learning.checkpoint import load_checkpoint, save_checkpoint
+from agents.learning.dagger import dagger, default_teacher
+from agents.learning.policy import LearnedPolicy
+from agents.learning.ppo import actor_parameters, default_ppo_kwargs, make_ppo
+from agents.observation.view import LearnerView
 from mrcov_env.evaluation import (
     evaluate,
     paired_differences,
@@ -107,7 +107,7 @@ class TrainConfig:
     teacher: str | None = _field(
         None,
         "scripted controller DAgger imitates (a baselines name), or 'none' for PPO from scratch; "
-        "default: the scenario's measured best (agents.dagger.DEFAULT_TEACHERS; DisCoverage "
+        "default: the scenario's measured best (agents.learning.dagger.DEFAULT_TEACHERS; DisCoverage "
         "with idle_mode=global and sigma_theta=1.0 for most)",
         flags=("--teacher", "--bc-from"),
     )
@@ -163,19 +163,19 @@ class TrainConfig:
     heading_vector: bool = _field(
         True,
         "the learned policy acts with a target direction (cos, sin), turned into the env's "
-        "heading change with the observed heading (agents/heading_vector.py). "
+        "heading change with the observed heading (agents/envs/heading_vector.py). "
         "--no-heading-vector: act with the heading change itself",
     )
     frontier_features: bool = _field(
         True,
         "the policy also reads where the nearest frontier of its own Voronoi cell and of the whole "
-        "map are (bearing, distance), computed from its observation (agents/frontier_features.py). "
+        "map are (bearing, distance), computed from its observation (agents/observation/frontier_features.py). "
         "--no-frontier-features: the images and the state only",
     )
     mine_features: bool | None = _field(
         None,
         "the policy also reads where the nearest frontier of its own Voronoi cell beside a found "
-        "mine is (agents/frontier_features.py's mine_frontier key). Default: on when the teacher "
+        "mine is (agents/observation/frontier_features.py's mine_frontier key). Default: on when the teacher "
         "weighs found mines (mine_gain > 0, as clustered-5's does), whose labels depend on them; "
         "--no-mine-features: off",
     )
@@ -219,7 +219,7 @@ class TrainConfig:
         return scenario_label(self.scenario)
 
     def view(self, scenario: Scenario) -> LearnerView:
-        """What the learned policy reads on ``scenario`` (``agents.view.LearnerView.fit``): the
+        """What the learned policy reads on ``scenario`` (``agents.observation.view.LearnerView.fit``): the
         default pools as cells, the frontier keys asked for, the critic's key, direction vectors
         where the actions allow them. The training envs, DAgger and the learned policy's
         evaluations are built at it (``LearnerView.env_scenario``)."""

@@ -2,9 +2,9 @@
 the policy it starts from.
 
 * :class:`MappoPolicy` -- SB3's ``MultiInputActorCriticPolicy`` with two features extractors: the
-  actor's (:class:`~agents.features.MrcovExtractor`, the robot's own observation) and, when the
+  actor's (:class:`~agents.learning.features.MrcovExtractor`, the robot's own observation) and, when the
   observation carries the ``critic`` key (``make_vec_env(..., critic=True)``), a centralised
-  critic's (:class:`~agents.features.CriticExtractor`: ``state()`` + the robot's index). Value-loss
+  critic's (:class:`~agents.learning.features.CriticExtractor`: ``state()`` + the robot's index). Value-loss
   gradients never reach the actor's features, so the cloned features survive PPO.
 * :class:`RegularisedPPO` -- PPO whose loss adds ``bc_coef * MSE(actor mean, teacher action)`` on a
   minibatch of the imitation data at every gradient step; ``bc_coef`` falls linearly to 0 over
@@ -21,7 +21,7 @@ team reward ~ ``reward_explore`` x new cells): ``n_steps=256`` per slot; ``batch
 actor's convolutions (8, 16, 16) and the critic's map planes averaged 2 x 2 (together 2.4-2.8x ->
 3.0-3.7x mrcov 0.1's samples/s, 3.2-3.3x with the frontier key, BENCHMARKS.md §5.4; the critic
 on the 36 x 36 planes was as slow as the actor's whole extractor). Rewards are normalised by
-``VecNormalize(norm_obs=False, norm_reward=True)`` in ``agents.training``.
+``VecNormalize(norm_obs=False, norm_reward=True)`` in ``agents.learning.training``.
 """
 
 from __future__ import annotations
@@ -39,11 +39,11 @@ from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
 
-from agents import heading_vector
-from agents.checkpoint_format import save_checkpoint
-from agents.critic_obs import CRITIC_KEY
-from agents.features import CriticExtractor, MrcovExtractor
-from agents.view import LearnerView
+from agents.envs import heading_vector
+from agents.envs.critic_obs import CRITIC_KEY
+from agents.learning.checkpoint_format import save_checkpoint
+from agents.learning.features import CriticExtractor, MrcovExtractor
+from agents.observation.view import LearnerView
 from mrcov_env.observations import GLOBAL_KEY, MAP_PLANES
 
 __all__ = [
@@ -59,7 +59,7 @@ __all__ = [
 class MappoPolicy(MultiInputActorCriticPolicy):
     """Actor and critic with their own features extractors; a centralised critic when the
     observation has the ``critic`` key (``critic_planes`` gives the map planes' shape in it).
-    ``view``: what the policy reads and how (``agents.view.LearnerView``, as its plain JSON),
+    ``view``: what the policy reads and how (``agents.observation.view.LearnerView``, as its plain JSON),
     saved with it; ``LearnedPolicy`` makes an env's observations into it. Checkpoints written
     before views existed give ``observation_pools``, ``frontier_features`` and ``mine_features``
     instead (``LearnerView.legacy``). ``critic_pool``: the critic averages its map planes over
@@ -190,7 +190,7 @@ class RegularisedPPO(PPO):
         self._bc_rng = np.random.default_rng(self.seed)
 
     def save(self, path, exclude=None, include=None) -> None:
-        """SB3's zip plus the plain-JSON description ``agents.checkpoint`` loads it from
+        """SB3's zip plus the plain-JSON description ``agents.learning.checkpoint`` loads it from
         without unpickling anything (``agents.load_policy`` refuses files without it)."""
         save_checkpoint(self, path, exclude, include)
 
@@ -334,7 +334,7 @@ def make_ppo(
     scaling (``normalize_images=True``) unless told otherwise. Everything else replaces. Unless
     ``batch_size`` is given, the default one shrinks to the largest divisor of the rollout size
     (``n_steps * num_envs``) not above it, so no minibatch is truncated (if that divisor is not
-    below a quarter of it). ``view``: what the observations are (``agents.view.LearnerView``),
+    below a quarter of it). ``view``: what the observations are (``agents.observation.view.LearnerView``),
     saved with the model; default: what ``vec_env``'s spaces are relative to its scenario
     (``LearnerView.of``: image cells, the keys it holds, direction-vector actions). With a
     ``critic`` key in the observation, the critic's map planes are the first ``5 x G x G``

@@ -6,10 +6,10 @@ world ``k``) and turns its batched step into what SB3's ``VecEnv`` returns: floa
 ``TimeLimit.truncated`` at an episode's end, ``Monitor``'s ``episode`` and, in the first slot of a
 world, ``episode_team`` (coverage, mines, steps, steps to 90 %), and the next episode's first
 infos (``reset_infos``). It imports neither torch nor stable-baselines3, so the worker processes of
-``agents.vec_env.MultiAgentVecEnv`` hold one shard each (``out``: shared-memory buffers the
-observations are written into), and ``agents.batched_vec_env.BatchedVecEnv`` holds one in-process.
+``agents.envs.vec_env.MultiAgentVecEnv`` hold one shard each (``out``: shared-memory buffers the
+observations are written into), and ``agents.envs.batched_vec_env.BatchedVecEnv`` holds one in-process.
 Its command methods (``reset``, ``step``, ``get_attr``, ...) are the worker protocol of
-``agents._worker``.
+``agents.envs._worker``.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from agents.critic_obs import CRITIC_KEY
+from agents.envs.critic_obs import CRITIC_KEY
 from mrcov_env.batched import BatchedEnv
 
 __all__ = ["WorldSlots"]
@@ -239,9 +239,9 @@ class WorldSlots:
         return [self.attr(k, name)(*args, **kwargs) for k in copies]
 
     def is_wrapped(self, wrapper_class: type, copies: Sequence[int]) -> list[bool]:
-        """True only for ``agents.critic_obs.CriticObservation`` with ``critic=True``: what a
+        """True only for ``agents.envs.critic_obs.CriticObservation`` with ``critic=True``: what a
         copy of ``parallel_env`` with the critic key is wrapped in."""
-        from agents.critic_obs import CriticObservation
+        from agents.envs.critic_obs import CriticObservation
 
         return [self.critic and issubclass(CriticObservation, wrapper_class)] * len(copies)
 

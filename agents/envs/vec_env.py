@@ -27,14 +27,14 @@ adapter takes about as much code as working around both, and it has neither prob
   ``rollout/ep_rew_mean`` is logged without a wrapper; ``monitor=False`` leaves it out, e.g. for
   ``VecMonitor`` on top, which also works with it in) and the copy's first slot (robot_0) gets
   ``episode_team = {coverage, mines_found, steps, steps_to_90}`` -- once per team episode, so a
-  callback (``agents.callbacks.TeamMetricsCallback``) counts each episode once.
+  callback (``agents.learning.callbacks.TeamMetricsCallback``) counts each episode once.
 
 Modes: ``n_workers=0`` steps every copy in this process; ``n_workers=w`` spreads the copies over ``w``
 worker processes (``multiprocessing``, ``forkserver`` by default) that step in parallel between
 ``step_async`` and ``step_wait``. Copies made by mrcov's own :class:`EnvFactory` (no rendering)
-are a shard of the engine in each worker, stepped as one batch (``agents.slots.WorldSlots``, the
+are a shard of the engine in each worker, stepped as one batch (``agents.envs.slots.WorldSlots``, the
 slot conventions ``BatchedVecEnv`` uses too); any other ``ParallelEnv`` factory is stepped copy
-by copy (``agents._worker.EnvCopies``). Workers write observations into shared memory (``RawArray``)
+by copy (``agents.envs._worker.EnvCopies``). Workers write observations into shared memory (``RawArray``)
 rather than pickling them through the pipe; only rewards, flags, infos and terminal observations
 travel by pipe. ``env_fns[0]`` is called once in this process as well, to size those buffers.
 The env factories are sent with cloudpickle, so lambdas work. As with any start method other than
@@ -54,7 +54,7 @@ import cloudpickle
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from agents._worker import (
+from agents.envs._worker import (
     EnvCopies,
     EnvFactory,
     env_copies,
@@ -386,15 +386,15 @@ def make_vec_env(
 
     ``seed``: copy ``k`` starts from ``seed + k`` (``PPO(seed=...)`` re-seeds the same way).
     ``n_workers=0`` (default) steps the copies as one ``mrcov_env.batched.BatchedEnv``
-    (``agents.batched_vec_env.BatchedVecEnv``: one call per step); ``n_workers >= 1`` spreads
+    (``agents.envs.batched_vec_env.BatchedVecEnv``: one call per step); ``n_workers >= 1`` spreads
     them over that many worker processes with ``start_method`` (default ``forkserver``), each
     stepping its share as one batch (``MultiAgentVecEnv``). ``render_mode`` also takes
     ``MultiAgentVecEnv``, whose copies of ``parallel_env`` draw themselves. The same seeds give
     the same episodes, numbers and infos every way. ``critic=True`` adds the centralised
-    critic's ``critic`` key to every observation (``agents.critic_obs``); ``max_episode_steps``
+    critic's ``critic`` key to every observation (``agents.envs.critic_obs``); ``max_episode_steps``
     truncates training episodes sooner than the env does.
     """
-    from agents.batched_vec_env import BatchedVecEnv
+    from agents.envs.batched_vec_env import BatchedVecEnv
 
     if not isinstance(n_envs, int) or n_envs < 1:
         raise ValueError(f"n_envs = {n_envs!r}: expected an integer >= 1")

@@ -1,13 +1,13 @@
 """Block-max pooling of a batch of observations, and the VecEnv wrapper that did it for training
 before the env could build its observation at the resolution the learner reads.
 
-Training no longer pools: ``agents.view.LearnerView`` asks the env for the cells it reads
+Training no longer pools: ``agents.observation.view.LearnerView`` asks the env for the cells it reads
 (``Scenario.obs_local_cell`` / ``obs_global_cell``, bit-identical to pooling the 1 m
 observation) and for the frontier keys (``Scenario.obs_frontier``), and ``LearnedPolicy`` pools
 only an env that gives finer images than its model reads (an evaluation on the plain scenario).
 What is here stays for code written against it: :func:`pool_observations` (a numba block max on
 the uint8 bytes: a single frontier, mine or robot cell stays visible) and
-:class:`PooledObservationVecEnv`, whose pools and frontier keys ``agents.ppo.make_ppo`` records in
+:class:`PooledObservationVecEnv`, whose pools and frontier keys ``agents.learning.ppo.make_ppo`` records in
 the model's view like an env's own.
 """
 
@@ -19,7 +19,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from agents.view import DEFAULT_POOLS
+from agents.observation.view import DEFAULT_POOLS
 from mrcov_env.observations import (
     FRONTIER_KEY,
     FRONTIER_SPACE,
@@ -93,7 +93,7 @@ def pool_observations(
 ) -> dict:
     """A batch ``{key: (K, *shape)}`` with the pooled keys block-max-pooled (others as they are,
     not copied; ``mrcov_env.observations.block_max``). ``geometry``
-    (``agents.frontier_features.geometry``): also add the ``frontier`` key, computed from the
+    (``agents.observation.frontier_features.geometry``): also add the ``frontier`` key, computed from the
     unpooled images; ``mine_geometry`` (the same): the ``mine_frontier`` key."""
     out = dict(obs)
     if geometry is not None:
@@ -108,7 +108,7 @@ def pool_observations(
 
 class PooledObservationVecEnv(VecEnvWrapper):
     """A VecEnv whose observations (and ``terminal_observation`` infos) are pooled; with a
-    ``geometry`` (the scenario's, ``agents.frontier_features.geometry``) they gain the
+    ``geometry`` (the scenario's, ``agents.observation.frontier_features.geometry``) they gain the
     ``frontier`` key, with a ``mine_geometry`` (the same) the ``mine_frontier`` key."""
 
     def __init__(

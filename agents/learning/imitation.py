@@ -24,7 +24,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-from agents.ppo import actor_parameters
+from agents.learning.ppo import actor_parameters
 from mrcov_env.evaluation import evaluate
 from mrcov_env.untrusted import UntrustedInputError, npy_header, read_regular, shorten
 

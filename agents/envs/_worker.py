@@ -3,7 +3,7 @@ worker processes. It imports neither torch nor stable-baselines3, so a worker st
 takes to import numpy and ``mrcov_env``.
 
 mrcov's own copies (:class:`EnvFactory`, no rendering) are a shard of the engine: one
-``agents.slots.WorldSlots`` of as many worlds as the worker has copies, stepped in one call.
+``agents.envs.slots.WorldSlots`` of as many worlds as the worker has copies, stepped in one call.
 :class:`EnvCopies` steps any other ``ParallelEnv`` (a wrapped one, another library's, or mrcov's
 with a ``render_mode``) copy by copy, with the same slot conventions.
 """
@@ -65,7 +65,7 @@ class EnvFactory:
         self.scenario = scenario
         self.overrides = dict(overrides or {})
         self.render_mode = render_mode
-        self.critic = critic  # add the centralised critic's key (agents.critic_obs)
+        self.critic = critic  # add the centralised critic's key (agents.envs.critic_obs)
 
     def __call__(self):
         import mrcov_env
@@ -77,7 +77,7 @@ class EnvFactory:
                 f"obs_mode={env.scenario.obs_mode!r}"
             )
         if self.critic:
-            from agents.critic_obs import CriticObservation
+            from agents.envs.critic_obs import CriticObservation
 
             env = CriticObservation(env)
         return env
@@ -281,7 +281,7 @@ def env_copies(
     mrcov's :class:`EnvFactory` of one scenario without rendering, else :class:`EnvCopies`."""
     first = env_fns[0]
     if isinstance(first, EnvFactory) and all(first.same_worlds(f) for f in env_fns):
-        from agents.slots import WorldSlots
+        from agents.envs.slots import WorldSlots
 
         return WorldSlots(first.scenario, len(env_fns), first.overrides, monitor=monitor,
                           critic=first.critic, max_episode_steps=max_episode_steps,

@@ -5,7 +5,7 @@ env's own contract (``mrcov_env.observations``): the cells of its crop and of it
 (``local_cell`` metres per crop cell, ``global_cell`` map blocks per image cell), whether it reads
 the ``frontier`` and ``mine_frontier`` keys, whether its training observations carry the
 centralised critic's ``critic`` key, and whether it acts with direction vectors
-(``agents.heading_vector``). From it come the scenario the env is built with to give that
+(``agents.envs.heading_vector``). From it come the scenario the env is built with to give that
 observation directly (:meth:`LearnerView.env_scenario`: the env builds the coarse images and the
 frontier keys itself, ``Scenario.obs_local_cell`` ...), the spaces (:meth:`observation_space`),
 the training VecEnv (:meth:`make_vec_env`) and, for an env that gives a finer observation (an
@@ -13,7 +13,7 @@ evaluation on the plain scenario), the transform of its batches (:meth:`transfor
 pooling and the frontier keys computed from the 1 m crop, the values the env would give).
 
 It travels whole with the model, as plain JSON in ``policy_kwargs["view"]``
-(``agents.ppo.MappoPolicy(view=...)``, :meth:`to_json` / :meth:`from_json`, which accepts exactly
+(``agents.learning.ppo.MappoPolicy(view=...)``, :meth:`to_json` / :meth:`from_json`, which accepts exactly
 what :meth:`to_json` writes); checkpoints written before it existed carry ``observation_pools``,
 ``frontier_features`` and ``mine_features`` instead, which :meth:`legacy` reads (their pools are
 cells: their envs were all at 1 m).
@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from agents import heading_vector
-from agents.critic_obs import CRITIC_KEY
+from agents.envs import heading_vector
+from agents.envs.critic_obs import CRITIC_KEY
 from mrcov_env.actions import ActionCodec
 from mrcov_env.observations import (
     FRONTIER_KEY,
@@ -72,7 +72,7 @@ class LearnerView:
     :param mine_frontier: it reads the ``mine_frontier`` key (``Scenario.obs_mine_frontier``).
     :param critic: its training observations carry the ``critic`` key (the actor never reads it).
     :param heading_vector: it acts with a direction ``(cos, sin)``, turned into the env's heading
-        change with the observed heading (``agents.heading_vector``).
+        change with the observed heading (``agents.envs.heading_vector``).
     """
 
     local_cell: int = 1
@@ -116,7 +116,7 @@ class LearnerView:
         """The view training reads ``scenario`` through: its images pooled by the largest factor
         up to ``pools``' that divides their sides and leaves them at least 8 (on top of the
         scenario's own cells), the keys asked for, and direction vectors only where the
-        scenario's actions have that form (``agents.heading_vector.supports``)."""
+        scenario's actions have that form (``agents.envs.heading_vector.supports``)."""
         size, g = observed_sizes(scenario)
         vector = heading_vector and _supports_vector(scenario)
         return cls(
@@ -242,7 +242,7 @@ class LearnerView:
         """Training's VecEnv: ``agents.make_vec_env`` on :meth:`env_scenario` (with the critic's
         key where the view has it), acting with direction vectors where it does (``kwargs``:
         ``make_vec_env``'s)."""
-        from agents.vec_env import make_vec_env
+        from agents.envs.vec_env import make_vec_env
 
         venv = make_vec_env(self.env_scenario(scenario), n_envs, seed, critic=self.critic,
                             **kwargs)  # fmt: skip
@@ -250,7 +250,7 @@ class LearnerView:
 
     def wrap(self, venv: Any, scenario: Scenario) -> Any:
         """``venv`` (of :meth:`env_scenario`'s envs) acting as the view does: with direction
-        vectors where it does (``agents.heading_vector.HeadingVectorVecEnv``)."""
+        vectors where it does (``agents.envs.heading_vector.HeadingVectorVecEnv``)."""
         if self.heading_vector:
             venv = heading_vector.HeadingVectorVecEnv(venv, scenario.max_turn_rate)
         return venv

@@ -1,9 +1,9 @@
 """What a checkpoint's description (``mrcov.json``) holds, and how a model is saved with it.
 
-This is the writing half of ``agents.checkpoint`` (which reads, checks and loads), apart so
-that ``agents.ppo`` can save (``RegularisedPPO.save``) without importing the loader, which
+This is the writing half of ``agents.learning.checkpoint`` (which reads, checks and loads), apart so
+that ``agents.learning.ppo`` can save (``RegularisedPPO.save``) without importing the loader, which
 imports it: the classes a description may name are listed here by name (:data:`ROLES`), and the
-loader resolves those same names. Nothing here imports ``agents.ppo``.
+loader resolves those same names. Nothing here imports ``agents.learning.ppo``.
 """
 
 from __future__ import annotations
@@ -43,10 +43,18 @@ ROLES: dict[str, tuple[str, tuple[str, ...]]] = {
 ALGORITHMS: dict[str, str] = {"PPO": "stable_baselines3", "RegularisedPPO": "agents.ppo"}
 
 
+# The file format names mrcov's classes by their public import paths, which stay when the
+# modules move: where each of those modules lives now.
+_FORMAT_MODULES = {
+    "agents.ppo": "agents.learning.ppo",
+    "agents.features": "agents.learning.features",
+}
+
+
 def _loaded(module: str, name: str) -> type | None:
     """``module.name`` if that module is loaded (a class of a module not loaded is not in any
     model of this process)."""
-    return getattr(sys.modules.get(module), name, None)
+    return getattr(sys.modules.get(_FORMAT_MODULES.get(module, module)), name, None)
 
 
 def _names() -> dict[type, str]:

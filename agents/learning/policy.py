@@ -16,10 +16,10 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-from agents import heading_vector
-from agents.checkpoint import load_checkpoint
-from agents.critic_obs import CRITIC_KEY
-from agents.view import LearnerView
+from agents.envs import heading_vector
+from agents.envs.critic_obs import CRITIC_KEY
+from agents.learning.checkpoint import load_checkpoint
+from agents.observation.view import LearnerView
 from mrcov_env.actions import vector_to_turn
 
 __all__ = ["LearnedPolicy", "load_policy"]
@@ -29,7 +29,7 @@ class LearnedPolicy:
     """Wraps an SB3 actor-critic model as a ``Policy``: one batched actor forward for all live
     robots per step. Only the actor runs, on the keys it reads, so a model trained with the
     centralised critic's ``critic`` key acts on the plain env's observation. What it reads is
-    the model's view (``model.policy.view``, ``agents.view.LearnerView``; a model without one is
+    the model's view (``model.policy.view``, ``agents.observation.view.LearnerView``; a model without one is
     read by its spaces, ``LearnerView.of``): an env that gives that view already (its
     ``Scenario.obs_local_cell`` ... set so, as training's) is read as it is, a finer one (the
     plain scenario at 1 m) is pooled and gets the frontier keys computed from its crop, the same
@@ -144,13 +144,13 @@ def load_policy(
     device: str = "cpu",
     torch_threads: int | None = 1,
 ) -> LearnedPolicy:
-    """Load a checkpoint saved by mrcov (``model.save`` / ``agents.checkpoint.save_checkpoint``)
+    """Load a checkpoint saved by mrcov (``model.save`` / ``agents.learning.checkpoint.save_checkpoint``)
     as a ``Policy``.
 
     A checkpoint is SB3's zip (network weights, optimiser state, hyper-parameters as JSON) plus
     ``mrcov.json``, a plain-JSON description of what SB3 would otherwise unpickle: the spaces,
     the policy and extractor classes by name, the policy kwargs (net_arch, observation pools...)
-    and the schedules. Loading executes nothing from the file (``agents.checkpoint``): a file
+    and the schedules. Loading executes nothing from the file (``agents.learning.checkpoint``): a file
     without the description, or one that names a class mrcov does not build, is refused with a
     ``ValueError``.
 

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.imitation import Demonstrations, collect_labelled, pretrain_bc
-from agents.policy import LearnedPolicy
+from agents.learning.imitation import Demonstrations, collect_labelled, pretrain_bc
+from agents.learning.policy import LearnedPolicy
 from mrcov_env.actions import turn_to_vector
 
 __all__ = [
@@ -39,19 +39,19 @@ __all__ = [
 ]
 
 # What the default teachers were chosen on (BENCHMARKS.md §5.2): none of training's, DAgger's, the
-# learning curve's or the final table's seeds (agents.training).
+# learning curve's or the final table's seeds (agents.learning.training).
 TEACHER_SELECTION_SEEDS = range(30_000, 30_040)
 # Chosen on TEACHER_SELECTION_SEEDS: "global" beats the thesis's "stop" everywhere, and a wider
 # heading spread (sigma_theta = 1, the thesis 0.5) makes a faster teacher (T90 13 steps sooner on
 # thesis-multi5, 9 on obstacles-5). The learned policy follows it once it reads the frontier key
-# (agents.frontier_features); without it, it ended where the 0.5 teacher's did (BENCHMARKS.md §5.2).
+# (agents.observation.frontier_features); without it, it ended where the 0.5 teacher's did (BENCHMARKS.md §5.2).
 DEFAULT_TEACHER: tuple[str, dict[str, Any]] = (
     "discoverage",
     {"idle_mode": "global", "sigma_theta": 1.0},
 )
 # Presets whose measured best teacher differs from DEFAULT_TEACHER. On clustered-5 a strong pull to
 # the frontier beside every find (mine_gain, docs/controllers.md §2a) finds more mines in 100 steps
-# than VIG; its learner reads the mine_frontier key (agents.frontier_features, by default).
+# than VIG; its learner reads the mine_frontier key (agents.observation.frontier_features, by default).
 DEFAULT_TEACHERS: dict[str, tuple[str, dict[str, Any]]] = {
     "clustered-5": (
         "discoverage",
@@ -106,7 +106,7 @@ def dagger(
     Round ``r`` runs seeds ``seed_base + r * episodes + i``; ``max_steps`` cuts its episodes;
     ``turn_rate`` (not None) converts the teacher's heading changes to the direction vectors the
     model acts with (``mrcov_env.actions.turn_to_vector``); observations are recorded as the
-    model reads them (``LearnedPolicy.view``, its ``agents.view.LearnerView``: give ``scenario``
+    model reads them (``LearnedPolicy.view``, its ``agents.observation.view.LearnerView``: give ``scenario``
     at the view, ``LearnerView.env_scenario``, and they come from the env as they are; a plain
     scenario's are pooled, the same values). After each round the actor is refit for
     ``epochs`` epochs on everything gathered so far (the learning rate annealed to ``final_lr``

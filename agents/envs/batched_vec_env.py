@@ -3,7 +3,7 @@
 Slot ``k * n_robots + i`` is ``robot_i`` of world ``k``; the SB3 conventions (``terminal_observation``,
 ``TimeLimit.truncated``, ``episode`` / ``episode_team`` infos, ``reset_infos``, ``max_episode_steps``,
 ``critic=True``, limited communication's ``known_*`` and ``neighbours`` infos) are
-``agents.slots.WorldSlots``'s, which the worker processes of ``agents.vec_env.MultiAgentVecEnv``
+``agents.envs.slots.WorldSlots``'s, which the worker processes of ``agents.envs.vec_env.MultiAgentVecEnv``
 step too; ``seed()`` gives world ``k`` the seed ``seed + k``. World ``k`` equals a single
 ``parallel_env`` reset with ``seed + k``, step by step (``tests/test_frontends.py`` checks it
 against copies of ``parallel_env`` stepped one by one).
@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from agents._worker import slot_actions
-from agents.slots import WorldSlots
+from agents.envs._worker import slot_actions
+from agents.envs.slots import WorldSlots
 
 __all__ = ["BatchedVecEnv"]
 
@@ -38,7 +38,7 @@ class BatchedVecEnv(VecEnv):
     :param scenario: a scenario name or ``Scenario``, with ``overrides`` as for ``parallel_env``.
     :param n_envs: worlds stepped together.
     :param monitor: add SB3 ``Monitor``-style ``episode`` infos at episode ends.
-    :param critic: add the centralised critic's ``critic`` key (``agents.critic_obs``).
+    :param critic: add the centralised critic's ``critic`` key (``agents.envs.critic_obs``).
     :param max_episode_steps: truncate episodes after this many steps, sooner than ``max_steps``.
     :param parallel: step the worlds on numba's threads. Off by default: SB3 trains in this
         process, and numba's OpenMP threads fight torch's for the cores (a short ``train.py`` run

@@ -72,7 +72,7 @@ class MrcovTorchRLEnv(EnvBase):
         parallel: bool = False,
         **overrides: Any,
     ):
-        # parallel: numba's threads for the worlds; off by default, as in agents.batched_vec_env
+        # parallel: numba's threads for the worlds; off by default, as in agents.envs.batched_vec_env
         # (they fight torch's threads for the cores when this process also trains)
         self._env = env = BatchedEnv(
             scenario, n_envs, max_episode_steps=max_episode_steps, parallel=parallel, **overrides
