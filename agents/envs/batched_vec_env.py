@@ -39,6 +39,8 @@ class BatchedVecEnv(VecEnv):
     :param n_envs: worlds stepped together.
     :param monitor: add SB3 ``Monitor``-style ``episode`` infos at episode ends.
     :param critic: add the centralised critic's ``critic`` key (``agents.envs.critic_obs``).
+    :param critic_robots: lay that key out for a team of this many (>= the team size), so that
+        batches of different team sizes give one key (``agents.envs.mixture``).
     :param max_episode_steps: truncate episodes after this many steps, sooner than ``max_steps``.
     :param parallel: step the worlds on numba's threads. Off by default: SB3 trains in this
         process, and numba's OpenMP threads fight torch's for the cores (a short ``train.py`` run
@@ -53,12 +55,13 @@ class BatchedVecEnv(VecEnv):
         *,
         monitor: bool = True,
         critic: bool = False,
+        critic_robots: int | None = None,
         max_episode_steps: int | None = None,
         parallel: bool = False,
     ):
         self._slots = slots = WorldSlots(
             scenario, n_envs, overrides, monitor=monitor, critic=critic,
-            max_episode_steps=max_episode_steps, parallel=parallel,
+            critic_robots=critic_robots, max_episode_steps=max_episode_steps, parallel=parallel,
         )  # fmt: skip
         self.n_copies = k = slots.k
         self.n_robots = n = slots.n

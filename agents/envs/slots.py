@@ -32,9 +32,12 @@ _COMM_KEYS = ("known_coverage", "known_mines")
 
 class WorldSlots:
     """``n_envs`` worlds of ``scenario`` (``overrides`` as for ``parallel_env``), one slot per
-    robot. ``critic``: every observation gains the centralised critic's key. ``out``: ``{key:
-    (slots, *shape)}`` buffers the observations are copied into (a worker's shared memory); the
-    methods then return None for the observation."""
+    robot. ``critic``: every observation gains the centralised critic's key. ``critic_robots``
+    (>= the team size; default: the team size): the critic's key is laid out for a team of that
+    many, the missing robots' poses and one-hot columns zero, so that teams of every size give
+    one key (a mixture of scenarios, ``agents.envs.mixture``). ``out``: ``{key: (slots,
+    *shape)}`` buffers the observations are copied into (a worker's shared memory); the methods
+    then return None for the observation."""
 
     def __init__(
         self,
@@ -44,6 +47,7 @@ class WorldSlots:
         *,
         monitor: bool = True,
         critic: bool = False,
+        critic_robots: int | None = None,
         max_episode_steps: int | None = None,
         parallel: bool = False,
         out: dict | None = None,
@@ -61,20 +65,34 @@ class WorldSlots:
         self.k, self.n = k, n = env.n_envs, env.n_robots
         self.agents = list(env.possible_agents)
         self.monitor, self.critic, self.out = monitor, critic, out
+        if critic_robots is None:
+            critic_robots = n
+        elif (
+            isinstance(critic_robots, bool)
+            or not isinstance(critic_robots, int)
+            or (critic_robots < n)
+        ):
+            raise ValueError(f"critic_robots = {critic_robots!r}: expected an integer >= the "
+                             f"team size {n}")  # fmt: skip
         space = env.single_observation_space
+        # the critic's key: state() (map planes, then 4 numbers per robot), zeros for the poses
+        # of robots a team of critic_robots would have beyond this one, the one-hot index
+        self._state_size = size = env.state_space.shape[0]
+        self._pad = 4 * (critic_robots - n)
+        width = size + self._pad + critic_robots
         if critic:
-            size = env.state_space.shape[0] + n
             space = spaces.Dict(
-                {**space.spaces, CRITIC_KEY: spaces.Box(-1.0, 1.0, (size,), np.float32)}
+                {**space.spaces, CRITIC_KEY: spaces.Box(-1.0, 1.0, (width,), np.float32)}
             )
         self.observation_space = space
         self.action_space = env.single_action_space
-        self._eye = np.tile(np.eye(n, dtype=np.float32), (k, 1))
-        if critic:  # two buffers used in turn: the robot's one-hot index written once
-            size = env.state_space.shape[0]
-            self._critic = [np.empty((k * n, size + n), np.float32) for _ in range(2)]
+        tail = np.zeros((n, self._pad + critic_robots), np.float32)
+        tail[:, self._pad : self._pad + n] = np.eye(n, dtype=np.float32)
+        self._tail = np.tile(tail, (k, 1))  # every slot's columns after its world's state()
+        if critic:  # two buffers used in turn: the padding and one-hot index written once
+            self._critic = [np.empty((k * n, width), np.float32) for _ in range(2)]
             for buffer in self._critic:
-                buffer[:, size:] = self._eye
+                buffer[:, size:] = self._tail
             self._turn = 0
         self._comm = env.scenario.comm_range is not None
         self._attrs: list[dict[str, Any]] = [{} for _ in range(k)]  # set_attr's, per world
@@ -92,10 +110,10 @@ class WorldSlots:
             return obs
         fresh = states is not None
         states = self.env.state() if states is None else states
-        k, size = len(states), states.shape[1]
+        k, size = len(states), self._state_size
         if fresh:
-            critic = np.empty((k * self.n, size + self.n), np.float32)
-            critic[:, size:] = self._eye[: k * self.n]
+            critic = np.empty((k * self.n, size + self._tail.shape[1]), np.float32)
+            critic[:, size:] = self._tail[: k * self.n]
         else:
             critic = self._critic[self._turn]
             self._turn ^= 1
