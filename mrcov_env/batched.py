@@ -33,7 +33,8 @@ Layout: slot ``k * N + i`` is ``robot_i`` of world ``k``. ``reset(seed)`` / ``st
 - ``reset(seed, worlds=...)`` resets only some worlds (indices or a (K,) mask), the others go on.
 
 Seeds: ``reset(seed=s)`` starts world k from ``s + k`` (or ``seed`` a sequence of K ints), so world
-k equals ``parallel_env(...).reset(seed=s + k)`` step by step, to the bit (``tests/test_batched.py``).
+k equals ``parallel_env(...).reset(seed=s + k)`` step by step, to the bit (``tests/test_batched.py``);
+with ``Scenario.map_generator`` each world draws its own map from its seed, at every reset.
 ``max_episode_steps`` truncates episodes sooner than the scenario's ``max_steps`` (what robots
 observe, ``time_left``, still counts down to ``max_steps``). ``parallel=False`` keeps every kernel
 in the calling thread: numba's OpenMP threads would fight torch's for the cores when one process
@@ -175,7 +176,8 @@ class BatchedEnv:
         self._rngs: list[np.random.Generator | None] = [None] * k
         self._started = False
         self._ended = np.zeros(k, bool)  # without autoreset: worlds whose episode ended
-        self._goal = s.goal_coverage * self._batch.worlds[0].n_free
+        # (K,) each world's free cells: a generated map's (map_generator) change every episode
+        self._n_free = self._batch.arrays["n_free"][:, 0]
         self._info_keys = INFO_KEYS + (COMM_INFO_KEYS if self._batch.python_step else ())
 
     # ------------------------------------------------------------------ API
@@ -239,7 +241,7 @@ class BatchedEnv:
         )  # fmt: skip
         a, s = self._batch.arrays, self.scenario
         explored, steps = a["counts"][:, 0], a["counts"][:, 1]
-        terminated = explored >= self._goal
+        terminated = explored >= s.goal_coverage * self._n_free
         if s.goal_all_mines:
             terminated |= (a["mine_finder"] >= 0).sum(axis=1) == s.n_mines
         limit = (
@@ -411,7 +413,7 @@ class BatchedEnv:
         mines = buffers.get("mine_frontier", _NO_FEATURES[1])
         return (
             a["positions"], a["headings"], a["planes"], a["gplanes"], a["counts"],
-            a["mine_finder"], w.n_free, s.max_steps, w.factor, s.obs_local_size,
+            a["mine_finder"], self._n_free, s.max_steps, w.factor, s.obs_local_size,
             buffers["local"], buffers["global"], buffers["state"], frontier, mines,
         )  # fmt: skip
 
@@ -422,9 +424,9 @@ class BatchedEnv:
         return self._encoder.encode(*parts, out=buffers["encoded"])
 
     def _info(self) -> dict[str, np.ndarray]:
-        a, w = self._batch.arrays, self._batch.worlds[0]
+        a = self._batch.arrays
         info = {
-            "coverage": a["counts"][:, 0] / w.n_free,
+            "coverage": a["counts"][:, 0] / self._n_free,
             "mines_found": (a["mine_finder"] >= 0).sum(axis=1),
             "distance": a["distance"].copy(),
             "collisions": a["collisions"].copy(),
@@ -432,7 +434,10 @@ class BatchedEnv:
         }
         if self._batch.python_step:  # limited communication: what each robot knows
             knowledge = [world.knowledge for world in self._batch.worlds]
-            info["known_coverage"] = np.stack([k.count / w.n_free for k in knowledge])
+            worlds = self._batch.worlds
+            info["known_coverage"] = np.stack(
+                [k.count / world.n_free for k, world in zip(knowledge, worlds, strict=True)]
+            )
             info["known_mines"] = np.stack([k.mine_n.copy() for k in knowledge])
             info["links"] = np.stack([k.links.copy() for k in knowledge])
         return info

@@ -731,7 +731,7 @@ def observe_world(
     n_found = 0
     for m in range(m_total):
         n_found += mine_finder[k, m] >= 0
-    coverage = np.full(n, counts[k, 0] / n_free)
+    coverage = np.full(n, counts[k, 0] / n_free[k])  # n_free (K,): each world's free cells
     found = np.full(n, n_found / m_total if m_total else 0.0)
     time_left = max(0.0, 1.0 - counts[k, 1] / max_steps)
     fill_state(positions[k], headings[k], width, height, coverage, time_left, found, state[rows])
@@ -816,7 +816,7 @@ class ObservationBuilder:
             glob = np.empty((n, n_ch, g // cg, g // cg), np.uint8)
             observe_worlds_serial(
                 _WORLD_0, w.positions[None], w.headings[None], w.planes[None], w.gplanes[None],
-                w._counts[None], w.mine_finder[None], w.n_free, w.scenario.max_steps, w.factor,
+                w._counts[None], w.mine_finder[None], w._n_free, w.scenario.max_steps, w.factor,
                 size, local, glob, state, frontier, mines,
             )  # fmt: skip
         else:  # each robot's own knowledge: its 1 m images, then the keys and the pooling

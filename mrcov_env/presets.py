@@ -2,7 +2,11 @@
 
 :data:`SCENARIOS` maps each name to its frozen :class:`~mrcov_env.scenario.Scenario` (the
 thesis's chapter-5 experiments, Turanli 2011, and a few harder settings) and
-:data:`PRESET_SOURCES` says where each comes from.
+:data:`PRESET_SOURCES` says where each comes from. The presets of :data:`GENERATED_PRESETS`
+(``rooms-5``, ``caves-5``, ``fields-5``) draw a new floor plan every episode from its seed
+(``Scenario.map_generator``); to evaluate on maps no training run has seen, use the seeds of
+:data:`HELD_OUT_SEEDS`, ``[2**31, 2**31 + 10000)``: training's env seeds are :data:`TRAIN_SEEDS`,
+``[0, 2**31)`` (:func:`is_held_out` tells them apart; ``docs/scenarios.md``, "Generated maps").
 
 :func:`resolve_source` is the one place a scenario's source, a preset name, a TOML scenario file or
 a Scenario, plus overrides becomes the Scenario everything downstream reads; :func:`get_scenario`
@@ -37,16 +41,21 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from mrcov_env.maps import example_map
+from mrcov_env.maps.generate import HELD_OUT_SEEDS, TRAIN_SEEDS, is_held_out
 from mrcov_env.scenario import Scenario, load_toml
 from mrcov_env.untrusted import shorten
 
 __all__ = [
     "DEFAULT_START_JITTER",
+    "GENERATED_PRESETS",
+    "HELD_OUT_SEEDS",
     "PRESET_SOURCES",
     "SCENARIOS",
+    "TRAIN_SEEDS",
     "ResolvedScenario",
     "ScenarioSource",
     "get_scenario",
+    "is_held_out",
     "is_scenario_file",
     "resolve_scenario",
     "resolve_source",
@@ -127,6 +136,36 @@ SCENARIOS: dict[str, Scenario] = {
         n_mines=40,
         max_steps=MAP_MAX_STEPS,
     ),
+    # Generated maps (mrcov_env.maps.generate): a new floor plan every episode, drawn from its
+    # seed, at the example maps' sizes and mine density (1 per 600 m^2 of the mean free space).
+    # Evaluate on HELD_OUT_SEEDS (docs/scenarios.md, "Generated maps"); training never uses them.
+    "rooms-5": Scenario(
+        map_generator="rooms",
+        width=240,
+        height=160,
+        n_robots=5,
+        start_positions="line",
+        n_mines=60,
+        max_steps=MAP_MAX_STEPS,
+    ),
+    "caves-5": Scenario(
+        map_generator="cave",
+        width=240,
+        height=240,
+        n_robots=5,
+        start_positions="line",
+        n_mines=45,
+        max_steps=MAP_MAX_STEPS,
+    ),
+    "fields-5": Scenario(
+        map_generator="field",
+        width=300,
+        height=300,
+        n_robots=5,
+        start_positions="line",
+        n_mines=130,
+        max_steps=MAP_MAX_STEPS,
+    ),
     # Limited communication (mrcov_env.core.knowledge): each robot keeps its own map.
     "comm-5": Scenario(
         n_robots=5, start_positions="line", n_mines=150, max_steps=1000, comm_range=75.0
@@ -150,7 +189,16 @@ PRESET_SOURCES: dict[str, str] = {
     "cave-5": "map file: 240 x 240 m cave, cellular-automaton passages (this project's)",
     "comm-5": "limited communication: thesis-multi5 with a 75 m radio, per-robot maps (this "
     "project's; the thesis shares one map)",
+    "rooms-5": "generated per episode: 240 x 160 m office floors, rooms off corridors, 3 m doors "
+    "(this project's, mrcov_env.maps.generate)",
+    "caves-5": "generated per episode: 240 x 240 m cellular-automaton caves off a main gallery "
+    "(this project's, mrcov_env.maps.generate)",
+    "fields-5": "generated per episode: 300 x 300 m open fields, scattered discs, blocks and "
+    "ellipses over 12 % of the ground (this project's, mrcov_env.maps.generate)",
 }
+
+# The presets whose map is drawn per episode (Scenario.map_generator).
+GENERATED_PRESETS = tuple(name for name, s in SCENARIOS.items() if s.map_generator is not None)
 
 
 ScenarioSource = str | os.PathLike | Scenario  # a preset name, a TOML file, a Scenario

@@ -106,6 +106,7 @@ class Renderer:
         self._half_angle = float(scenario.sensor_half_angle)
         self._radius = float(scenario.vision_radius)
         self._obstacles: np.ndarray | None = None  # static obstacle cells, set on the first draw
+        self._map_seed: int | None = None  # ... and again when a generated map changes
         self._trails = _TrailLayer(self.shape[:2], 1 if scale < 2 else 2)
         # pixel sizes of the vector overlays
         self._robot_r = max(4, round(1.5 * scale) + 2)
@@ -129,8 +130,8 @@ class Renderer:
     # ------------------------------------------------------------------ drawing
     def draw(self, view: WorldView, trails: np.ndarray | None = None) -> np.ndarray:
         """Draw one frame of ``view``; ``trails`` is (T, N, 2) positions so far, or None."""
-        if self._obstacles is None:
-            self._obstacles = ~view.free
+        if self._obstacles is None or view.map_seed != self._map_seed:  # a generated map's new
+            self._obstacles, self._map_seed = ~view.free, view.map_seed
         cells = self._cells(view)
         s = self.scale
         if s > 1:

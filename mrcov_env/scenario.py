@@ -44,16 +44,21 @@ from typing import Any
 import numpy as np
 
 from mrcov_env.maps import load_map
+from mrcov_env.maps.generate import DEFAULTS as _MAP_DEFAULTS
+from mrcov_env.maps.generate import GENERATORS as MAP_GENERATORS
+from mrcov_env.maps.generate import RANGES as _MAP_RANGES
 from mrcov_env.untrusted import check_path_text, read_regular, shorten
 
 __all__ = [
     "ACTION_MODES",
     "KINEMATICS",
+    "MAP_GENERATORS",
     "MAX_BATCH_BYTES",
     "MAX_TOML_BYTES",
     "MAX_WORLD_BYTES",
     "MINE_LAYOUTS",
     "OBS_MODES",
+    "RADIOS",
     "REWARD_MODES",
     "SENSORS",
     "START_LAYOUTS",
@@ -66,6 +71,7 @@ __all__ = [
 START_LAYOUTS = ("line", "grid", "spread", "random")
 MINE_LAYOUTS = ("uniform", "clustered")
 SENSORS = ("disk", "sector")
+RADIOS = ("disk", "line_of_sight", "multiwall")  # mrcov_env.core.radio documents each model
 KINEMATICS = ("unicycle", "holonomic", "diffdrive")
 ACTION_MODES = ("heading", "torque")  # torque: the two wheel torques (diffdrive only)
 VIG_MODES = ("density", "unit")
@@ -141,6 +147,14 @@ _PHYSICAL = _Range(0.0, MAX_PHYSICAL, f"a number in [0, {MAX_PHYSICAL:g}]")
 _POSITIVE_PHYSICAL = _Range(0.0, MAX_PHYSICAL, f"a number in (0, {MAX_PHYSICAL:g}]", open_lo=True)
 
 
+def _map_field(key: str, default: Any = "rooms") -> Any:
+    """A map generator parameter's field: its range from ``mrcov_env.maps.generate.RANGES``, its
+    default the rooms generator's (``DEFAULTS``) or ``default``."""
+    lo, hi, expected = _MAP_RANGES[key]
+    value = _MAP_DEFAULTS["rooms"][key] if default == "rooms" else default
+    return _f(value, _Range(lo, hi, expected))
+
+
 def _f(default: Any, range: _Range | None = None, choices: tuple[str, ...] | None = None) -> Any:
     """A field's default, with its range or its choices as metadata."""
     metadata = {"range": range} if range is not None else {}
@@ -162,6 +176,9 @@ class Scenario:
     ``map_file`` (None: the open rectangle) is stored as an absolute path; the occupancy map it
     names (:mod:`mrcov_env.maps`) blocks its occupied and unknown cells and sets ``width`` and
     ``height`` (left None, they follow it; another value is an error); ``obstacles`` add on top.
+    ``map_generator`` (not with ``map_file``) draws a new map at every episode's begin from its
+    seed instead (:mod:`mrcov_env.maps.generate`, ``core.generation.episode_map``), of
+    ``width`` x ``height`` (300 x 300 when None), with the ``map_*`` parameters.
 
     Cost: a step senses every cell within ``vision_radius`` of each robot, ``n_robots x min(pi
     vision_radius^2, width x height)`` cells (about 4 ns each: 1024 robots that each see all of a
@@ -186,6 +203,9 @@ class Scenario:
         math.pi / 4, _Range(MIN_ANGLE, math.pi, f"an angle in [{MIN_ANGLE:g}, pi] radians")
     )
     sector_coverage_threshold: float = _f(0.5, _fraction())
+    # a cell (and its mine) is sensed only if the segment from the robot to its centre touches
+    # no blocked cell but the robot's own (mrcov_env.core.line_of_sight, docs/sensing.md)
+    line_of_sight: bool = _f(False)
     speed: float = _f(4.5, _lengths(MIN_LENGTH))
     max_turn_rate: float = _f(math.pi, _Range(0.0, math.pi, "a number in (0, pi]", open_lo=True))
     kinematics: str = _f("unicycle", choices=KINEMATICS)
@@ -214,6 +234,17 @@ class Scenario:
     max_torque: float = _f(20.0, _POSITIVE_PHYSICAL)  # [N m]: per wheel, in both action modes
     collision_distance: float = _f(1.0, _lengths(0.0))
     map_file: str | None = None  # an occupancy map (mrcov_env.maps); obstacles add on top
+    # A floor plan drawn per episode from its seed (mrcov_env.maps.generate; not with map_file):
+    # "rooms", "cave" or "field"; the map_* parameters below are read by the kinds named beside
+    # them (None: the kind's default) and, like comm_every, refused without a generator.
+    map_generator: str | None = _f(None, choices=MAP_GENERATORS)
+    map_room_size: float = _map_field("room_size")  # rooms: a room's nominal side, 24 m
+    map_corridor_width: float = _map_field("corridor_width")  # rooms: 6 m
+    map_door_width: float = _map_field("door_width")  # rooms: 3 m
+    # cave: the automaton's initial rock fraction (0.48); field: the area covered (0.12)
+    map_density: float | None = _map_field("density", None)
+    # cave: the automaton's cell (3 m); field: an obstacle's mean radius (6 m)
+    map_feature_size: float | None = _map_field("feature_size", None)
     obstacles: tuple[tuple[float, float, float], ...] = ()
     gain_mu: tuple[float, float] | None = None
     gain_sigma: float = _f(50.0, _lengths(MIN_LENGTH))
@@ -239,6 +270,14 @@ class Scenario:
     comm_loss: float = _f(0.0, _Range(0.0, 1.0, "a probability in [0, 1]"))
     # None: merge over connected components; k: k relay rounds
     comm_hops: int | None = _f(None, _ints(1, MAX_ROBOTS))
+    # which links in range are up (mrcov_env.core.radio, docs/sensing.md): "disk" all of them,
+    # "line_of_sight" those no wall cuts, "multiwall" those whose power through the walls
+    # (COST 231 multi-wall: free-space loss + radio_wall_loss_db per wall) clears the sensitivity
+    radio: str = _f("disk", choices=RADIOS)
+    radio_tx_power_dbm: float = _f(20.0, _Range(-100.0, 100.0, "a power in [-100, 100] dBm"))
+    radio_frequency_ghz: float = _f(2.4, _Range(1e-3, 1e3, "a frequency in [0.001, 1000] GHz"))
+    radio_wall_loss_db: float = _f(3.4, _Range(0.0, 200.0, "a loss in [0, 200] dB per wall"))
+    radio_sensitivity_dbm: float = _f(-65.0, _Range(-200.0, 100.0, "a power in [-200, 100] dBm"))
     max_steps: int = _f(1000, _ints(1, MAX_STEPS))
     obs_local_size: int = _f(
         64, _Range(8, MAX_OBS_SIZE, f"an even integer in [8, {MAX_OBS_SIZE}]", even=True)
@@ -328,6 +367,7 @@ class Scenario:
 
         self._validate_dynamics()
         self._validate_comm()
+        self._validate_map_generator()
         if self.discrete_turns > 0 and (self.speed_control or self.kinematics != "unicycle"):
             raise ValueError(
                 f"Scenario.discrete_turns = {self.discrete_turns} is invalid with "
@@ -426,13 +466,34 @@ class Scenario:
 
     def _validate_comm(self) -> None:
         if self.comm_range is None:  # one shared map: nothing to exchange, so nothing to set
-            for name, default in (("comm_every", 1), ("comm_loss", 0.0), ("comm_hops", None)):
+            radio = [(f.name, f.default) for f in dataclasses.fields(self)
+                     if f.name.startswith("radio")]  # fmt: skip
+            for name, default in (("comm_every", 1), ("comm_loss", 0.0), ("comm_hops", None),
+                                  *radio):  # fmt: skip
                 if getattr(self, name) != default:
                     raise ValueError(
                         f"Scenario.{name} = {getattr(self, name)!r} is invalid with "
                         f"comm_range=None (one shared map): expected {default!r}, or set "
                         "comm_range (metres) to limit communication"
                     )
+
+    def _validate_map_generator(self) -> None:
+        if self.map_generator is not None and self.map_file is not None:
+            raise ValueError(
+                f"Scenario.map_generator = {self.map_generator!r} is invalid with map_file = "
+                f"{_path(self.map_file)}: expected one of them (a generated map replaces the "
+                "file's); set map_generator=None or map_file=None"
+            )
+        if self.map_generator is None:  # a fixed map: nothing to draw, so nothing to set
+            for f in dataclasses.fields(self):
+                if f.name.startswith("map_") and f.name not in ("map_file", "map_generator"):
+                    value = getattr(self, f.name)
+                    if value != f.default:
+                        raise ValueError(
+                            f"Scenario.{f.name} = {shorten(value)} is invalid with "
+                            f"map_generator=None: expected {f.default!r}, or set map_generator "
+                            f"to one of {', '.join(map(repr, MAP_GENERATORS))}"
+                        )
 
     def _validate_starts(self) -> None:
         sp = self.start_positions
@@ -823,11 +884,14 @@ def _memory_parts(s: Scenario) -> tuple[int, dict[str, int], int, int, int]:
     padded = (w + 2 * pad) * (h + 2 * pad)
     side = math.ceil(max(w, h) / g) * g  # the whole-map image's blocks cover side x side cells
     quality = 8 * cells if s.sensor == "sector" else 0  # accumulated sector coverage (float64)
+    # each world's own blocked cells (a map file's or a generated map's), and a generated map's
+    # free mask
+    walls = (cells if s.map_file is not None else 0) + (2 * cells if s.map_generator else 0)
     # cached once per scenario: Phi_static (float64), the obstacle mask, the free cells' indices
     shared = 8 * cells + cells + (8 * cells if s.mine_layout == "uniform" else 0)
     parts = {
         # the padded planes, Phi (float64), mine_grid (int32), the free mask and Phi's image
-        "maps": _PLANES * padded + quality + 14 * cells + (_PLANES + 16 + 24 + 1) * g * g,
+        "maps": _PLANES * padded + quality + 14 * cells + (_PLANES + 16 + 24 + 1) * g * g + walls,
         "mines": m * (32 + 16 + 8 + 8),  # Gaussian rows, cells, finder, step
         "robots": 128 * n + _WORLD_OBJECTS,
         # two sets of buffers (an observation lives until the step after next) and state()
@@ -847,9 +911,9 @@ def _memory_parts(s: Scenario) -> tuple[int, dict[str, int], int, int, int]:
         # each world's observations are built fresh, then copied in; an exchange's copies
         run = n * (_CHANNELS * (size * size + g * g) + 4 * _STATE) + 80 * n * n
     # a world's construction: the free mask, its planes (an int64 temporary for the obstacle
-    # plane) and two bool masks of the whole-map image's blocks, live until it is built; the
+    # plane) and a bool mask of the whole-map image's blocks at a time, until it is built; the
     # first world also computes Phi_static (meshgrids and temporaries: 32 bytes a cell)
-    building = 2 * cells + _PLANES * padded + quality + 2 * side * side
+    building = 2 * cells + _PLANES * padded + quality + side * side
     first = building + 32 * cells
     later = building + 8 * cells
     # a reset's mine placement (the rng's arange over the cells; the clustered layout's rounds)
@@ -857,6 +921,8 @@ def _memory_parts(s: Scenario) -> tuple[int, dict[str, int], int, int, int]:
         run = max(run, cells + (8 * cells if m > cells // 50 else 0) + 48 * m)
     else:
         run = max(run, 4 * cells + 340 * m)
+    if s.map_generator is not None:  # a reset's map: the generator's, labels, nearest cells
+        run = max(run, 48 * cells)
     if s.sensor == "sector":  # a step's chance detections, one chunk of (robot, mine) pairs
         box = min(m, math.ceil(math.pi * (s.vision_radius + 1.0) ** 2))  # mines in its disk
         pairs = min(n * box, max(_PAIR_CHUNK, box))

@@ -44,7 +44,7 @@ def test_field_order_and_names():
     assert names[-8:] == ["max_steps", "obs_local_size", "obs_global_size", "obs_mode",
                           "obs_local_cell", "obs_global_cell", "obs_frontier",
                           "obs_mine_frontier"]  # fmt: skip
-    assert len(names) == 58
+    assert len(names) == 70
 
 
 def test_frozen_hashable_picklable():
@@ -421,7 +421,7 @@ def test_every_preset_has_a_source_and_thesis_turn_rate():
     expected = {
         "thesis-single", "thesis-multi5", "thesis-collision6", "thesis-vig4", "clustered-5",
         "obstacles-5", "swarm-20", "large-10", "sector-5", "office-5", "field-5", "cave-5",
-        "comm-5",
+        "comm-5", "rooms-5", "caves-5", "fields-5",
     }  # fmt: skip
     assert set(SCENARIOS) == expected
     for name, s in SCENARIOS.items():
@@ -500,6 +500,9 @@ def test_get_scenario():
             reward_mode="individual",
         ),
         Scenario(obs_local_cell=4, obs_global_cell=2, obs_frontier=True, obs_mine_frontier=True),
+        Scenario(line_of_sight=True, sensor="sector", comm_range=60.0, radio="multiwall",
+                 radio_tx_power_dbm=15.0, radio_frequency_ghz=5.0, radio_wall_loss_db=6.9,
+                 radio_sensitivity_dbm=-82.0),  # fmt: skip
     ],
 )
 def test_toml_round_trip(tmp_path, scenario):

@@ -85,9 +85,9 @@ class WorldBatch:
             a["positions"], a["headings"], a["wheel_speeds"], a["start"], a["dist"], a["blocked"],
             a["distance"], a["counts"], a["new"], a["planes"], a["quality"], a["mine_grid"],
             a["mine_finder"], a["gcounts"], a["gplanes"], self.n_found, w.kinematics, w.diffdrive,
-            w.torque_mode, w.model, w.width, w.height, w.obstacles, w.walls, w.sensor,
+            w.torque_mode, w.model, w.width, w.height, w.obstacles, a.get("walls"), w.sensor,
             float(s.vision_radius), float(s.sensor_half_angle), float(s.sector_coverage_threshold),
-            w.pad, w.block_free_div, w.factor, a["sensed"],
+            w.pad, a["block_free_div"], w.factor, a["sensed"], bool(s.line_of_sight),
         )  # fmt: skip
         names = ("planes", "gplanes", "gcounts", "quality", "gain_total")
         self.clear_args = (*(a[name] for name in names), *w.map_templates())
@@ -183,17 +183,20 @@ def move_and_sense(
     k, controls, positions, headings, wheel_speeds, start, dist, blocked, distance, counts, new,
     planes, quality, mine_grid, mine_finder, gcounts, gplanes, n_found, kinematics, diffdrive,
     torque_mode, model, width, height, obstacles, walls, sensor, radius, half_angle, threshold,
-    pad, block_free_div, factor, sensed,
+    pad, block_free_div, factor, sensed, line_of_sight,
 ):  # fmt: skip
     """A step of world k up to the sensing; ``controls`` None: the sensing alone, from the start
     poses (a reset's). A step's sensing visits only the cells its moves can bring into range
-    (``K.sense``'s ``incremental``), from where the last sensing was made (``sensed``)."""
+    (``K.sense``'s ``incremental``), from where the last sensing was made (``sensed``); with
+    ``line_of_sight``, every unexplored cell of the footprint, each tested for line of sight."""
+    # each world's own map (walls: (K, W, H) blocked cells or None; block_free_div (K, G, G))
+    walls_k = None if walls is None else walls[k]
     if controls is not None:
         start[k] = positions[k]
         if diffdrive:
             D.move_diffdrive(
                 positions[k], headings[k], wheel_speeds[k], controls[k], torque_mode, model,
-                D.SUBSTEPS, width, height, obstacles, walls, dist[k], blocked[k],
+                D.SUBSTEPS, width, height, obstacles, walls_k, dist[k], blocked[k],
             )  # fmt: skip
         else:
             K.move(
@@ -201,14 +204,14 @@ def move_and_sense(
                 dist[k], blocked[k],
             )  # fmt: skip
             if walls is not None:
-                stop_at_walls(start[k], positions[k], walls, dist[k], blocked[k])
+                stop_at_walls(start[k], positions[k], walls[k], dist[k], blocked[k])
         distance[k] += dist[k]
         counts[k, 1] += 1
     new[k] = 0
     n_found[k] = K.sense(
         positions[k], headings[k], sensor, radius, half_angle, threshold, pad, planes[k],
-        quality[k], mine_grid[k], mine_finder[k], new[k], gcounts[k], gplanes[k], block_free_div,
-        factor, sensed[k], controls is not None,
+        quality[k], mine_grid[k], mine_finder[k], new[k], gcounts[k], gplanes[k],
+        block_free_div[k], factor, sensed[k], controls is not None, line_of_sight,
     )  # fmt: skip
     sensed[k, :, :] = positions[k]
 

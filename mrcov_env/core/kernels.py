@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from mrcov_env.core.geometry import footprint_box, sector_quality_at, wrap_angle
+from mrcov_env.core.line_of_sight import MEMO, hidden_run, surely_through, walk
 
 # Indices of the shared uint8 planes (map-wide, padded) that sensing keeps up to date.
 EXPLORED, FRONTIER, GAIN, OBSTACLE, MINES = 0, 1, 2, 3, 4
@@ -170,6 +171,7 @@ def sense(
     factor,
     sensed,
     incremental,
+    line_of_sight=False,
 ):
     """Sense from every robot's pose, in robot order; count each robot's newly explored cells.
 
@@ -185,12 +187,23 @@ def sense(
     ``q >= threshold``; its mines are found by ``detect_mines_sector`` instead, by chance.
     A newly explored cell is credited to the first robot (lowest index) that explores it.
     Returns the number of mines found.
+
+    ``line_of_sight``: a robot senses a cell only if it sees the cell's centre
+    (``core.line_of_sight.sees``: the segment touches no blocked cell but the robot's own;
+    docs/sensing.md); a sector robot adds quality only to the unexplored cells it sees. The
+    incremental skip is then off (a cell inside the last disk may have been hidden from the last
+    pose and be seen from this one): every unexplored free cell of the footprint is tested, first
+    against the walls that hid the robot's last cells tested (``memo``), whose hidden cells of a
+    column are then settled together (``hidden_run``), else by the grid walk (``walk``).
     """
     found = 0
     width = mine_grid.shape[0]
     height = mine_grid.shape[1]
     r2 = radius * radius
+    obstacle = planes[OBSTACLE]
+    memo = np.full((MEMO, 4), -1, np.int64)  # the blocked cells that hid the last cells tested
     for i in range(positions.shape[0]):
+        memo[:] = -1
         x, y = positions[i, 0], positions[i, 1]
         ch, sh = math.cos(headings[i]), math.sin(headings[i])
         ix0, ix1, iy0, iy1 = footprint_box(x, y, radius, width, height)
@@ -202,7 +215,8 @@ def sense(
             lo = max(iy0, int(math.floor(y - half - 0.5)) - 1)
             hi = min(iy1, int(math.ceil(y + half - 0.5)) + 1)
             skip_lo, skip_hi = hi + 1, hi  # none: the whole run is scanned
-            if incremental and sensor == SENSOR_DISK:
+            hidden_to = lo - 1  # line of sight: the cells lo .. hidden_to are hidden
+            if incremental and sensor == SENSOR_DISK and not line_of_sight:
                 dxo = ix + 0.5 - sensed[i, 0]
                 rest = r2 - dxo * dxo
                 if (
@@ -231,6 +245,30 @@ def sense(
                         p = sector_quality_at(dx, dy, ch, sh, radius, half_angle)
                         if p <= 0.0:
                             continue
+                        if line_of_sight and planes[EXPLORED, ix + pad, iy + pad] != 0:
+                            continue
+                    if line_of_sight:
+                        # core.line_of_sight.sees, its memo's test written out (as a call it
+                        # costs twice as much), and a wall that surely hides this cell tried on
+                        # the rest of the column at once
+                        if iy <= hidden_to:
+                            continue
+                        hidden = False
+                        if memo[0, 0] >= 0:
+                            inv_dx = 1.0 / dx if dx != 0.0 else 0.0
+                            inv_dy = 1.0 / dy if dy != 0.0 else 0.0
+                            for k in range(MEMO):
+                                bx, by = memo[k, 0], memo[k, 1]
+                                if bx < 0:
+                                    break
+                                wx, wy = memo[k, 2] + 1 - bx, memo[k, 3] + 1 - by
+                                if surely_through(x, y, dx, dy, inv_dx, inv_dy, bx, by, wx, wy):
+                                    hidden = True
+                                    hidden_to = hidden_run(x, y, ix, iy, a1, bx, by, wx, wy)
+                                    break
+                        if hidden or not walk(obstacle, pad, x, y, ix, iy, memo):
+                            continue
+                    if sensor == SENSOR_SECTOR:
                         quality[ix, iy] = 1.0 - (1.0 - quality[ix, iy]) * (1.0 - p)
                         if quality[ix, iy] < threshold:
                             continue

@@ -7,11 +7,12 @@ was seen. The world keeps the ground truth for metrics; this module only ever ad
 sensed itself or received at an exchange.
 
 A robot learns a cell by sensing it (a truly explored cell inside its footprint, with a positive
-quality for the sector sensor) or from a teammate. What it has learned itself goes into its *own
+quality for the sector sensor and, with ``line_of_sight``, in its sight) or from a teammate. What it has learned itself goes into its *own
 log* (cells and mines in the order it first knew them), so a robot's knowledge is always the union
 of a prefix of every robot's own log: the prefix lengths form a vector clock, ``clock[i, k]``. An
 exchange is an element-wise maximum of the clocks over the robots that talk (a connected component
-of the range graph with ``comm_hops`` None, else ``comm_hops`` rounds between direct neighbours),
+of the link graph (robots within ``comm_range`` whose ``Scenario.radio`` link is up,
+``core.radio``) with ``comm_hops`` None, else ``comm_hops`` rounds between direct neighbours),
 and applying it replays only the log entries between the old and the new clock: a merge costs what
 the robot did not know, never the map. Start poses are known to all (the team is deployed together).
 """
@@ -24,6 +25,9 @@ from numba import njit
 from mrcov_env.core import kernels as K
 from mrcov_env.core.gain import InformationGain, quantise_gain
 from mrcov_env.core.geometry import footprint_box, sector_quality_at
+from mrcov_env.core.line_of_sight import MEMO, sees
+from mrcov_env.core.radio import RADIO_DISK, RADIO_MODELS
+from mrcov_env.core.radio import links as radio_links
 
 
 class Knowledge:
@@ -86,8 +90,9 @@ class Knowledge:
         self.redundant_steps[:] = 0
 
     def update(self) -> None:
-        """After the world sensed: each robot adds what it sensed, then robots in range exchange
-        (every ``comm_every`` steps; each link down with probability ``comm_loss``)."""
+        """After the world sensed: each robot adds what it sensed (with ``line_of_sight``, only
+        the cells it sees), then robots whose link is up (``core.radio``) exchange (every
+        ``comm_every`` steps; each link down with probability ``comm_loss``)."""
         w = self.world
         s = w.scenario
         before, logged = self.mine_n.copy(), self.log_len.copy()
@@ -114,6 +119,7 @@ class Knowledge:
             self.mine_log_len,
             self.mine_seq,
             self.mine_n,
+            bool(s.line_of_sight),
         )
         if w.sensor == K.SENSOR_SECTOR:  # the finder of a mine found by chance knows it
             for m in np.flatnonzero(w.mine_step == w.step_count):
@@ -139,7 +145,15 @@ class Knowledge:
 
     def _exchange(self) -> None:
         w = self.world
-        links = _in_range(w.positions, self.range2)
+        s = w.scenario
+        model = RADIO_MODELS[s.radio]
+        if model == RADIO_DISK:
+            links = _in_range(w.positions, self.range2)
+        else:  # through the world's obstacle plane: walls and obstacles (core.radio)
+            radio = (float(s.radio_tx_power_dbm), float(s.radio_frequency_ghz) * 1e9,
+                     float(s.radio_wall_loss_db), float(s.radio_sensitivity_dbm))  # fmt: skip
+            links = radio_links(w.positions, model, self.range2, w.planes[K.OBSTACLE], w.pad,
+                                *radio)  # fmt: skip
         if self.loss > 0.0:
             iu, ju = np.nonzero(np.triu(links, 1))
             down = w.rng.random(len(iu)) < self.loss
@@ -238,12 +252,17 @@ def _sense_known(
     mine_log_len,
     mine_seq,
     mine_n,
+    line_of_sight,
 ):
     """Each robot adds the truly explored cells of its footprint (``kernels.sense``'s bounds;
-    sector: where its quality is positive) that it did not know, to its map and its own log."""
+    sector: where its quality is positive; ``line_of_sight``: that it sees) that it did not know,
+    to its map and its own log."""
     width, height = mine_grid.shape
     r2 = radius * radius
+    obstacle = truth[K.OBSTACLE]
+    memo = np.full((MEMO, 4), -1, np.int64)
     for i in range(positions.shape[0]):
+        memo[:] = -1
         x, y = positions[i, 0], positions[i, 1]
         ch, sh = math.cos(headings[i]), math.sin(headings[i])
         ix0, ix1, iy0, iy1 = footprint_box(x, y, radius, width, height)
@@ -262,6 +281,8 @@ def _sense_known(
                     sensor == K.SENSOR_SECTOR
                     and sector_quality_at(dx, dy, ch, sh, radius, half_angle) <= 0.0
                 ):
+                    continue
+                if line_of_sight and not sees(obstacle, pad, x, y, ix, iy, memo):
                     continue
                 found = K._mark_explored(ix, iy, i, pad, planes[i], mine_grid, find_mines, mine,
                                          count, gcounts[i], gplanes[i], gfree, factor)  # fmt: skip

@@ -12,9 +12,11 @@ _CLUSTER_ROUNDS = 50  # rounds of 2 * n_mines cluster draws before the rest are 
 _CLUSTER_DRAWS = 2**24  # ... and at most this many draws in all (but always one round): a few s
 
 
-def place_mines(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
-    """Distinct free cells (``generation.obstacle_mask``'s) holding a mine, int64 (n_mines, 2) as
-    (ix, iy).
+def place_mines(
+    scenario: Scenario, rng: np.random.Generator, free: np.ndarray | None = None
+) -> np.ndarray:
+    """Distinct free cells (``generation.obstacle_mask``'s, or ``free``'s: the free cells of a
+    generated map) holding a mine, int64 (n_mines, 2) as (ix, iy).
 
     Clustered mines are drawn around ``mine_clusters`` centres with standard deviation
     ``mine_cluster_sigma``; draws outside the map, on obstacles or on a taken cell are redrawn, and if
@@ -24,9 +26,10 @@ def place_mines(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
     if n == 0:
         return np.zeros((0, 2), np.int64)
     if scenario.mine_layout == "uniform":
-        chosen = rng.choice(_free_cells(scenario), size=n, replace=False)
+        cells = _free_cells(scenario) if free is None else np.flatnonzero(free.ravel())
+        chosen = rng.choice(cells, size=n, replace=False)
     else:
-        free = ~obstacle_mask(scenario)
+        free = ~obstacle_mask(scenario) if free is None else free
         chosen = _clustered(scenario, free, rng)
         if len(chosen) < n:
             rest = free.ravel().copy()

@@ -1,7 +1,9 @@
-"""Plain numpy reference implementations of sensing, frontier, Voronoi labels and the VIG update.
+"""Plain numpy reference implementations of sensing, frontier, Voronoi labels, the VIG update, and
+line of sight and radio links.
 
 Full-grid recomputation, written to be obviously right rather than fast: the incremental numba
-kernels in ``kernels.py`` and ``gain.py`` are tested against these on many random worlds.
+kernels in ``kernels.py``, ``gain.py``, ``line_of_sight.py`` and ``radio.py`` are tested against
+these on many random worlds (line of sight from its definition, in exact rational arithmetic).
 """
 
 import math
@@ -112,3 +114,97 @@ def count_near(found, new, r):
     return np.array(
         [sum(math.hypot(fx - x, fy - y) <= r for fx, fy in found) for x, y in new], np.int64
     )
+
+
+# ---------------------------------------------------------------------- line of sight and radio
+def segment_blocked_runs(blocked: np.ndarray, p, q) -> int:
+    """The walls the segment ``p -> q`` crosses on the bool grid ``blocked`` (``[ix, iy]``), from
+    the definition in ``core/line_of_sight.py``, in exact rational arithmetic (``Fraction`` of a
+    float is exact): every blocked cell other than the two cells holding ``p`` and ``q`` (floor,
+    clamped into the map) gives the closed interval of t in [0, 1] where ``p + t (q - p)`` lies in
+    its closed square; those that reach past the end points ``t = 0`` and ``t = 1`` are merged
+    where they overlap or touch, and the pieces counted. No grid walk: the kernels walk, this
+    does not. 0 when the segment is not blocked."""
+    from fractions import Fraction
+
+    w, h = blocked.shape
+    (x0, y0), (x1, y1) = (float(v) for v in p), (float(v) for v in q)
+
+    def cell(x, y):
+        return min(max(math.floor(x), 0), w - 1), min(max(math.floor(y), 0), h - 1)
+
+    own = {cell(x0, y0), cell(x1, y1)}
+    if (x0, y0) == (x1, y1):
+        return 0
+    lo_x, hi_x = max(math.floor(min(x0, x1)) - 1, 0), min(math.floor(max(x0, x1)) + 1, w - 1)
+    lo_y, hi_y = max(math.floor(min(y0, y1)) - 1, 0), min(math.floor(max(y0, y1)) + 1, h - 1)
+    cand = np.argwhere(blocked[lo_x : hi_x + 1, lo_y : hi_y + 1]) + (lo_x, lo_y)
+    if len(cand) == 0:
+        return 0
+    # a cell's square can touch the segment only if its centre is within sqrt(2) / 2 of it
+    c = cand + 0.5
+    d = np.array([x1 - x0, y1 - y0])
+    t = np.clip(((c - (x0, y0)) @ d) / (d @ d), 0.0, 1.0)
+    near = np.hypot(*(c - ((x0, y0) + t[:, None] * d)).T) <= 0.75
+    X0, Y0, X1, Y1 = (Fraction(v) for v in (x0, y0, x1, y1))
+    DX, DY = X1 - X0, Y1 - Y0
+    intervals = []
+    for ix, iy in cand[near]:
+        if (int(ix), int(iy)) in own:
+            continue
+        lo, hi = Fraction(0), Fraction(1)
+        for start, delta, edge in ((X0, DX, int(ix)), (Y0, DY, int(iy))):
+            if delta == 0:
+                if not edge <= start <= edge + 1:
+                    lo, hi = Fraction(1), Fraction(0)
+            else:
+                t1, t2 = (edge - start) / delta, (edge + 1 - start) / delta
+                lo, hi = max(lo, min(t1, t2)), min(hi, max(t1, t2))
+        if lo <= hi and hi > 0 and lo < 1:  # meets the segment at a point other than its ends
+            intervals.append((lo, hi))
+    runs, end = 0, None
+    for a, b in sorted(intervals):
+        if end is None or a > end:
+            runs, end = runs + 1, b
+        else:
+            end = max(end, b)
+    return runs
+
+
+def sees(blocked: np.ndarray, p, cell) -> bool:
+    """Whether a sensor at ``p`` sees the centre of ``cell`` (no wall on the segment)."""
+    return segment_blocked_runs(blocked, p, (cell[0] + 0.5, cell[1] + 0.5)) == 0
+
+
+def visible_disk(position, radius: float, blocked: np.ndarray) -> np.ndarray:
+    """Free cells whose centre lies within ``radius`` of ``position`` and which it sees."""
+    w, h = blocked.shape
+    inside = disk_footprint(np.asarray(position, float)[None], radius, w, h) & ~blocked
+    out = np.zeros((w, h), bool)
+    for ix, iy in np.argwhere(inside):
+        out[ix, iy] = sees(blocked, position, (ix, iy))
+    return out
+
+
+def radio_links(positions, model: str, comm_range: float, blocked: np.ndarray,
+                tx_power_dbm: float, frequency_hz: float, wall_loss_db: float,
+                sensitivity_dbm: float) -> np.ndarray:  # fmt: skip
+    """``core.radio.links`` pair by pair from the definitions (module docstring there)."""
+    n = len(positions)
+    out = np.zeros((n, n), bool)
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = math.dist(positions[i], positions[j])
+            dx, dy = positions[i] - positions[j]
+            if dx * dx + dy * dy > comm_range * comm_range:
+                continue
+            walls = segment_blocked_runs(blocked, positions[i], positions[j])
+            if model == "line_of_sight":
+                up = walls == 0
+            elif model == "multiwall":
+                loss = 20 * math.log10(4 * math.pi * max(d, 1.0) * frequency_hz / 299_792_458.0)
+                up = tx_power_dbm - loss - walls * wall_loss_db >= sensitivity_dbm
+            else:
+                up = True
+            out[i, j] = out[j, i] = up
+    return out

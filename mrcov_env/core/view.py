@@ -60,8 +60,17 @@ class WorldView:
 
     @property
     def free(self) -> np.ndarray:
-        """(width, height) bool: cells not covered by an obstacle."""
+        """(width, height) bool: cells not covered by an obstacle or a wall, this episode's map:
+        a generated map (``Scenario.map_generator``) is a new one after every reset, and then
+        ``map_seed`` changes with it (a fresh copy on every call)."""
         return self._world.free.copy()
+
+    @property
+    def map_seed(self) -> int | None:
+        """The seed of this episode's generated map (``Scenario.map_generator``): the same seed,
+        the same map; None on a fixed map. A controller that caches what it derives from
+        ``free`` (a geodesic field) keeps it while this is unchanged."""
+        return self._world.map_seed
 
     @property
     def obstacles(self) -> tuple[tuple[float, float, float], ...]:

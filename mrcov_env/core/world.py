@@ -14,9 +14,10 @@ from numba import njit
 from mrcov_env.core import dynamics as D
 from mrcov_env.core import kernels as K
 from mrcov_env.core.gain import InformationGain, quantise_gain
-from mrcov_env.core.generation import free_cell_count, map_walls, obstacle_mask, start_poses
+from mrcov_env.core.generation import episode_map, map_walls, obstacle_mask, start_poses
 from mrcov_env.core.geometry import sector_qualities
 from mrcov_env.core.knowledge import Knowledge
+from mrcov_env.core.line_of_sight import sees_cells
 from mrcov_env.core.mines import place_mines
 from mrcov_env.scenario import Scenario
 
@@ -45,11 +46,10 @@ class World:
         self.n = n = scenario.n_robots
         self.width, self.height = w, h = scenario.width, scenario.height
         self.pad = pad
-        self.free = ~obstacle_mask(scenario)
-        self.free.flags.writeable = False
-        self.n_free = free_cell_count(scenario)
         self.obstacles = np.array(scenario.obstacles, np.float64).reshape(-1, 3)
-        self.walls = map_walls(scenario)  # the map file's blocked cells, or None
+        # A generated map (map_generator) is drawn at each episode's begin into this world's own
+        # arrays (free, walls, ...; _set_map); a fixed map is the scenario's, every episode.
+        self.generated = scenario.map_generator is not None
         self._start = alloc("start", (n, 2), np.float64)  # positions before a step, for walls
         self._sensed = alloc("sensed", (n, 2), np.float64)  # where the last sensing was made
         self.sensor = K.SENSOR_SECTOR if scenario.sensor == "sector" else K.SENSOR_DISK
@@ -59,20 +59,30 @@ class World:
         self.model = D.model_array(scenario)
 
         self.planes = alloc("planes", (K.N_SHARED_PLANES, w + 2 * pad, h + 2 * pad), np.uint8)
-        self.planes[K.OBSTACLE] = 255  # outside the map reads as a wall
-        self.planes[K.OBSTACLE, pad : pad + w, pad : pad + h] = np.where(self.free, 0, 255)
         # accumulated sector coverage 1 - prod(1 - p); the disk sensor never reads it
         self.quality = alloc("quality", (w, h) if self.sensor == K.SENSOR_SECTOR else (1, 1), float)
 
         # Whole-map observation: blocks of factor x factor cells.
         self.global_size = g = global_size
         self.factor = f = block_side(w, h, g)
-        free_padded = np.zeros((f * g, f * g), bool)
-        free_padded[:w, :h] = self.free
-        self.block_free = free_padded.reshape(g, f, g, f).sum(axis=(1, 3)).astype(np.int64)
         self.gplanes = alloc("gplanes", (K.N_SHARED_PLANES, g, g), np.uint8)
-        self.gplanes[K.OBSTACLE] = (255 * (f * f - self.block_free)) // (f * f)
-        self.block_free_div = np.maximum(self.block_free, 1)
+        # The map and what is derived from it (_set_map): free cells per block (at least 1, the
+        # explored image's divisor), the free-cell count, the map seed (-1: a fixed map), and the
+        # blocked cells the motion stops at (the map file's or the generated map's; None without)
+        self.block_free_div = alloc("block_free_div", (g, g), np.int64)
+        self._n_free = alloc("n_free", (1,), np.int64)
+        self._map_seed = alloc("map_seed", (1,), np.int64)
+        has_walls = self.generated or scenario.map_file is not None
+        self.walls = alloc("walls", (w, h), np.bool_) if has_walls else None
+        free = ~obstacle_mask(scenario)  # a generated map's before its first episode: open
+        if self.generated:
+            self._free = alloc("free", (w, h), np.bool_)
+            self.free = self._free.view()  # read-only; _set_map writes through _free
+            self.free.flags.writeable = False
+            walls = np.zeros((w, h), bool)
+        else:
+            walls = map_walls(scenario)
+        self._set_map(free, walls, -1)
         self.gcounts = alloc("gcounts", (2, g, g), np.int64)  # explored, frontier cells per block
 
         self.gain = InformationGain(scenario, alloc)
@@ -118,9 +128,14 @@ class World:
         ``core.batch.WorldBatch.reset`` runs with the first sensing, for many worlds at once."""
         s = self.scenario
         self.rng = rng
-        self.positions[:], self.headings[:] = start_poses(s, rng)
+        if self.generated:  # this episode's map first, from its own stream (episode_map)
+            drawn = episode_map(s, rng)
+            self._set_map(drawn.free, drawn.walls, drawn.seed)
+            self.positions[:], self.headings[:] = start_poses(s, rng, self.walls)
+        else:
+            self.positions[:], self.headings[:] = start_poses(s, rng)
         self.mine_grid[self.mine_cells[:, 0], self.mine_cells[:, 1]] = -1  # the last episode's
-        self.mine_cells[:] = place_mines(s, rng)
+        self.mine_cells[:] = place_mines(s, rng, self.free if self.generated else None)
         self.mine_grid[self.mine_cells[:, 0], self.mine_cells[:, 1]] = np.arange(
             len(self.mine_cells)
         )
@@ -138,6 +153,50 @@ class World:
         if self.knowledge is not None:
             self.knowledge.reset()
 
+    def _set_map(self, free: np.ndarray, walls: np.ndarray | None, seed: int) -> None:
+        """Everything the world derives from its map, from ``free`` (bool (width, height): the
+        cells robots may occupy) and ``walls`` (the map's blocked cells that the motion stops at,
+        or None): ``free``, ``walls``, ``n_free``, the OBSTACLE planes (padded: outside the map
+        reads as a wall; and the whole-map image's blocked share per block), ``block_free_div``
+        and ``map_seed``. The one place they are computed: at construction, and for a generated
+        map at each episode's begin (into this world's own arrays: a batch's kernels read slice
+        k). Phi_static and its images do not depend on the map."""
+        w, h, p, f = self.width, self.height, self.pad, self.factor
+        if self.generated:
+            self._free[...] = free
+        else:  # the scenario's map, as computed at construction
+            free.flags.writeable = False
+            self.free = free
+        if self.walls is not None:
+            self.walls[...] = walls
+        self._n_free[0] = np.count_nonzero(self.free)
+        self._map_seed[0] = seed
+        self.planes[K.OBSTACLE] = 255  # outside the map reads as a wall
+        self.planes[K.OBSTACLE, p : p + w, p : p + h] = np.where(self.free, 0, 255)
+        block_free = self.block_free
+        self.gplanes[K.OBSTACLE] = (255 * (f * f - block_free)) // (f * f)
+        self.block_free_div[...] = np.maximum(block_free, 1)
+
+    @property
+    def block_free(self) -> np.ndarray:
+        """Free cells per block of the whole-map image, int64 (G, G) (a fresh array)."""
+        w, h, f, g = self.width, self.height, self.factor, self.global_size
+        free_padded = np.zeros((f * g, f * g), bool)
+        free_padded[:w, :h] = self.free
+        return free_padded.reshape(g, f, g, f).sum(axis=(1, 3)).astype(np.int64)
+
+    @property
+    def n_free(self) -> int:
+        """Free cells of the current map: the coverage denominator."""
+        return int(self._n_free[0])
+
+    @property
+    def map_seed(self) -> int | None:
+        """The map seed of this episode's generated map (``core.generation.episode_map``); None
+        for a fixed map (and for a generated one before its first episode)."""
+        seed = int(self._map_seed[0])
+        return None if seed < 0 else seed
+
     def map_arrays(self) -> tuple:
         """The map-sized state that :func:`clear_maps` clears (arrays of this world)."""
         return self.planes, self.gplanes, self.gcounts, self.quality, self.gain.total
@@ -153,7 +212,8 @@ class World:
 
         Only (robot, mine) pairs within the sensing radius are evaluated (``_sector_pairs``, the
         disk sensor's cell lookup); every other pair has p = 0, a factor of exactly 1 in the
-        product, so the outcome and the draws are those of the dense robots x mines formula.
+        product, so the outcome and the draws are those of the dense robots x mines formula. With
+        ``line_of_sight``, a robot that does not see the mine's cell centre has p = 0 too.
         """
         s = self.scenario
         idx = np.flatnonzero(self.mine_finder < 0)
@@ -175,6 +235,11 @@ class World:
             p = sector_qualities(
                 d[:, 0], d[:, 1], ch[robots], sh[robots], s.vision_radius, s.sensor_half_angle
             )
+            if s.line_of_sight:  # a robot that does not see the mine's cell has p = 0
+                k = np.flatnonzero(p > 0.0)
+                seen = sees_cells(self.planes[K.OBSTACLE], self.pad, self.positions, robots[k],
+                                  self.mine_cells[idx[mines[k]]])  # fmt: skip
+                p[k[~seen]] = 0.0
             _accumulate(robots, mines, p, miss, best, finder)
         hit = self.rng.random(len(idx)) < 1.0 - miss
         for m, f in zip(idx[hit], finder[hit], strict=True):

@@ -96,12 +96,14 @@ class EpisodeResult:
     wall_time: float = dataclasses.field(repr=False)  # seconds for the episode
     frames: tuple[np.ndarray, ...] | None = dataclasses.field(default=None, repr=False)
     frame_steps: tuple[int, ...] | None = dataclasses.field(default=None, repr=False)
+    # the episode's own free cells where its map was generated (Scenario.map_generator), else None
+    free: np.ndarray | None = dataclasses.field(default=None, repr=False)
 
     def scalars(self) -> dict[str, Any]:
         """The scalar metrics as a plain dict (identifiers included)."""
         skip = {"config", "coverage", "mines_found_curve", "idle", "spacing", "positions",
                 "distance", "collisions_per_robot", "mines", "mine_found_step", "gain_gaussians",
-                "frames", "frame_steps"}  # fmt: skip
+                "frames", "frame_steps", "free"}  # fmt: skip
         return {
             f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in skip
         }
@@ -218,6 +220,7 @@ class EpisodeRecorder:
             wall_time=wall_time,
             frames=frames,
             frame_steps=frame_steps,
+            free=None if world.map_seed is None else _frozen(world.free),
         )
 
 

@@ -275,10 +275,10 @@ def plot_trajectories(result: EpisodeResult, path: PathType) -> Path:
             linewidth=0.8,
         )
     )
-    if cfg.map_file is not None:  # the map's walls, as the world blocks them (1 m cells)
+    if cfg.map_file is not None or result.free is not None:  # walls as the world blocks them
         from mrcov_env.core.generation import obstacle_mask
 
-        walls = obstacle_mask(cfg).T
+        walls = (~result.free if result.free is not None else obstacle_mask(cfg)).T
         ax.imshow(np.ma.masked_where(~walls, walls), origin="lower", cmap="Greys", vmin=0,
                   vmax=1.2, extent=(0, cfg.width, 0, cfg.height), interpolation="nearest")  # fmt: skip
     for x, y, r in cfg.obstacles:

@@ -1,4 +1,5 @@
 """Occupancy-map files for ``Scenario.map_file``, and the example maps shipped beside this module.
+Floor plans drawn per episode instead (``Scenario.map_generator``) are :mod:`mrcov_env.maps.generate`.
 
 Three formats, told apart by the file's suffix:
 
