@@ -51,6 +51,10 @@ class MrcovParallelEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(s.n_robots)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        # the dicts ParallelEnv declares, which wrappers (skrl's, PettingZoo's own) read
+        agents = self.possible_agents
+        self.observation_spaces = dict.fromkeys(agents, engine.single_observation_space)
+        self.action_spaces = dict.fromkeys(agents, engine.single_action_space)
         self._world = engine.worlds[0]  # the world's state, for the view and the trails
         self._view = WorldView(self._world)
         self._names = np.array(self.possible_agents)

@@ -69,7 +69,8 @@ when every mine is found); truncated at ``max_steps``. All robots end together.
   ``cave-5``, ``kinematics="diffdrive"`` with
   ``action_mode`` (``"heading"``, the default, or ``"torque"``) and the model's parameters,
   ``comm_range``, ``comm_every``, ``comm_loss`` and ``comm_hops`` (limited communication; ``None``
-  keeps one shared map) with the preset ``comm-5``.
+  keeps one shared map) with the preset ``comm-5``, the ``observation_spaces`` and
+  ``action_spaces`` dicts that PettingZoo's ``ParallelEnv`` declares (skrl's wrapper reads them).
 """
 
 from mrcov_env.env import MrcovParallelEnv

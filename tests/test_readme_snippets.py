@@ -1,5 +1,5 @@
 """The docs' code and links: every ``python`` block of README.md and of every ``docs/*.md`` page runs
-as written (blocks fenced ``python skip-ci``, RLlib's: ray is not in the ``all`` extra, are checked
+as written (blocks fenced ``python skip-ci``, BenchMARL's and RLlib's, which are not in the ``all`` extra, are checked
 to parse only), every relative link points to a file (and heading) inside the repository, and the
 README stays a five-minute read."""
 
@@ -89,9 +89,9 @@ def test_snippet_runs(ident, info, code):
 def test_the_integrations_page_has_its_snippets():
     blocks = _blocks(ROOT / "docs" / "integrations.md")
     infos = [info for _, info, _ in blocks]
-    assert infos.count("python skip-ci") == 1  # RLlib's
-    assert len(infos) == 9
-    for name in ("SuperSuit", "TorchRL", "Tianshou", "RLlib", "Many worlds"):
+    assert infos.count("python skip-ci") == 3  # BenchMARL's and RLlib's two: CI's second venv
+    assert len(infos) == 12
+    for name in ("SuperSuit", "TorchRL", "Tianshou", "skrl", "BenchMARL", "RLlib", "Many worlds"):
         assert any(name in ident for ident, _, _ in blocks), name
 
 

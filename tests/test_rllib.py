@@ -1,7 +1,10 @@
-"""examples/rllib_ppo.py: multi-agent PPO with one shared policy on RLlib (the `rllib` extra).
+"""RLlib (the `rllib` extra): examples/rllib_ppo.py and ``agents.integrations.rllib``, multi-agent
+PPO with one shared policy.
 
-Slow (starts a local Ray instance, ~20-40 s on 2 cores): ``pytest -m slow tests/test_rllib.py``.
-Skipped where Ray RLlib is not installed (``pip install -e ".[rllib]"``).
+The training tests are slow (each starts a local Ray instance, ~20-40 s on 2 cores):
+``pytest -m slow tests/test_rllib.py``. Everything that needs Ray is skipped where it is not
+installed; CI runs the whole file, slow tests included, in its second venv (.ci/run), since the
+extra pins another gymnasium than ``all``.
 """
 
 import importlib.util
@@ -96,3 +99,52 @@ def test_shared_policy_ppo_trains_and_checkpoints(tmp_path):
     n_actions = env.action_space("robot_0").shape[0]
     assert dist_inputs.shape == (len(env.agents), 2 * n_actions)  # Gaussian mean and log-std
     assert torch.isfinite(dist_inputs).all()
+
+
+# ---------------------------------------------------------------------------------------------
+# agents.integrations.rllib: the env registered and a shared-policy PPOConfig in one call
+
+HELPER_SMALL = dict(
+    n_robots=3, width=60, height=60, n_mines=20, max_steps=50, obs_local_size=16, obs_global_size=8
+)
+
+
+def test_helper_config_maps_every_robot_to_one_policy():
+    pytest.importorskip("ray.rllib")
+    from ray.tune.registry import ENV_CREATOR, _global_registry
+
+    from agents.integrations import rllib
+
+    config = rllib.ppo_config("thesis-multi5", seed=3, **HELPER_SMALL)
+    assert config.is_multi_agent and set(config.policies) == {rllib.POLICY_ID}
+    assert {config.policy_mapping_fn(f"robot_{i}", None) for i in range(3)} == {rllib.POLICY_ID}
+    assert config.env == rllib.ENV_NAME and config.seed == 3
+    assert config.env_config["overrides"]["obs_mode"] == "flat"  # RLlib's default encoder's Box
+    assert _global_registry.contains(ENV_CREATOR, rllib.ENV_NAME)
+    env = rllib.env_creator(config.env_config)
+    assert set(env.get_agent_ids()) == {"robot_0", "robot_1", "robot_2"}
+    with pytest.raises(TypeError, match="n_robot"):  # before any worker starts
+        rllib.ppo_config("thesis-multi5", n_robotz=3)
+
+
+@pytest.mark.slow
+def test_helper_config_trains_and_logs_the_env_metrics():
+    pytest.importorskip("ray.rllib")
+    import ray
+    import torch
+
+    from agents.integrations import rllib
+
+    torch.set_num_threads(1)
+    ray.init(num_cpus=2, include_dashboard=False)
+    try:
+        config = rllib.ppo_config("thesis-multi5", seed=0, **HELPER_SMALL)
+        algo = config.training(train_batch_size=300, minibatch_size=150, num_epochs=2).build_algo()
+        runners = algo.train()["env_runners"]
+        algo.stop()
+    finally:
+        ray.shutdown()
+    assert runners["num_episodes"] >= 1
+    assert 0.0 < runners["team_coverage"] <= 1.0
+    assert runners["distance"] > 0.0 and runners["mines_found"] >= 0.0
+    assert math.isfinite(runners["episode_return_mean"])

@@ -1,0 +1,267 @@
+"""MARL algorithms beside the scripted controllers on mrcov's tasks: MAPPO, IPPO and MASAC trained
+with BenchMARL (``agents.integrations.benchmarl``, the ``benchmarl`` extra), then every learner
+and controller evaluated through the one rollout (``mrcov_env.evaluation.evaluate``) on the same
+held-out seeds, with coverage@200, T90 and mines@100 and their 95 % confidence intervals, and the
+episodes written in marl-eval's JSON format (``environment / task / algorithm / seed_k /
+step_j``, as BenchMARL's own JSON files name them, so both merge for marl-eval).
+
+    python benchmarks/bench_algorithms.py --small                        # smoke run, ~1-2 min
+    python benchmarks/bench_algorithms.py --frames 120_000 --seeds 3 --episodes 20 --threads 2 \\
+        --tasks thesis-multi5 clustered-5 office-5 --out runs/bench_algorithms
+
+Budget: BenchMARL's updates dominate (MAPPO on thesis-multi5 with its defaults: ~18 frames/s at
+one torch thread on two busy cores, so ~2 h per 120,000-frame learner; the env alone steps ~1,000
+frames/s), times algorithms x seeds x tasks learners.
+
+The confidence intervals are Student-t intervals of the mean: for a learner over its training
+seeds' means (so they hold the spread between training runs; one seed gives none), for a
+controller (deterministic given the seed) over the episodes. A coverage level never reached counts
+as the episode's length (``mrcov_env.evaluation.paired_value``: a lower bound). Training uses
+BenchMARL's default configs and MLP on each task's YAML (flat observation), BenchMARL's own
+evaluation off (the held-out one here replaces it); its logs stay under ``--out/benchmarl``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Held-out evaluation seeds start here; BenchMARL's worlds are seeded from the training seed up.
+EVAL_SEED_BASE = 10_000
+#: (JSON key, table header, EpisodeResult attribute, scale in the table)
+METRICS = (
+    ("coverage_200", "coverage@200 (%)", "coverage_at_200", 100.0),
+    ("T90", "T90 (steps)", "t90", 1.0),
+    ("mines_100", "mines@100", "mines_at_100", 1.0),
+)
+SMALL_OVERRIDES: dict[str, Any] = dict(width=60, height=60, n_robots=3, n_mines=20, max_steps=200)
+SMALL_EXPERIMENT: dict[str, Any] = dict(
+    on_policy_collected_frames_per_batch=200,
+    on_policy_n_envs_per_worker=2,
+    on_policy_minibatch_size=100,
+    on_policy_n_minibatch_iters=2,
+    off_policy_collected_frames_per_batch=200,
+    off_policy_n_envs_per_worker=2,
+    off_policy_train_batch_size=100,
+    off_policy_n_optimizer_steps=2,
+    off_policy_memory_size=1_000,
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="bench_algorithms.py",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--tasks", nargs="+", default=["thesis-multi5"], help="mrcov tasks (default: %(default)s)"
+    )
+    p.add_argument(
+        "--algorithms",
+        nargs="+",
+        default=["mappo", "ippo", "masac"],
+        help="BenchMARL algorithms (default: %(default)s)",
+    )
+    p.add_argument(
+        "--controllers",
+        nargs="+",
+        default=["discoverage", "lawnmower"],
+        help="scripted controllers (baselines.POLICIES) (default: %(default)s)",
+    )
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=400,
+        help="env steps of training per learner, the same for every one (default: %(default)s)",
+    )
+    p.add_argument(
+        "--seeds", type=int, default=1, help="training seeds per algorithm (default: %(default)s)"
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="held-out episodes per policy and task (default: 2 with --small, else 10)",
+    )
+    p.add_argument(
+        "--memory",
+        type=int,
+        default=None,
+        help="off-policy replay frames (default: agents.integrations.benchmarl.OFF_POLICY_MEMORY)",
+    )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads: the updates dominate a run (measured: ~18 frames/s for MAPPO on "
+        "thesis-multi5 at one thread on 2 busy cores, the env alone ~1,000), so give it every "
+        "idle core (default: %(default)s)",
+    )
+    p.add_argument(
+        "--small", action="store_true", help="smoke-run map (60 x 60 m, 3 robots) and batches"
+    )
+    p.add_argument(
+        "--out",
+        default="runs/bench_algorithms",
+        help="table.md, marl_eval.json and BenchMARL's logs go here (default: %(default)s)",
+    )
+    return p
+
+
+class BenchMARLPolicy:
+    """A trained BenchMARL experiment as an ``mrcov_env.evaluation.Policy``: the deterministic
+    action of its policy (as BenchMARL's evaluation takes it) for every robot's flat observation."""
+
+    def __init__(self, experiment, name: str):
+        self.experiment, self.name = experiment, name
+
+    def reset(self, env, seed) -> None:
+        self._agents = list(env.possible_agents)
+
+    def act(self, observations: dict, world) -> dict:
+        import torch
+        from tensordict import TensorDict
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        agents = [a for a in self._agents if a in observations]
+        obs = torch.as_tensor(np.stack([observations[a] for a in agents]))[None]
+        td = TensorDict({"agents": TensorDict({"observation": obs}, [1, len(agents)])}, [1])
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = self.experiment.policy(td).get(("agents", "action"))[0].numpy()
+        return dict(zip(agents, action, strict=True))
+
+
+def ci95(values: list[float]) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % Student-t interval (NaN below two values)."""
+    from scipy import stats
+
+    a = np.asarray(values, float)
+    if len(a) < 2:
+        return float(a.mean()), math.nan
+    return float(a.mean()), float(stats.t.ppf(0.975, len(a) - 1) * a.std(ddof=1) / len(a) ** 0.5)
+
+
+def _metrics(results) -> dict[str, list[float]]:
+    from mrcov_env.evaluation import paired_value
+
+    return {
+        key: [v for v in (paired_value(r, attr) for r in results) if v is not None]
+        for key, _, attr, _ in METRICS
+    }
+
+
+def train(task: str, algorithm: str, seed: int, args, overrides, folder: Path):
+    from agents.integrations.benchmarl import make_experiment
+
+    experiment: dict[str, Any] = dict(SMALL_EXPERIMENT) if args.small else {}
+    if args.memory is not None:
+        experiment["off_policy_memory_size"] = args.memory
+    folder.mkdir(parents=True, exist_ok=True)
+    run = make_experiment(
+        task,
+        algorithm,
+        seed=seed,
+        overrides=overrides,
+        max_n_frames=args.frames,
+        evaluation=False,
+        checkpoint_at_end=True,  # to evaluate or resume it later
+        exclude_buffer_from_checkpoint=True,
+        save_folder=str(folder),
+        **experiment,
+    )
+    run.run()
+    return run
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Train, evaluate and write; returns the marl-eval dict."""
+    args = build_parser().parse_args(argv)
+    import torch
+
+    from agents.integrations import benchmarl as mb
+    from baselines import make_policy
+    from mrcov_env.evaluation import evaluate
+
+    torch.set_num_threads(args.threads)
+    episodes = args.episodes or (2 if args.small else 10)
+    seeds = [EVAL_SEED_BASE + i for i in range(episodes)]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    report: dict = {mb.ENV_NAME: {}}
+    rows = []
+    for name in args.tasks:
+        member = mb.task(name)
+        config = member.get_from_yaml().config
+        scenario, task_name = config["scenario"], member.name.lower()
+        overrides = {**config["overrides"], **(SMALL_OVERRIDES if args.small else {})}
+        runs: dict[str, dict[int, list]] = {}
+        for controller in args.controllers:
+            policy = make_policy(controller)
+            runs[controller] = {0: evaluate(policy, scenario, seeds, overrides=overrides)}
+        for algorithm in args.algorithms:
+            runs[algorithm] = {}
+            for seed in range(args.seeds):
+                t0 = time.perf_counter()
+                run = train(name, algorithm, seed, args, overrides, out / "benchmarl")
+                policy = BenchMARLPolicy(run, algorithm)
+                runs[algorithm][seed] = evaluate(policy, scenario, seeds, overrides=overrides)
+                print(f"{task_name} {algorithm} seed {seed}: {time.perf_counter() - t0:.0f} s")
+        tables = report[mb.ENV_NAME].setdefault(task_name, {})
+        for policy_name, by_seed in runs.items():
+            learned = policy_name in args.algorithms
+            frames = args.frames if learned else 0
+            tables[policy_name] = {}
+            per_run = []
+            for seed, results in by_seed.items():
+                values = _metrics(results)
+                step = {"step_count": frames, **values}
+                tables[policy_name][f"seed_{seed}"] = {"step_0": step, "absolute_metrics": values}
+                per_run.append(values)
+            row = {"task": task_name, "policy": policy_name, "runs": len(per_run)}
+            row["episodes"] = episodes
+            for key, _, _, scale in METRICS:
+                if learned:
+                    samples = [float(np.mean(v[key])) for v in per_run if v[key]]
+                else:
+                    samples = per_run[0][key]
+                mean, half = ci95(samples) if samples else (math.nan, math.nan)
+                row[key] = (scale * mean, scale * half)
+            rows.append(row)
+    table = to_markdown(rows, args)
+    (out / "table.md").write_text(table, encoding="utf-8")
+    (out / "marl_eval.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
+    print(table)
+    print(f"wrote {out / 'table.md'} and {out / 'marl_eval.json'}")
+    return report
+
+
+def to_markdown(rows: list[dict], args) -> str:
+    head = "| task | policy | runs x episodes | " + " | ".join(h for _, h, _, _ in METRICS) + " |"
+    lines = [head, "|" + "---|" * (3 + len(METRICS))]
+    for r in rows:
+        cells = []
+        for key, _, _, _ in METRICS:
+            mean, half = r[key]
+            cells.append(f"{mean:.1f}" + ("" if math.isnan(half) else f" ± {half:.1f}"))
+        lines.append(
+            f"| {r['task']} | {r['policy']} | {r['runs']} x {r['episodes']} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    note = (
+        f"\nLearners: {args.frames} training frames each, 95 % CI over training seeds; "
+        "controllers: over episodes. Held-out seeds "
+        f"{EVAL_SEED_BASE}..{EVAL_SEED_BASE + rows[0]['episodes'] - 1}.\n"
+    )
+    return "\n".join(lines) + "\n" + note
+
+
+if __name__ == "__main__":
+    main()
