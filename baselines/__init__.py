@@ -13,6 +13,7 @@ from __future__ import annotations
 import difflib
 
 from baselines._common import ScriptedPolicy
+from baselines.coverage_planner import BoustrophedonPlanner
 from baselines.discoverage import DisCoverage
 from baselines.gradient import GradientCoverage
 from baselines.lawnmower import Lawnmower
@@ -27,6 +28,7 @@ POLICIES: dict[str, type[ScriptedPolicy]] = {
     "random": RandomBounce,
     "lawnmower": Lawnmower,
     "nearest-frontier": NearestFrontier,
+    "boustrophedon": BoustrophedonPlanner,
 }
 
 
@@ -60,6 +62,7 @@ def make_policy(name: str, **params) -> ScriptedPolicy:
 
 __all__ = [
     "POLICIES",
+    "BoustrophedonPlanner",
     "DisCoverage",
     "GradientCoverage",
     "Lawnmower",

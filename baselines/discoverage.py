@@ -380,8 +380,10 @@ class DisCoverage(ScriptedPolicy):
             Gaussians (BENCHMARKS.md §5.2; ``docs/controllers.md`` §2a).
         geodesic: obstacle-aware variant (docs/controllers.md §4a): the Voronoi cell, the distance
             term and the bearings are geodesic (``baselines.geodesic``), and the robot follows the
-            path to the frontier cell that weighs most at the best heading. Not with
-            ``collision_avoidance``; ``obstacle_avoidance`` is moot (the paths avoid obstacles).
+            path to the frontier cell that weighs most at the best heading; ``collision_avoidance``
+            then applies B3 to that motion, keeping each candidate step in free space
+            (``geodesic.avoid_collisions``, docs/controllers.md §4b); ``obstacle_avoidance`` is
+            moot (the paths avoid obstacles).
     """
 
     name = "discoverage"
@@ -417,11 +419,6 @@ class DisCoverage(ScriptedPolicy):
             raise ValueError(
                 "idle_mode = 'rendezvous' with geodesic = True is not supported: the geodesic "
                 "variant's idle robots use 'stop', 'lloyd' or 'global'"
-            )
-        if geodesic and collision_avoidance:
-            raise ValueError(
-                "geodesic = True with collision_avoidance = True is not supported: the geodesic "
-                "variant follows paths, which the straight-line collision filter would break"
             )
         if collision_radius is not None:
             check_positive("collision_radius", collision_radius)
@@ -482,8 +479,10 @@ class DisCoverage(ScriptedPolicy):
         self.last_exact = np.zeros(n, np.int64)
         self.visited = np.full((n, n), -1, np.int64)  # rendezvous: sightings reached (their step)
         self.centre = np.array([s.width / 2.0, s.height / 2.0])
-        if self.geodesic:
-            self.field = geo.GeodesicField(base.world.free, s.obstacles)
+        if self.geodesic:  # the map may change between episodes: read it at every reset
+            free = base.world.free
+            if not geo.same_map(getattr(self, "field", None), free, s.obstacles):
+                self.field = geo.GeodesicField(free, s.obstacles)
 
     per_robot_state = ("stopped", "out_k", "last_exact", "visited")
 
@@ -647,21 +646,22 @@ class DisCoverage(ScriptedPolicy):
     def _geodesic_actions(self, observations, world):
         """§4a: per robot, DisCoverage over its geodesic cell's frontier with geodesic distances
         and path bearings; then the next waypoint towards the frontier cell that weighs most at
-        the chosen heading."""
+        the chosen heading; with ``collision_avoidance``, B3 applied to that motion (§4b)."""
         P, th = world.positions, world.headings
         cells, logphi = self._frontier_logphi(world)
         field = self.field
+        speed = self.scenario.speed
         agents = self.live_agents(observations)
         need_all = self.idle_mode == "lloyd"  # centroids need every cell's owner
         field.compute(P, targets=None if need_all else cells)
         owner = field.owner(cells)
         self.last_exact = np.zeros(len(P), np.int64)
-        out, idle = {}, []
+        wanted, idle = {}, []  # robot -> (heading, fraction) or None (stay)
         for agent in agents:
             i = self.index[agent]
             own = np.flatnonzero(owner == i)
             if len(own):
-                out[agent] = self._geodesic_step(i, own, cells, logphi, P, th)
+                wanted[i] = self._geodesic_step(i, own, cells, logphi, P, th)
             else:
                 idle.append(agent)
         if idle and need_all and len(cells):
@@ -669,46 +669,50 @@ class DisCoverage(ScriptedPolicy):
             free = self.field.free
         for agent in idle:
             i = self.index[agent]
-            self.stopped[i] = False
+            wanted[i] = None
             if self.idle_mode == "lloyd" and len(cells):
                 region = np.argwhere(free & (labels == i))
                 c = region.mean(axis=0) + 0.5 if len(region) else None
-                if c is not None and math.hypot(*(c - P[i])) > self.scenario.speed:
+                if c is not None and math.hypot(*(c - P[i])) > speed:
                     cell = region[np.argmin(((region + 0.5 - c) ** 2).sum(axis=1))]
-                    out[agent] = geo.follow(field, i, cell, P, th, self.codec, self.scenario.speed)
-                    continue
+                    wanted[i] = geo.motion(field, i, cell, P, speed)
             elif self.idle_mode == "global" and len(cells):
                 field.compute(P, sources=np.arange(len(P)) == i, targets=cells)
                 reach = np.flatnonzero(field.owner(cells) == i)
                 if len(reach):
-                    out[agent] = self._geodesic_step(i, reach, cells, logphi, P, th)
-                    continue
-            out[agent] = self.codec.encode_stay(float(th[i]))
-            self.stopped[i] = True
+                    wanted[i] = self._geodesic_step(i, reach, cells, logphi, P, th)
+        if self.collision_avoidance:
+            wanted = geo.avoid_collisions(
+                wanted, P, th, self.stopped, field.free, field.obstacles, self.thetas, speed,
+                self.codec, self.rc,
+            )  # fmt: skip
+        out = {}
+        for i, m in wanted.items():
+            self.stopped[i] = m is None
+            out[self.agents[i]] = geo.encode(self.codec, m, th[i])
         return out
 
     def _geodesic_step(self, i, sel, cells, logphi, P, th):
-        """Robot i's action over the frontier cells ``sel`` (indices into ``cells``) of the field."""
-        self.stopped[i] = False
+        """Robot i's wanted motion (``geo.motion``) over the frontier cells ``sel`` (indices into
+        ``cells``) of the field; None: stay."""
         field = self.field
         d = field.distance(cells[sel])
         lw = logphi[sel] - d * d / (2.0 * self.rho**2)
         ok = np.isfinite(lw)
         if not ok.any():  # every cell has Phi = 0: as with no cells, the robot stays
-            self.stopped[i] = True
-            return self.codec.encode_stay(float(th[i]))
+            return None
         sel, lw = sel[ok], np.ascontiguousarray(lw[ok])
         beta = np.ascontiguousarray(field.bearings(cells[sel]))
         nk = self.n_headings
         scores, valid = np.empty(nk), np.empty(nk, np.bool_)
         k, self.last_exact[i] = _decide_one(
-            P[i, 0], P[i, 1], th[i], beta, lw, len(sel), lw.max(), np.ones(nk, np.bool_),
-            self.thetas, 1.0 / (2.0 * self.sigma_theta**2), self.evaluation == "fast",
-            *self.kernels, self.tie_tol, scores, valid,
+            P[i, 0], P[i, 1], th[i], beta, lw, len(sel), lw.max(),
+            np.ones(nk, np.bool_), self.thetas, 1.0 / (2.0 * self.sigma_theta**2),
+            self.evaluation == "fast", *self.kernels, self.tie_tol, scores, valid,
         )  # fmt: skip
         delta = wrap_differences(beta - self.thetas[k])
         j = sel[np.argmax(lw - delta * delta / (2.0 * self.sigma_theta**2))]
-        return geo.follow(field, i, cells[j], P, th, self.codec, self.scenario.speed)
+        return geo.motion(field, i, cells[j], P, self.scenario.speed)
 
 
 def voronoi_centroids(world) -> np.ndarray:

@@ -27,9 +27,11 @@ import math
 import numpy as np
 from numba import njit
 
+from mrcov_env.core.geometry import wrap_differences
 from mrcov_env.scenario import blocked_cells
 
 BLOCKED, NEAR, CLEAR = 0, 1, 2
+CORNER_TOL = 1e-9  # segment parameter: grid-line crossings this close pass through a corner
 SQRT2 = math.sqrt(2.0)
 
 
@@ -220,8 +222,9 @@ def field_kernel(codes, positions, sources, targets, n_targets, wall_cost, dist,
 @njit(cache=True, nogil=True)
 def clear_fraction(free, obstacles, ax, ay, bx, by):
     """Largest t in [0, 1] such that the segment a -> a + t (b - a) crosses only free cells (a
-    corner between two blocked cells blocks) and keeps out of every circular obstacle; 1.0: line
-    of sight. Cells outside the map count as blocked."""
+    lattice corner, crossed within ``CORNER_TOL``, only where both cells beside it are free) and
+    keeps out of every circular obstacle; 1.0: line of sight. Cells outside the map count as
+    blocked."""
     w, h = free.shape
     dx = bx - ax
     dy = by - ay
@@ -241,10 +244,13 @@ def clear_fraction(free, obstacles, ax, ay, bx, by):
     while True:
         if tx >= 1.0 and ty >= 1.0:
             break
-        if tx == ty:  # through a lattice corner
-            t = tx
+        if abs(tx - ty) <= CORNER_TOL:  # through a lattice corner (within rounding)
+            t = min(tx, ty)
             cx, cy = x + sx, y + sy
-            if not (0 <= x + sx < w and free[x + sx, y]) and not (
+            # both cells beside the corner must be free: the env's wall walk settles an exact
+            # tie by one of them (``mrcov_env.core.walls``), so passing beside a single blocked
+            # cell's corner could stop the robot there
+            if not (0 <= x + sx < w and free[x + sx, y]) or not (
                 0 <= y + sy < h and free[x, y + sy]
             ):
                 limit = t
@@ -404,14 +410,169 @@ class GeodesicField:
         return out if ok else None
 
 
-def follow(field: GeodesicField, i: int, cell, P: np.ndarray, th: np.ndarray, codec, speed: float):
-    """Robot i's action towards ``cell`` of its region: head for the waypoint, moving the whole
-    step, or only up to the waypoint where the robot can shorten a step; stay if there is none."""
+def motion(field: GeodesicField, i: int, cell, P: np.ndarray, speed: float):
+    """Robot i's wanted motion towards ``cell`` of its region, ``(heading, fraction)``: head for
+    the waypoint, the whole step or only up to the waypoint where the robot can shorten a step;
+    None (stay) if there is no waypoint or the robot is on it."""
     wp = field.waypoint(i, cell)
     if wp is None:
-        return codec.encode_stay(float(th[i]))
+        return None
     dx, dy = wp[0] - P[i, 0], wp[1] - P[i, 1]
     length = math.hypot(dx, dy)
     if length == 0.0:
-        return codec.encode_stay(float(th[i]))
-    return codec.encode_heading(math.atan2(dy, dx), float(th[i]), min(1.0, length / speed))
+        return None
+    return math.atan2(dy, dx), min(1.0, length / speed)
+
+
+def encode(codec, wanted, heading: float):
+    """The env action of a wanted motion ``(heading, fraction)``, or of staying (None)."""
+    if wanted is None:
+        return codec.encode_stay(float(heading))
+    return codec.encode_heading(wanted[0], float(heading), wanted[1])
+
+
+def follow(field: GeodesicField, i: int, cell, P: np.ndarray, th: np.ndarray, codec, speed: float):
+    """Robot i's action towards ``cell`` of its region (``motion``, encoded)."""
+    return encode(codec, motion(field, i, cell, P, speed), th[i])
+
+
+def same_map(field, free: np.ndarray, obstacles=()) -> bool:
+    """Whether ``field`` (a ``GeodesicField`` or None) was built for this free mask and these
+    circular obstacles: controllers rebuild theirs at reset only when the map changed (maps may
+    be drawn per episode)."""
+    if field is None:
+        return False
+    obstacles = np.asarray(obstacles, np.float64).reshape(-1, 3)
+    return (field.free.shape == free.shape and np.array_equal(field.free, free)
+            and np.array_equal(field.obstacles, obstacles))  # fmt: skip
+
+
+# ---------------------------------------------------------------------------- collision avoidance
+@njit(cache=True, nogil=True)
+def clear_steps(free, obstacles, px, py, headings, length, out):
+    """``out[k]``: whether the step of ``length`` metres from (px, py) along ``headings[k]`` stays
+    in free cells, inside the map and out of every circular obstacle (``clear_fraction`` 1)."""
+    for k in range(headings.shape[0]):
+        bx = px + length * math.cos(headings[k])
+        by = py + length * math.sin(headings[k])
+        out[k] = clear_fraction(free, obstacles, px, py, bx, by) >= 1.0
+
+
+def predicted_positions(free, obstacles, P, th, stopped, speed) -> np.ndarray:
+    """B3's prediction of every robot's next position from the snapshot: one step along its
+    heading, cut where that step would leave the free space (the env stops a robot at a wall); a
+    robot that stayed put last step stays."""
+    pred = P.astype(np.float64).copy()
+    for j in range(len(P)):
+        if stopped[j]:
+            continue
+        bx, by = P[j, 0] + speed * math.cos(th[j]), P[j, 1] + speed * math.sin(th[j])
+        t = clear_fraction(free, obstacles, float(P[j, 0]), float(P[j, 1]), bx, by)
+        pred[j] = P[j, 0] + t * (bx - P[j, 0]), P[j, 1] + t * (by - P[j, 1])
+    return pred
+
+
+AVOID_CONE = (
+    0.5 * math.pi
+)  # rad: avoidance candidates deviate less than this from the wanted heading
+
+
+def achieved_headings(codec, targets: np.ndarray, heading: float) -> np.ndarray:
+    """The headings a robot at ``heading`` actually moves along when told ``targets``: the target
+    itself when holonomic, else the heading turned by the nearest available (discrete) or the
+    clipped (``max_turn_rate``) turn."""
+    targets = np.asarray(targets, np.float64)
+    if codec.holonomic:
+        return targets
+    turn = wrap_differences(targets - heading)
+    if codec.discrete:
+        turn = codec.turns[np.argmin(np.abs(codec.turns[None, :] - turn[:, None]), axis=1)]
+    else:
+        turn = np.clip(turn, -codec.max_turn, codec.max_turn)
+    return heading + turn
+
+
+def avoid_collisions(wanted, P, th, stopped, free, obstacles, thetas, speed, codec, radius):
+    """B3 collision avoidance applied to the wanted motions of the path-following controllers
+    (``docs/controllers.md`` §4b).
+
+    ``wanted`` maps robot indices to ``(heading, fraction)`` or None (stays); returns a new dict
+    with the same keys. For a moving robot i the candidates are its wanted heading and those of
+    the K ``thetas`` less than ``AVOID_CONE`` (90 degrees) from it, so that every step still makes
+    progress along the path (a robot is never pushed back, and a pass narrower than ``radius`` is
+    still taken); each with the wanted step length (the full ``speed`` where the robot cannot
+    shorten a step), along the heading the robot will really move (``achieved_headings``). Kept:
+    candidates whose step stays in free space (``clear_steps``; if none does, the wanted motion
+    stands); then those of smallest violation ``sum_j max(0, radius - |p_i* - p_j*|)`` with
+    ``p_j*`` from ``predicted_positions``; then the one closest to the wanted heading (ties: the
+    wanted heading itself, then the lowest k). A wanted step that is free and clear of everyone
+    is kept as it is, so with nobody within reach the robot follows its path exactly as without
+    avoidance. A robot that would stay makes room (``_make_room``), and at constant speed does not
+    reverse into a wall."""
+    n = len(P)
+    out = dict(wanted)
+    if n < 2 or not wanted:
+        return out
+    pred = predicted_positions(free, obstacles, P, th, stopped, speed)
+    thetas = np.asarray(thetas, np.float64)
+    for i, m in wanted.items():
+        if m is None:
+            out[i] = _make_room(i, P, th, pred, free, obstacles, thetas, speed, codec, radius)
+            continue
+        phi, frac = m
+        dev = np.abs(wrap_differences(thetas - phi))
+        cone = dev < AVOID_CONE
+        cand = np.concatenate([[phi], thetas[cone]])
+        dev = np.concatenate([[0.0], dev[cone]])
+        moves = achieved_headings(codec, cand, float(th[i]))
+        length = speed * (frac if codec.can_stop else 1.0)
+        fwd = P[i] + length * np.column_stack([np.cos(moves), np.sin(moves)])
+        others = np.arange(n) != i
+        d = np.sqrt(((fwd[:, None, :] - pred[None, others, :]) ** 2).sum(axis=-1))
+        viol = np.maximum(0.0, radius - d).sum(axis=1)
+        ok = np.empty(len(cand), np.bool_)
+        clear_steps(free, obstacles, float(P[i, 0]), float(P[i, 1]), moves[:1], float(length), ok)
+        if ok[0] and viol[0] == 0.0:  # the wanted step is free and clear of everyone: keep it
+            continue
+        clear_steps(free, obstacles, float(P[i, 0]), float(P[i, 1]), moves, float(length), ok)
+        if not ok.any():
+            continue
+        viol = np.where(ok, viol, np.inf)
+        keep = viol <= viol.min() + 1e-9
+        k = int(np.argmin(np.where(keep, dev, np.inf)))
+        out[i] = (float(cand[k]), frac)
+    return out
+
+
+def _make_room(i, P, th, pred, free, obstacles, thetas, speed, codec, radius):
+    """A robot that would stay (None) but whose stay (in place, or at constant speed the reversal
+    ``encode_stay`` makes) ends within ``radius`` of another's predicted position takes a full
+    step along the candidate whose step stays in free space with the smallest violation, if that
+    is smaller than staying's (ties: the smallest turn, then the lowest k); otherwise it stays
+    (None). At constant speed a reversal that would run into a wall is replaced by the free step
+    of smallest violation, the one nearest the reversal's heading."""
+    others = np.arange(len(P)) != i
+    stay, stay_free, back = P[i], True, float(th[i])
+    if not codec.can_stop:  # "stay" turns as far as it can and moves on (``encode_stay``)
+        back = float(achieved_headings(codec, np.array([th[i] + codec.max_turn]), float(th[i]))[0])
+        u = np.array([math.cos(back), math.sin(back)])
+        end = P[i] + speed * u
+        t = clear_fraction(free, obstacles, float(P[i, 0]), float(P[i, 1]), float(end[0]),
+                           float(end[1]))  # fmt: skip
+        stay, stay_free = P[i] + speed * t * u, t >= 1.0
+    here = np.maximum(0.0, radius - np.sqrt(((stay - pred[others]) ** 2).sum(axis=-1))).sum()
+    if here == 0.0 and stay_free:
+        return None
+    moves = achieved_headings(codec, thetas, float(th[i]))
+    fwd = P[i] + speed * np.column_stack([np.cos(moves), np.sin(moves)])
+    d = np.sqrt(((fwd[:, None, :] - pred[None, others, :]) ** 2).sum(axis=-1))
+    viol = np.maximum(0.0, radius - d).sum(axis=1)
+    ok = np.empty(len(thetas), np.bool_)
+    clear_steps(free, obstacles, float(P[i, 0]), float(P[i, 1]), moves, float(speed), ok)
+    viol = np.where(ok, viol, np.inf)
+    best = viol.min()
+    if not np.isfinite(best) or (stay_free and not best < here - 1e-9):
+        return None
+    turn = np.abs(wrap_differences(moves - (float(th[i]) if stay_free else back)))
+    k = int(np.argmin(np.where(viol <= best + 1e-9, turn, np.inf)))
+    return float(thetas[k]), 1.0

@@ -15,6 +15,9 @@ away, so this never changes a disk run.
 ``geodesic=True`` (docs/controllers.md §4a): the nearest cell by geodesic distance in the robot's
 geodesic Voronoi cell (or in its own field when the cell has none), reached by following the
 path's waypoints instead of heading straight at it.
+
+``collision_avoidance=True`` (either variant; docs/controllers.md §4b): B3 applied to the wanted
+motion, every candidate step kept in free space.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import math
 import numpy as np
 
 from baselines import geodesic as geo
-from baselines._common import ScriptedPolicy, check_bool, frontier_cells
+from baselines._common import ScriptedPolicy, check_bool, check_positive, frontier_cells
 
 
 def nearest_frontier(
@@ -56,19 +59,53 @@ def nearest_frontier(
 
 
 class NearestFrontier(ScriptedPolicy):
-    """Greedy nearest-frontier explorer; ``geodesic``: by path length, following the path."""
+    """Greedy nearest-frontier explorer; ``geodesic``: by path length, following the path.
+
+    Parameters (keyword only):
+        geodesic: docs/controllers.md §4a (False: straight at the Euclidean-nearest cell).
+        collision_avoidance: B3 applied to the wanted motion (``geodesic.avoid_collisions``,
+            docs/controllers.md §4b): when the step towards the target would come within
+            ``collision_radius`` of another robot's predicted position, the robot takes the
+            candidate heading (of ``n_headings``) whose step stays in free space with the
+            smallest violation, closest to the wanted heading.
+        collision_radius: R_c; None = ``scenario.collision_distance``.
+        n_headings: K candidate headings of the avoidance (72, as DisCoverage's).
+    """
 
     name = "nearest-frontier"
 
-    def __init__(self, *, geodesic: bool = False):
+    def __init__(
+        self,
+        *,
+        geodesic: bool = False,
+        collision_avoidance: bool = False,
+        collision_radius: float | None = None,
+        n_headings: int = 72,
+    ):
         check_bool("geodesic", geodesic)
+        check_bool("collision_avoidance", collision_avoidance)
+        if collision_radius is not None:
+            check_positive("collision_radius", collision_radius)
+        check_positive("n_headings", n_headings, integer=True)
         self.geodesic = bool(geodesic)
+        self.collision_avoidance = bool(collision_avoidance)
+        self.collision_radius = collision_radius
+        self.n_headings = int(n_headings)
+
+    per_robot_state = ("stopped",)
 
     def reset(self, env, seed):
         super().reset(env, seed)
-        if self.geodesic:
-            base = getattr(env, "unwrapped", env)
-            self.field = geo.GeodesicField(base.world.free, self.scenario.obstacles)
+        s = self.scenario
+        base = getattr(env, "unwrapped", env)
+        self.stopped = np.zeros(s.n_robots, bool)
+        self.rc = float(s.collision_distance if self.collision_radius is None
+                        else self.collision_radius)  # fmt: skip
+        self.thetas = -math.pi + 2.0 * math.pi * np.arange(self.n_headings) / self.n_headings
+        if self.geodesic or self.collision_avoidance:  # the map may change: read it every reset
+            free = base.world.free
+            if not geo.same_map(getattr(self, "field", None), free, s.obstacles):
+                self.field = geo.GeodesicField(free, s.obstacles)
 
     def act(self, observations, world):
         """Every live robot's action; each robot's own view under limited communication."""
@@ -80,22 +117,29 @@ class NearestFrontier(ScriptedPolicy):
         v = self.scenario.speed
         stops = self.codec.can_stop
         if self.geodesic:
-            return self._geodesic_actions(observations, P, th, cells, 0.0 if stops else v)
-        targets = nearest_frontier(world, P, cells, min_distance=0.0 if stops else v)
+            wanted = self._geodesic_wanted(observations, P, cells, 0.0 if stops else v)
+        else:
+            targets = nearest_frontier(world, P, cells, min_distance=0.0 if stops else v)
+            wanted = {}
+            for agent in self.live_agents(observations):
+                i = self.index[agent]
+                t = targets[i]
+                if not np.isfinite(t).all():
+                    wanted[i] = None
+                else:
+                    dx, dy = t[0] - P[i, 0], t[1] - P[i, 1]
+                    wanted[i] = (math.atan2(dy, dx), min(1.0, math.hypot(dx, dy) / v))
+        if self.collision_avoidance:
+            wanted = geo.avoid_collisions(wanted, P, th, self.stopped, self.field.free,
+                                          self.field.obstacles, self.thetas, v, self.codec,
+                                          self.rc)  # fmt: skip
         out = {}
-        for agent in self.live_agents(observations):
-            i = self.index[agent]
-            t = targets[i]
-            if not np.isfinite(t).all():
-                out[agent] = self.codec.encode_stay(float(th[i]))
-            else:
-                dx, dy = t[0] - P[i, 0], t[1] - P[i, 1]
-                out[agent] = self.codec.encode_heading(
-                    math.atan2(dy, dx), float(th[i]), min(1.0, math.hypot(dx, dy) / v)
-                )
+        for i, m in wanted.items():
+            self.stopped[i] = m is None
+            out[self.agents[i]] = geo.encode(self.codec, m, th[i])
         return out
 
-    def _geodesic_actions(self, observations, P, th, cells, min_distance):
+    def _geodesic_wanted(self, observations, P, cells, min_distance):
         field = self.field
         out, idle = {}, []
         field.compute(P, targets=cells)
@@ -103,7 +147,7 @@ class NearestFrontier(ScriptedPolicy):
         for agent in self.live_agents(observations):
             i = self.index[agent]
             if (owner == i).any():
-                out[agent] = self._towards(i, owner == i, cells, P, th, min_distance)
+                out[i] = self._towards(i, owner == i, cells, P, min_distance)
             else:
                 idle.append(agent)
         for agent in idle:  # the nearest cell anywhere: the robot's own field
@@ -111,16 +155,15 @@ class NearestFrontier(ScriptedPolicy):
             if len(cells):
                 field.compute(P, sources=np.arange(len(P)) == i, targets=cells)
             reach = field.owner(cells) == i
-            out[agent] = (self._towards(i, reach, cells, P, th, min_distance) if reach.any()
-                          else self.codec.encode_stay(float(th[i])))  # fmt: skip
+            out[i] = self._towards(i, reach, cells, P, min_distance) if reach.any() else None
         return out
 
-    def _towards(self, i, sel, cells, P, th, min_distance):
-        """Follow the path to the nearest of ``cells[sel]`` (those within ``min_distance`` passed
-        over while others are left; ties to the first in row-major order)."""
+    def _towards(self, i, sel, cells, P, min_distance):
+        """The wanted motion along the path to the nearest of ``cells[sel]`` (those within
+        ``min_distance`` passed over while others are left; ties to the first in row-major
+        order)."""
         d = np.where(sel, self.field.distance(cells), np.inf)
         near = d <= min_distance
         if min_distance > 0 and (sel & ~near).any():
             d = np.where(near, np.inf, d)
-        return geo.follow(self.field, i, cells[np.argmin(d)], P, th, self.codec,
-                          self.scenario.speed)  # fmt: skip
+        return geo.motion(self.field, i, cells[np.argmin(d)], P, self.scenario.speed)

@@ -75,6 +75,7 @@ def test_registry_names():
         "random",
         "lawnmower",
         "nearest-frontier",
+        "boustrophedon",
     }
     for name, cls in POLICIES.items():
         policy = make_policy(name)

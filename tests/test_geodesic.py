@@ -289,8 +289,12 @@ def test_geodesic_parameter_checks_and_cli_spec():
     for name in ("discoverage", "vig", "nearest-frontier"):
         with pytest.raises(TypeError, match="geodesic"):
             make_policy(name, geodesic="yes")
-    with pytest.raises(ValueError, match="collision_avoidance"):
-        make_policy("discoverage", geodesic=True, collision_avoidance=True)
+    for name in ("discoverage", "vig", "nearest-frontier"):  # §4b: supported since issue 24
+        assert make_policy(name, geodesic=True, collision_avoidance=True).collision_avoidance
+    with pytest.raises(TypeError, match="collision_avoidance"):
+        make_policy("nearest-frontier", collision_avoidance="yes")
+    with pytest.raises(ValueError, match="collision_radius"):
+        make_policy("nearest-frontier", collision_avoidance=True, collision_radius=0.0)
 
 
 def test_maps_experiment_counts_pressing_and_replaces_only_its_section(tmp_path):
