@@ -25,6 +25,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from baselines import POLICIES
 from mrcov_cli import run_folder
 from mrcov_cli.args import (
     MAX_SEEDS,
@@ -85,8 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         default=["discoverage", "vig", "lawnmower", "random"],
         metavar="SPEC",
-        help="policies to evaluate: names for baselines.make_policy (discoverage, vig, "
-        "gradient, random, lawnmower, nearest-frontier), each optionally with "
+        help="policies to evaluate: names for baselines.make_policy "
+        f"({', '.join(POLICIES)}), each optionally with "
         "parameters as NAME:KEY=VALUE,KEY=VALUE (see below), or paths of checkpoints "
         "saved by train.py (a .zip: agents.load_policy, deterministic actions); default: "
         "discoverage vig lawnmower random",
