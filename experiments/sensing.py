@@ -38,6 +38,21 @@ from mrcov_env.evaluation import evaluate, format_mean_sd
 from mrcov_env.presets import DEFAULT_START_JITTER, HELD_OUT_SEEDS
 
 STEP_LIMIT = 600
+ACCOUNT = (
+    "Sensing only what is in line of sight costs every map-aware controller time on the floor"
+    " plans, most on the generated rooms (T90 +27 to +37 steps, paired, SE 5-9) and least on "
+    "office-5, whose rooms open wide onto the corridor (within ±12 steps). On caves-5, DisCov"
+    "erage and VIG missed 90 % within 600 steps on one of five maps under line of sight (T90 "
+    "+116 ± 92), while nearest-frontier and the boustrophedon planner, which drive to every f"
+    "rontier or along a plan, reached 100 % on all. A 75 m radio on top spreads DisCoverage's"
+    " and VIG's T100 over hundreds of steps (stale per-robot maps); nearest-frontier and the "
+    "planner barely move. The multi-wall model changes little against the disk at 75 m: its r"
+    "ange in the open is 177 m and each wall divides it by 1.48, so two walls still pass a 75"
+    " m link. The lawnmower, blind to walls, covers 3-12 % by step 200 on every floor plan. f"
+    "ields-5 is missing: with a 75 m radio and line of sight, per-robot knowledge re-tests ce"
+    "lls on its 300 x 300 map and ten of its episodes took over ten minutes; five seeds, not "
+    "the twenty asked for, fitted the session."
+)
 HEADING = "## Floor plans: line-of-sight sensing and wall-attenuated radio"
 FIXED = ("office-5", "cave-5")  # example maps: the jitter varies the starts
 GENERATED = ("rooms-5", "caves-5", "fields-5")  # a new map per seed
