@@ -27,7 +27,12 @@ keeps its own map, frontier, mines found, Phi and the last known positions of th
 (``mrcov_env.core.knowledge``); robots within range merge every ``comm_every`` steps over connected
 components (``comm_hops=None``) or ``comm_hops`` relays, each link down with probability
 ``comm_loss`` (drawn from the env's generator). The preset ``comm-5`` is ``thesis-multi5`` with a
-75 m radio.
+75 m radio; ``radio`` picks which links in range are up (``"disk"``, the default: all;
+``"line_of_sight"``; ``"multiwall"``: COST 231 path loss through the walls, docs/sensing.md).
+``map_generator`` (``"rooms"``, ``"cave"``, ``"field"``) draws a new floor plan every episode from
+its seed (presets ``rooms-5``, ``caves-5``, ``fields-5``; evaluate on
+``mrcov_env.presets.HELD_OUT_SEEDS``); ``line_of_sight=True`` senses a cell and its mine only if
+the segment from the robot to it crosses no wall (off by default: sensing sees through walls).
 
 ## Dynamics
 ``kinematics="unicycle"`` (the default) turns and moves at once (thesis eq. 2.6);
@@ -70,7 +75,9 @@ when every mine is found); truncated at ``max_steps``. All robots end together.
   ``action_mode`` (``"heading"``, the default, or ``"torque"``) and the model's parameters,
   ``comm_range``, ``comm_every``, ``comm_loss`` and ``comm_hops`` (limited communication; ``None``
   keeps one shared map) with the preset ``comm-5``, the ``observation_spaces`` and
-  ``action_spaces`` dicts that PettingZoo's ``ParallelEnv`` declares (skrl's wrapper reads them).
+  ``action_spaces`` dicts that PettingZoo's ``ParallelEnv`` declares (skrl's wrapper reads them),
+  ``line_of_sight``, ``radio`` and its ``radio_*`` parameters, ``map_generator`` and its ``map_*``
+  parameters with the presets ``rooms-5``, ``caves-5`` and ``fields-5``.
 """
 
 from mrcov_env.env import MrcovParallelEnv
