@@ -200,35 +200,9 @@ def sweep_path(cell: Cell, cols: list[int], reverse: bool, up: bool) -> np.ndarr
 
 # ---------------------------------------------------------------------------- geometry helpers
 @njit(cache=True, nogil=True)
-def cover_disks(points, radius, free, line_of_sight, out):
-    """Set ``out[ix, iy]`` for every free cell whose centre is within ``radius`` of a point (and,
-    with ``line_of_sight``, in its line of sight: ``geodesic.clear_fraction`` over the free cells,
-    a lattice corner passed only between two free cells, as the env's rule has it)."""
-    w, h = free.shape
-    r2 = radius * radius
-    none = np.zeros((0, 3))
-    for k in range(points.shape[0]):
-        px, py = points[k, 0], points[k, 1]
-        x0 = max(0, int(math.floor(px - radius)))
-        x1 = min(w - 1, int(math.floor(px + radius)))
-        y0 = max(0, int(math.floor(py - radius)))
-        y1 = min(h - 1, int(math.floor(py + radius)))
-        for ix in range(x0, x1 + 1):
-            dx = ix + 0.5 - px
-            for iy in range(y0, y1 + 1):
-                dy = iy + 0.5 - py
-                if out[ix, iy] or not free[ix, iy] or dx * dx + dy * dy > r2:
-                    continue
-                if line_of_sight and geo.clear_fraction(free, none, px, py, ix + 0.5,
-                                                        iy + 0.5) < 1.0:  # fmt: skip
-                    continue
-                out[ix, iy] = True
-
-
-@njit(cache=True, nogil=True)
 def first_cover(points, radius, free, line_of_sight, out):
     """``out[ix, iy]`` (int64, -1 on entry where unset): the index of the first point whose
-    footprint (``cover_disks``) holds the cell."""
+    disk of ``radius`` holds the cell (a free cell, in line of sight with ``line_of_sight``)."""
     w, h = free.shape
     r2 = radius * radius
     none = np.zeros((0, 3))
@@ -248,6 +222,16 @@ def first_cover(points, radius, free, line_of_sight, out):
                                                         iy + 0.5) < 1.0:  # fmt: skip
                     continue
                 out[ix, iy] = k
+
+
+def cover_disks(points, radius, free, line_of_sight, out) -> None:
+    """Set ``out[ix, iy]`` for every free cell whose centre is within ``radius`` of a point (and,
+    with ``line_of_sight``, in its line of sight: ``geodesic.clear_fraction`` over the free cells,
+    a lattice corner passed only between two free cells, as the env's rule has it): the cells of
+    :func:`first_cover`'s footprint."""
+    first = np.full(free.shape, -1, np.int64)
+    first_cover(points, radius, free, line_of_sight, first)
+    out |= first >= 0
 
 
 def densify(points: np.ndarray, step: float = 1.0) -> np.ndarray:
