@@ -323,6 +323,15 @@ def waypoint_kernel(free, obstacles, parent, via, hp, px, py, target, out):
 
 
 # ---------------------------------------------------------------------------- the object
+def _same_inputs(last, positions, sources, idx) -> bool:
+    """Whether ``compute``'s inputs equal those of the field held (``GeodesicField._last``)."""
+    p, s, t = last
+    if (t is None) != (idx is None):
+        return False
+    return (np.array_equal(p, positions) and np.array_equal(s, sources)
+            and (t is None or np.array_equal(t, idx)))  # fmt: skip
+
+
 class GeodesicField:
     """Per-map workspace. ``compute(positions)`` fills the field of every robot (or of those in
     ``sources``); the accessors take (K, 2) cells (ix, iy); ``waypoint(i, cell)`` gives robot i's
@@ -350,6 +359,7 @@ class GeodesicField:
         self._targets = np.zeros(n, np.bool_)
         self._entries = 0
         self.positions = np.zeros((0, 2))
+        self._last = None  # (positions, sources, target indices) of the field now held
 
     def index(self, cells: np.ndarray) -> np.ndarray:
         """Padded flat indices of (K, 2) cells (ix, iy)."""
@@ -358,13 +368,21 @@ class GeodesicField:
 
     def compute(self, positions: np.ndarray, sources=None, targets=None) -> None:
         """The field of the robots at ``positions`` (only those with ``sources[i]``, if given);
-        with ``targets`` ((K, 2) cells) it stops once those are settled."""
-        self.positions = np.ascontiguousarray(positions, np.float64).reshape(-1, 2)
-        sources = (np.ones(len(self.positions), np.bool_) if sources is None
+        with ``targets`` ((K, 2) cells) it stops once those are settled.
+
+        A call with the same inputs as the last keeps the field held: under limited
+        communication every robot of a connected team decides on the same view, so a team
+        computes one field per step, not one per robot (the kernel is deterministic)."""
+        positions = np.ascontiguousarray(positions, np.float64).reshape(-1, 2)
+        sources = (np.ones(len(positions), np.bool_) if sources is None
                    else np.asarray(sources, np.bool_))  # fmt: skip
+        idx = None if targets is None else self.index(targets)
+        if self._last is not None and _same_inputs(self._last, positions, sources, idx):
+            return
+        self.positions = positions.copy()
+        self._last = (self.positions, sources.copy(), None if idx is None else idx.copy())
         n_targets = -1
         if targets is not None:
-            idx = self.index(targets)
             self._targets[idx] = True
             n_targets = int(np.count_nonzero(self._targets[idx]))
         cap = (int(np.count_nonzero(sources)) + 8) * self.codes.size + 1  # seeds + improvements

@@ -164,6 +164,47 @@ def test_targets_stop_early_with_the_same_values():
     np.testing.assert_array_equal(field.owner(cells), full_o[cells[:, 0], cells[:, 1]])
 
 
+def test_a_repeated_compute_keeps_the_field_and_any_change_recomputes(monkeypatch):
+    """``compute`` skips the kernel only when positions, sources and targets all equal the last
+    call's; after every call of a random sequence the field equals a fresh field's."""
+    rng = np.random.default_rng(4)
+    case = None
+    while case is None:
+        case = random_map(rng, 40, 40)
+    free, circles, P = case
+    field = geo.GeodesicField(free, circles)
+    runs = []
+    kernel = geo.field_kernel
+    monkeypatch.setattr(geo, "field_kernel", lambda *a: runs.append(1) or kernel(*a))
+    cells = np.argwhere(free)
+    calls = []
+    for _ in range(30):
+        if calls and rng.random() < 0.5:
+            p, src, tg = calls[-1]  # the same inputs again, as fresh arrays
+            p, src, tg = (p.copy(), None if src is None else src.copy(),
+                          None if tg is None else tg.copy())  # fmt: skip
+        else:
+            p = P + rng.integers(-1, 2, P.shape) * (rng.random() < 0.5)
+            src = None if rng.random() < 0.5 else rng.random(len(P)) < 0.7
+            src = None if src is not None and src.all() else src  # None: every robot
+            tg = None if rng.random() < 0.3 else cells[rng.random(len(cells)) < 0.2]
+        before = len(runs)
+        field.compute(p, sources=src, targets=tg)
+        repeat = bool(calls) and all(
+            (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+            for a, b in zip(calls[-1], (p, src, tg))
+        )  # fmt: skip
+        assert len(runs) - before == (0 if repeat else 1)
+        calls.append((p, src, tg))
+        fresh = geo.GeodesicField(free, circles)
+        fresh.compute(p, sources=src, targets=tg)
+        probe = cells if tg is None else tg
+        np.testing.assert_array_equal(field.distance(probe), fresh.distance(probe))
+        np.testing.assert_array_equal(field.owner(probe), fresh.owner(probe))
+        reached = probe[fresh.owner(probe) >= 0]  # an unreached cell's bearing is undefined
+        np.testing.assert_array_equal(field.bearings(reached), fresh.bearings(reached))
+
+
 def test_waypoint_is_free_and_in_line_of_sight():
     rng = np.random.default_rng(4)
     n_checked = 0
