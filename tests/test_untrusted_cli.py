@@ -114,7 +114,9 @@ def test_a_trillion_seeds_exit_2_at_once_in_2_gb(tmp_path, extra):
     [(["--seed", "-1"], "seed = -1 is invalid"), (["--seed", str(2**32)], "[0, 2**32 - 1]"),
      (["--seed", str(2**32 - 1), "--dagger-rounds", "0"], "seed + k up to 4294967296"),
      (["--seed", str(2**32 - 3), "--n-envs", "1", "--dagger-rounds", "3"], "seed + k"),
-     (["--dagger-rounds", "9", "--dagger-episodes", "600"], "below the final table's 10000")],
+     (["--dagger-rounds", "9", "--dagger-episodes", "600"], "below the final table's 10000"),
+     (["--seed", str(2**31 - 1)], "meet the held-out evaluation seeds"),
+     (["--seed", str(2**31 + 9999), "--n-envs", "1"], "expected seed <= 2147483647 or seed")],
 )  # fmt: skip
 def test_train_refuses_seeds_numpy_or_the_seed_ranges_cannot_take(cwd, capsys, argv, message):
     _refused(capsys, train.main, argv, message)
@@ -124,6 +126,10 @@ def test_train_refuses_seeds_numpy_or_the_seed_ranges_cannot_take(cwd, capsys, a
 def test_the_two_command_lines_share_the_seed_range():
     assert cli_args.MAX_SEED == training.MAX_SEED == 2**32 - 1
     assert training.TrainConfig(seed=2**32 - 2, n_envs=2, dagger_rounds=1).validate()
+    # the env copies' seeds keep clear of the held-out evaluation seeds, right up to their edges
+    n = training.TrainConfig().n_envs
+    assert training.TrainConfig(seed=2**31 - n).validate()
+    assert training.TrainConfig(seed=2**31 + 10_000).validate()
 
 
 # ---------------------------------------------------------------------- numbers

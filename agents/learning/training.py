@@ -39,7 +39,12 @@ from mrcov_env.evaluation import (
     to_csv,
     to_markdown,
 )
-from mrcov_env.presets import DEFAULT_START_JITTER, resolve_scenario, scenario_label
+from mrcov_env.presets import (
+    DEFAULT_START_JITTER,
+    HELD_OUT_SEEDS,
+    resolve_scenario,
+    scenario_label,
+)
 from mrcov_env.scenario import MAX_STEPS, Scenario, check_memory
 from mrcov_env.untrusted import MAX_SEED, new_folder_path, physical_memory, shorten
 
@@ -149,7 +154,8 @@ class TrainConfig:
         0,
         "seed of PPO, the env copies (seed + k) and the fits' shuffling; an integer in "
         "[0, 2**32 - 1] (numpy's seed range), and so are seed + n_envs - 1 and "
-        "seed + dagger_rounds",
+        "seed + dagger_rounds; the copies' seeds keep clear of the held-out evaluation seeds "
+        "[2**31, 2**31 + 10000)",
     )
     n_envs: int = _field(
         2,
@@ -276,6 +282,15 @@ class TrainConfig:
                 f"seed = {seed} is invalid: the run also seeds with seed + k up to {top} (env "
                 f"copies k < n_envs, DAgger's refits k <= dagger_rounds), above 2**32 - 1 "
                 f"(numpy's seed range): expected seed <= {MAX_SEED - (top - seed)}"
+            )
+        last = seed + self.n_envs - 1  # the env copies reset with seed .. seed + n_envs - 1
+        held = HELD_OUT_SEEDS
+        if seed < held.stop and last >= held.start:
+            raise ValueError(
+                f"seed = {seed} is invalid: the env copies reset with seeds {seed}..{last}, which "
+                f"meet the held-out evaluation seeds [2**31, 2**31 + {len(held)}) "
+                "(mrcov_env.presets.HELD_OUT_SEEDS: maps no training run may see): expected "
+                f"seed <= {held.start - self.n_envs} or seed >= {held.stop}"
             )
         episodes = (self.dagger_rounds + 1) * self.dagger_episodes
         if episodes > EVAL_SEED_BASE - DAGGER_SEED_BASE:
