@@ -5,20 +5,37 @@ held-out seeds, with coverage@200, T90 and mines@100 and their 95 % confidence i
 episodes written in marl-eval's JSON format (``environment / task / algorithm / seed_k /
 step_j``, as BenchMARL's own JSON files name them, so both merge for marl-eval).
 
-    python benchmarks/bench_algorithms.py --small                        # smoke run, ~1-2 min
-    python benchmarks/bench_algorithms.py --frames 120_000 --seeds 3 --episodes 20 --threads 2 \\
-        --tasks thesis-multi5 clustered-5 office-5 --out runs/bench_algorithms
+    python benchmarks/bench_algorithms.py --small                        # smoke run, ~25 s
+    python benchmarks/bench_algorithms.py --frames 30_000 --seeds 3 --episodes 20 --threads 1 \\
+        --tasks thesis-multi5 clustered-5 office-5 --minibatch-iters 3 --optimizer-steps 100 \\
+        --out runs/bench_algorithms
 
-Budget: BenchMARL's updates dominate (MAPPO on thesis-multi5 with its defaults: ~18 frames/s at
-one torch thread on two busy cores, so ~2 h per 120,000-frame learner; the env alone steps ~1,000
-frames/s), times algorithms x seeds x tasks learners.
+Budget (measured on two cores busy with another run, load ~3, one torch thread, thesis-multi5):
+BenchMARL's updates dominate, and they are the MLPs' matrix products, at the core's speed: the first
+layer takes each robot's 4,067 values (the tasks' YAMLs: the resolution mrcov's own learner reads)
+into 256 cells, MAPPO's critic all five robots' 20,335. At BenchMARL's experiment settings MAPPO and
+IPPO make 45 passes over each 6,000-frame batch in minibatches of 400 (675 gradient steps a batch,
+~0.26-0.34 s each) and MASAC 1,000 of 128 (~0.36 s each): MAPPO ~26 frames/s, IPPO ~34, MASAC ~17,
+while collecting alone runs ~1,200 (the 1 m observation, 37,751 values, would give MAPPO ~2). So one
+learner takes F / 26 s etc., and the 27 of the command above (without its two update options) ~10 h
+at F = 30,000 (~20 h at 60,000, ~39 h at 120,000). Those two update counts are BenchMARL's choice
+for its GPU runs; on two CPU cores they are ~97 % of the time, hence ``--minibatch-iters``
+(on_policy_n_minibatch_iters) and ``--optimizer-steps`` (off_policy_n_optimizer_steps), options
+rather than changed defaults so that the default stays BenchMARL's and a change shows in the command
+and in table.md's note. With 3 passes (as mrcov's own PPO, agents/learning/ppo.py) and 100 steps a
+batch: MAPPO ~310 frames/s, IPPO ~310, MASAC ~160, and the command above ~1.2 h at F = 30,000 (~2.2
+h at 60,000, ~4 h at 120,000). Evaluating a learner on 20 held-out episodes takes ~25 s (office-5's
+2,000-step episodes ~50 s), the controllers a few seconds a task. A second torch thread pays only on
+an idle core (on the busy two, ``--threads 2`` cut MAPPO to ~110).
 
 The confidence intervals are Student-t intervals of the mean: for a learner over its training
 seeds' means (so they hold the spread between training runs; one seed gives none), for a
 controller (deterministic given the seed) over the episodes. A coverage level never reached counts
 as the episode's length (``mrcov_env.evaluation.paired_value``: a lower bound). Training uses
-BenchMARL's default configs and MLP on each task's YAML (flat observation), BenchMARL's own
-evaluation off (the held-out one here replaces it); its logs stay under ``--out/benchmarl``.
+BenchMARL's default algorithm, model (MLP) and experiment configs (``make_experiment``'s replay
+memory; ``--minibatch-iters``, ``--optimizer-steps`` and ``--memory`` where given) on each task's
+YAML (flat observation), BenchMARL's own evaluation off (the held-out one here replaces it); its
+logs stay under ``--out/benchmarl``.
 """
 
 from __future__ import annotations
@@ -97,12 +114,29 @@ def build_parser() -> argparse.ArgumentParser:
         help="off-policy replay frames (default: agents.integrations.benchmarl.OFF_POLICY_MEMORY)",
     )
     p.add_argument(
+        "--minibatch-iters",
+        type=int,
+        default=None,
+        metavar="N",
+        help="on-policy (MAPPO, IPPO) passes over each collected batch, BenchMARL's "
+        "on_policy_n_minibatch_iters: the updates' cost per frame is proportional to it "
+        "(default: BenchMARL's, 45; 2 with --small)",
+    )
+    p.add_argument(
+        "--optimizer-steps",
+        type=int,
+        default=None,
+        metavar="N",
+        help="off-policy (MASAC) gradient steps per collected batch of 6,000 frames, BenchMARL's "
+        "off_policy_n_optimizer_steps (default: BenchMARL's, 1000; 2 with --small)",
+    )
+    p.add_argument(
         "--threads",
         type=int,
         default=1,
-        help="torch threads: the updates dominate a run (measured: ~18 frames/s for MAPPO on "
-        "thesis-multi5 at one thread on 2 busy cores, the env alone ~1,000), so give it every "
-        "idle core (default: %(default)s)",
+        help="torch threads for the updates, which dominate a run: more help only on idle cores "
+        "(on 2 cores busy with another run, 2 threads took MAPPO with --minibatch-iters 3 from "
+        "~310 to ~110 frames/s) (default: %(default)s)",
     )
     p.add_argument(
         "--small", action="store_true", help="smoke-run map (60 x 60 m, 3 robots) and batches"
@@ -157,12 +191,22 @@ def _metrics(results) -> dict[str, list[float]]:
     }
 
 
+def experiment_options(args) -> dict[str, Any]:
+    """The ``ExperimentConfig`` fields given on the command line (BenchMARL's defaults
+    otherwise)."""
+    given = {
+        "off_policy_memory_size": args.memory,
+        "on_policy_n_minibatch_iters": args.minibatch_iters,
+        "off_policy_n_optimizer_steps": args.optimizer_steps,
+    }
+    return {k: v for k, v in given.items() if v is not None}
+
+
 def train(task: str, algorithm: str, seed: int, args, overrides, folder: Path):
     from agents.integrations.benchmarl import make_experiment
 
-    experiment: dict[str, Any] = dict(SMALL_EXPERIMENT) if args.small else {}
-    if args.memory is not None:
-        experiment["off_policy_memory_size"] = args.memory
+    experiment = dict(SMALL_EXPERIMENT) if args.small else {}
+    experiment.update(experiment_options(args))
     folder.mkdir(parents=True, exist_ok=True)
     run = make_experiment(
         task,
@@ -182,7 +226,12 @@ def train(task: str, algorithm: str, seed: int, args, overrides, folder: Path):
 
 def main(argv: list[str] | None = None) -> dict:
     """Train, evaluate and write; returns the marl-eval dict."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    for flag in ("minibatch_iters", "optimizer_steps"):
+        value = getattr(args, flag)
+        if value is not None and not 1 <= value <= 10_000:
+            parser.error(f"--{flag.replace('_', '-')} {value}: expected an integer in [1, 10000]")
     import torch
 
     from agents.integrations import benchmarl as mb
@@ -260,6 +309,11 @@ def to_markdown(rows: list[dict], args) -> str:
         "controllers: over episodes. Held-out seeds "
         f"{EVAL_SEED_BASE}..{EVAL_SEED_BASE + rows[0]['episodes'] - 1}.\n"
     )
+    changed = [f"{k}={v}" for k, v in experiment_options(args).items()]
+    if args.small:
+        changed.insert(0, "--small's batches")
+    note += "Training: BenchMARL's experiment settings"
+    note += (f" except {', '.join(changed)}" if changed else "") + ".\n"
     return "\n".join(lines) + "\n" + note
 
 

@@ -65,7 +65,8 @@ CONF_DIR = Path(__file__).resolve().parent / "conf"
 TASK_DIR = CONF_DIR / "task" / ENV_NAME
 GROUP = "agents"  # MrcovTorchRLEnv's one group of robots
 #: Replay frames for off-policy algorithms (MASAC, QMIX, ...) unless given: BenchMARL's default,
-#: 1M, allocates ~110 GB for five robots' 2,807-value observations (and the next ones).
+#: 1M, allocates ~160 GB for five robots' 4,067-value observations (and the next ones); 20,000
+#: take ~3.3 GB.
 OFF_POLICY_MEMORY = 20_000
 
 
