@@ -39,19 +39,26 @@ from mrcov_env.presets import DEFAULT_START_JITTER, HELD_OUT_SEEDS
 
 STEP_LIMIT = 600
 ACCOUNT = (
-    "Sensing only what is in line of sight costs every map-aware controller time on the floor"
-    " plans, most on the generated rooms (T90 +27 to +37 steps, paired, SE 5-9) and least on "
-    "office-5, whose rooms open wide onto the corridor (within ±12 steps). On caves-5, DisCov"
-    "erage and VIG missed 90 % within 600 steps on one of five maps under line of sight (T90 "
-    "+116 ± 92), while nearest-frontier and the boustrophedon planner, which drive to every f"
-    "rontier or along a plan, reached 100 % on all. A 75 m radio on top spreads DisCoverage's"
-    " and VIG's T100 over hundreds of steps (stale per-robot maps); nearest-frontier and the "
-    "planner barely move. The multi-wall model changes little against the disk at 75 m: its r"
-    "ange in the open is 177 m and each wall divides it by 1.48, so two walls still pass a 75"
-    " m link. The lawnmower, blind to walls, covers 3-12 % by step 200 on every floor plan. f"
-    "ields-5 is missing: with a 75 m radio and line of sight, per-robot knowledge re-tests ce"
-    "lls on its 300 x 300 map and ten of its episodes took over ten minutes; five seeds, not "
-    "the twenty asked for, fitted the session."
+    "Sensing only what is in line of sight costs every map-aware controller time wherever "
+    "walls hide cells: little on the example maps, most on the generated ones. On rooms-5 T90 "
+    "rises by 27 to 38 steps (paired, SE 2-8) for all four map-aware controllers; on fields-5 "
+    "by 25 to 41 (SE 4-8), with 3 to 7 points less coverage@200; on caves-5 DisCoverage and "
+    "VIG missed 90 % within 600 steps on 2 and 1 of 20 maps (T90 +62 ± 33 and +40 ± 25), "
+    "while nearest-frontier and the boustrophedon planner reached 100 % on all (+21 ± 4, +12 "
+    "± 3). On office-5 the rise is at most 12 steps, on cave-5 within ±6. A 75 m radio on top "
+    "leaves nearest-frontier and the planner within a few steps of their shared-map figures "
+    "but spreads DisCoverage's and VIG's T100 over hundreds of steps (100 % reached on 2 to "
+    "17 of 20 maps): stale per-robot maps send robots back over known ground, up to three "
+    "times the shared map's distance. Multi-wall against disk at 75 m: every T90 and "
+    "coverage@200 difference within 2 SE of zero (only rooms-5 DisCoverage's T100 moves, +122 "
+    "± 50): the model's open-field range is 177 m and each wall divides it by 1.48, so at 75 "
+    "m few links drop. Under line of sight with a radio, nearest-frontier is the fastest to "
+    "90 % on every family (T90 89 to 189) but cave-5 with the multi-wall radio (100.5, the "
+    "planner's 98.4). The planner collides most (up to 51 ± 120 "
+    "robot-steps on fields-5): it keeps no spacing between robots. The lawnmower, blind to "
+    "walls, covers 4-15 % by step 200 on every floor plan. The run took 39 minutes with 2 "
+    "worker processes at load 2.5-3.7 (other work beside it); the figures do not depend on "
+    "the load."
 )
 HEADING = "## Floor plans: line-of-sight sensing and wall-attenuated radio"
 FIXED = ("office-5", "cave-5")  # example maps: the jitter varies the starts
@@ -203,7 +210,9 @@ def section(rows: list[dict], n_seeds: int, command: str, machine: str, step_lim
         "reached it; the rest mean ± sd. Bit-identical on a rerun on the same machine.\n\n"
         + table(rows)
         + "\nPaired differences, mean ± standard error over the same seeds (negative T and "
-        "positive coverage/mines favour the first condition):\n\n" + contrasts(rows)
+        "positive coverage/mines favour the first condition):\n\n"
+        + contrasts(rows)
+        + f"\n**What it shows:** {ACCOUNT}\n"
     )
 
 
