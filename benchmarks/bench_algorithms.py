@@ -1,6 +1,7 @@
 """MARL algorithms beside the scripted controllers on mrcov's tasks: MAPPO, IPPO and MASAC trained
-with BenchMARL (``agents.integrations.benchmarl``, the ``benchmarl`` extra), then every learner
-and controller evaluated through the one rollout (``mrcov_env.evaluation.evaluate``) on the same
+with BenchMARL (``agents.integrations.benchmarl``, the ``benchmarl`` extra) and mrcov's own DAgger +
+PPO (``train.py``'s pipeline, the ``train`` extra; ``--no-mrcov`` leaves it out) on the same frame
+budget, then every learner and controller evaluated through the one rollout (``mrcov_env.evaluation.evaluate``) on the same
 held-out seeds, with coverage@200, T90 and mines@100 and their 95 % confidence intervals, and the
 episodes written in marl-eval's JSON format (``environment / task / algorithm / seed_k /
 step_j``, as BenchMARL's own JSON files name them, so both merge for marl-eval).
@@ -9,6 +10,14 @@ step_j``, as BenchMARL's own JSON files name them, so both merge for marl-eval).
     python benchmarks/bench_algorithms.py --frames 30_000 --seeds 3 --episodes 20 --threads 1 \\
         --tasks thesis-multi5 clustered-5 office-5 --minibatch-iters 3 --optimizer-steps 100 \\
         --out runs/bench_algorithms
+    # the same on two cores, a process per group of tasks, then one table of both:
+    python benchmarks/bench_algorithms.py ... --tasks office-5 --out runs/ba_office &
+    python benchmarks/bench_algorithms.py ... --tasks thesis-multi5 clustered-5 --out runs/ba_open
+    python benchmarks/bench_algorithms.py --merge runs/ba_*/marl_eval.json --out runs/bench_algorithms
+
+Both venvs' extras at once: the second venv of docs/integrations.md with ``train`` added
+(``pip install -e ".[benchmarl,rllib,train,test]"``). A task's table is written as soon as it is
+done (a run cut short keeps the tasks it finished).
 
 Budget (measured on two cores busy with another run, load ~3, one torch thread, thesis-multi5):
 BenchMARL's updates dominate, and they are the MLPs' matrix products, at the core's speed: the first
@@ -139,6 +148,22 @@ def build_parser() -> argparse.ArgumentParser:
         "~310 to ~110 frames/s) (default: %(default)s)",
     )
     p.add_argument(
+        "--mrcov",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also train mrcov's own pipeline (train.py's DAgger from its scripted teacher, then "
+        "PPO) with the same frame budget: --frames x robots PPO samples, the teacher-labelled "
+        "DAgger episodes on top; needs the train extra (default: on)",
+    )
+    p.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="JSON",
+        default=None,
+        help="train nothing: merge the marl_eval.json files of earlier runs (say, one per task "
+        "run in its own process) into one table.md and marl_eval.json under --out",
+    )
+    p.add_argument(
         "--small", action="store_true", help="smoke-run map (60 x 60 m, 3 robots) and batches"
     )
     p.add_argument(
@@ -224,6 +249,91 @@ def train(task: str, algorithm: str, seed: int, args, overrides, folder: Path):
     return run
 
 
+MAX_MERGE_BYTES = 64 << 20  # a marl_eval.json of this suite is a few hundred kB
+#: the row of mrcov's own pipeline
+MRCOV_LEARNER = "dagger+ppo"
+#: --small's DAgger and curve (the smoke run's budget)
+SMALL_MRCOV: dict[str, Any] = dict(dagger_rounds=1, dagger_episodes=2, dagger_max_steps=50,
+                                   dagger_epochs=1, critic_warmup=0, n_envs=2,
+                                   curve_episodes=1, eval_every=10**9)  # fmt: skip
+
+
+def train_mrcov(scenario: str, seed: int, args, overrides: dict, folder: Path):
+    """``train.py``'s job on the task's scenario with PPO samples = ``--frames`` x robots (a
+    BenchMARL frame is one step of every robot; an SB3 sample one robot's), its final table cut
+    to one seed (the held-out evaluation here replaces it): the policy it reports, as a
+    ``LearnedPolicy``."""
+    from agents.learning.checkpoint import load_checkpoint
+    from agents.learning.policy import LearnedPolicy
+    from agents.learning.training import TrainConfig
+    from agents.learning.training import train as train_job
+    from mrcov_env.presets import get_scenario
+
+    n_robots = get_scenario(scenario, **overrides).n_robots
+    config = TrainConfig(scenario=scenario, seed=seed, total_timesteps=args.frames * n_robots,
+                         overrides=overrides, baselines=(), eval_episodes=1, progress=False,
+                         torch_threads=args.threads, out=str(folder / f"{scenario}__{seed}"),
+                         overwrite=True, **(SMALL_MRCOV if args.small else {}))  # fmt: skip
+    result = train_job(config)
+    return LearnedPolicy(load_checkpoint(result["model"], device="cpu"))
+
+
+def rows_from_report(report: dict) -> list[dict]:
+    """The table's rows from a marl-eval dict: per task and policy, the mean of each metric with
+    its 95 % interval, for a learner (``step_count`` > 0) over its training seeds' means, for a
+    controller over its episodes."""
+    rows = []
+    for env in report.values():
+        for task_name, policies in env.items():
+            for policy_name, by_seed in policies.items():
+                per_run = [run["absolute_metrics"] for run in by_seed.values()]
+                learned = any(run["step_0"]["step_count"] > 0 for run in by_seed.values())
+                row = {"task": task_name, "policy": policy_name, "runs": len(per_run),
+                       "episodes": len(next(iter(per_run[0].values()))),
+                       "frames": max(run["step_0"]["step_count"] for run in by_seed.values())}  # fmt: skip
+                for key, _, _, scale in METRICS:
+                    if learned:
+                        samples = [float(np.mean(v[key])) for v in per_run if v[key]]
+                    else:
+                        samples = per_run[0][key]
+                    mean, half = ci95(samples) if samples else (math.nan, math.nan)
+                    row[key] = (scale * mean, scale * half)
+                rows.append(row)
+    return rows
+
+
+def merge(paths: list[str]) -> dict:
+    """The union of marl-eval dicts (``environment / task / algorithm / seed_k``); a task's
+    policy found in two of them is refused."""
+    from mrcov_env.untrusted import read_regular
+
+    out: dict = {}
+    for path in paths:
+        try:  # a regular file of at most 64 MiB, read before it is parsed
+            text = read_regular(path, "--merge file", MAX_MERGE_BYTES).decode("utf-8")
+        except (OSError, ValueError) as exc:
+            raise SystemExit(f"bench_algorithms.py: error: {exc}") from None
+        for env, tasks in json.loads(text).items():
+            for task, policies in tasks.items():
+                mine = out.setdefault(env, {}).setdefault(task, {})
+                for name, runs in policies.items():
+                    if name in mine:
+                        raise SystemExit(f"bench_algorithms.py: error: {path}: {task} / {name} "
+                                         "is in an earlier file too")  # fmt: skip
+                    mine[name] = runs
+    return out
+
+
+def write(report: dict, args, out: Path) -> str:
+    table = to_markdown(rows_from_report(report), args)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.md").write_text(table, encoding="utf-8")
+    (out / "marl_eval.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
+    print(table)
+    print(f"wrote {out / 'table.md'} and {out / 'marl_eval.json'}")
+    return table
+
+
 def main(argv: list[str] | None = None) -> dict:
     """Train, evaluate and write; returns the marl-eval dict."""
     parser = build_parser()
@@ -232,6 +342,11 @@ def main(argv: list[str] | None = None) -> dict:
         value = getattr(args, flag)
         if value is not None and not 1 <= value <= 10_000:
             parser.error(f"--{flag.replace('_', '-')} {value}: expected an integer in [1, 10000]")
+    out = Path(args.out)
+    if args.merge:
+        report = merge(args.merge)
+        write(report, args, out)
+        return report
     import torch
 
     from agents.integrations import benchmarl as mb
@@ -241,72 +356,67 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(args.threads)
     episodes = args.episodes or (2 if args.small else 10)
     seeds = [EVAL_SEED_BASE + i for i in range(episodes)]
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     report: dict = {mb.ENV_NAME: {}}
-    rows = []
     for name in args.tasks:
         member = mb.task(name)
         config = member.get_from_yaml().config
         scenario, task_name = config["scenario"], member.name.lower()
         overrides = {**config["overrides"], **(SMALL_OVERRIDES if args.small else {})}
+        # mrcov's learner reads its own view of the same worlds (the flat keys are BenchMARL's)
+        worlds = {k: v for k, v in overrides.items() if not k.startswith("obs_")}
         runs: dict[str, dict[int, list]] = {}
+        frames: dict[str, int] = {}
         for controller in args.controllers:
             policy = make_policy(controller)
             runs[controller] = {0: evaluate(policy, scenario, seeds, overrides=overrides)}
-        for algorithm in args.algorithms:
-            runs[algorithm] = {}
+        learners = [*args.algorithms, *([MRCOV_LEARNER] if args.mrcov else [])]
+        for algorithm in learners:
+            runs[algorithm], frames[algorithm] = {}, args.frames
             for seed in range(args.seeds):
                 t0 = time.perf_counter()
-                run = train(name, algorithm, seed, args, overrides, out / "benchmarl")
-                policy = BenchMARLPolicy(run, algorithm)
-                runs[algorithm][seed] = evaluate(policy, scenario, seeds, overrides=overrides)
-                print(f"{task_name} {algorithm} seed {seed}: {time.perf_counter() - t0:.0f} s")
+                if algorithm == MRCOV_LEARNER:
+                    policy = train_mrcov(scenario, seed, args, worlds, out / "mrcov")
+                    results = evaluate(policy, scenario, seeds, overrides=worlds)
+                else:
+                    run = train(name, algorithm, seed, args, overrides, out / "benchmarl")
+                    policy = BenchMARLPolicy(run, algorithm)
+                    results = evaluate(policy, scenario, seeds, overrides=overrides)
+                runs[algorithm][seed] = results
+                print(f"{task_name} {algorithm} seed {seed}: {time.perf_counter() - t0:.0f} s",
+                      flush=True)  # fmt: skip
         tables = report[mb.ENV_NAME].setdefault(task_name, {})
         for policy_name, by_seed in runs.items():
-            learned = policy_name in args.algorithms
-            frames = args.frames if learned else 0
             tables[policy_name] = {}
-            per_run = []
             for seed, results in by_seed.items():
                 values = _metrics(results)
-                step = {"step_count": frames, **values}
+                step = {"step_count": frames.get(policy_name, 0), **values}
                 tables[policy_name][f"seed_{seed}"] = {"step_0": step, "absolute_metrics": values}
-                per_run.append(values)
-            row = {"task": task_name, "policy": policy_name, "runs": len(per_run)}
-            row["episodes"] = episodes
-            for key, _, _, scale in METRICS:
-                if learned:
-                    samples = [float(np.mean(v[key])) for v in per_run if v[key]]
-                else:
-                    samples = per_run[0][key]
-                mean, half = ci95(samples) if samples else (math.nan, math.nan)
-                row[key] = (scale * mean, scale * half)
-            rows.append(row)
-    table = to_markdown(rows, args)
-    (out / "table.md").write_text(table, encoding="utf-8")
-    (out / "marl_eval.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
-    print(table)
-    print(f"wrote {out / 'table.md'} and {out / 'marl_eval.json'}")
+        write(report, args, out)  # after each task: a run cut short keeps the tasks it finished
     return report
 
 
 def to_markdown(rows: list[dict], args) -> str:
-    head = "| task | policy | runs x episodes | " + " | ".join(h for _, h, _, _ in METRICS) + " |"
-    lines = [head, "|" + "---|" * (3 + len(METRICS))]
+    head = (
+        "| task | policy | training frames | runs x episodes | "
+        + " | ".join(h for _, h, _, _ in METRICS)
+        + " |"
+    )
+    lines = [head, "|" + "---|" * (4 + len(METRICS))]
     for r in rows:
         cells = []
         for key, _, _, _ in METRICS:
             mean, half = r[key]
             cells.append(f"{mean:.1f}" + ("" if math.isnan(half) else f" ± {half:.1f}"))
         lines.append(
-            f"| {r['task']} | {r['policy']} | {r['runs']} x {r['episodes']} | "
+            f"| {r['task']} | {r['policy']} | {r['frames'] or '–'} | {r['runs']} x {r['episodes']} | "
             + " | ".join(cells)
             + " |"
         )
     note = (
-        f"\nLearners: {args.frames} training frames each, 95 % CI over training seeds; "
-        "controllers: over episodes. Held-out seeds "
+        "\nLearners: 95 % CI over training seeds' means; controllers: over episodes. "
+        f"{MRCOV_LEARNER}: mrcov's train.py pipeline, frames x robots PPO samples after its "
+        "DAgger phase (the teacher-labelled episodes on top). Held-out seeds "
         f"{EVAL_SEED_BASE}..{EVAL_SEED_BASE + rows[0]['episodes'] - 1}.\n"
     )
     changed = [f"{k}={v}" for k, v in experiment_options(args).items()]

@@ -118,3 +118,28 @@ def test_mappo_from_benchmarls_command_line(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Task: mrcov/comm_5" in proc.stdout
     _check_metrics(_scalars(tmp_path))
+
+
+def test_the_algorithm_table_trains_every_learner_and_merges_per_task_runs(tmp_path):
+    """``benchmarks/bench_algorithms.py --small``: BenchMARL's three algorithms and mrcov's DAgger +
+    PPO trained, every policy evaluated on the same held-out seeds, the marl-eval JSON's layout,
+    and ``--merge`` of it rebuilding the same table."""
+    spec = importlib.util.spec_from_file_location(
+        "mrcov_bench_algorithms", ROOT / "benchmarks" / "bench_algorithms.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    report = bench.main(["--small", "--out", str(tmp_path / "a")])
+    (task,) = report[mb.ENV_NAME].values()
+    assert list(task) == ["discoverage", "lawnmower", "mappo", "ippo", "masac", "dagger+ppo"]
+    for name, runs in task.items():
+        (run,) = runs.values()
+        assert run["step_0"]["step_count"] == (0 if name in ("discoverage", "lawnmower") else 400)
+        assert {len(v) for v in run["absolute_metrics"].values()} <= {2}  # two held-out episodes
+        assert len(run["absolute_metrics"]["coverage_200"]) == 2
+    bench.main(["--small", "--merge", str(tmp_path / "a" / "marl_eval.json"),
+                "--out", str(tmp_path / "b")])  # fmt: skip
+    assert (tmp_path / "a" / "table.md").read_text() == (tmp_path / "b" / "table.md").read_text()
+    with pytest.raises(SystemExit, match="in an earlier file too"):
+        bench.main(["--merge", *[str(tmp_path / "a" / "marl_eval.json")] * 2,
+                    "--out", str(tmp_path / "c")])  # fmt: skip
