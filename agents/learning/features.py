@@ -13,6 +13,12 @@ Training reads the images at coarse cells built by the env (``agents.observation
 default to (16, 16, 32), and training's actor uses (8, 16, 16) (``agents.learning.ppo.default_ppo_kwargs``).
 ``python benchmarks/bench_training.py`` measures the options (BENCHMARKS.md §5).
 
+The pooling layers compute torch's values with cheaper kernels (issue 25): a 5 x 5 map's adaptive
+pool to 4 x 4 as four strided slices (torch's adaptive kernel and its backward took longer than the
+convolutions), the critic's 2 x 2 average as four strided views; bit for bit the same values, so
+networks built before act as they did. The critic's CNN runs once per distinct state in a batch
+when it is told which rows share one (:data:`SHARED_ROWS`: a world's robots at one step).
+
 Inputs arrive preprocessed by SB3 (``preprocess_obs``). With the policy's ``normalize_images=True``
 (SB3's default) uint8 images are cast to float and divided by 255 there and this module does not
 divide again, like ``NatureCNN``. ``agents.learning.ppo``'s ``MappoPolicy`` skips that preprocessing and
@@ -26,6 +32,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
@@ -33,9 +40,12 @@ from torch import nn
 
 from agents.envs.critic_obs import CRITIC_KEY
 
-__all__ = ["CRITIC_KEY", "CriticExtractor", "MrcovExtractor", "image_cnn"]
+__all__ = ["CRITIC_KEY", "SHARED_ROWS", "CriticExtractor", "MrcovExtractor", "image_cnn"]
 
 _POOLED = 4
+# Not an observation key: ``(first, index)`` row bookkeeping that ``CriticExtractor.forward``
+# reads beside the observation (rows with the same state planes, computed once).
+SHARED_ROWS = "_shared_rows"
 
 
 class _BlockMax(nn.Module):
@@ -53,6 +63,55 @@ class _BlockMax(nn.Module):
         if h % p or w % p:
             return nn.functional.max_pool2d(x.float(), p, ceil_mode=True)
         return x.reshape(n, c, h // p, p, w // p, p).amax(dim=(3, 5))
+
+
+class _BlockMean(nn.Module):
+    """Mean over ``pool`` x ``pool`` blocks: ``nn.AvgPool2d(pool, ceil_mode=True)``'s values
+    (the critic's state planes). For 2 x 2 blocks of even sides it is the sum of the four strided
+    views, in ``avg_pool2d``'s order, divided by 4 (the same values bit for bit) -- a third of
+    ``avg_pool2d``'s time on the critic's 5 x 36 x 36 planes, which arrive as a strided view of
+    the flat ``critic`` vector; otherwise ``avg_pool2d`` itself."""
+
+    def __init__(self, pool: int):
+        super().__init__()
+        self.pool = pool
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        n, c, h, w = x.shape
+        if self.pool != 2 or h % 2 or w % 2:
+            return nn.functional.avg_pool2d(x, self.pool, ceil_mode=True)
+        v = x.reshape(n, c, h // 2, 2, w // 2, 2)
+        return (v[:, :, :, 0, :, 0] + v[:, :, :, 0, :, 1] + v[:, :, :, 1, :, 0]
+                + v[:, :, :, 1, :, 1]) / 4  # fmt: skip
+
+
+class _AdaptiveMean(nn.Module):
+    """``nn.AdaptiveAvgPool2d(side)``'s values on a ``size`` x ``size`` input. Where its windows are
+    all 2 x 2 (a 5 x 5 map to 4 x 4: windows at every cell; an 8 x 8 one: 2 x 2 blocks) it is the
+    sum of four strided slices divided by 4 -- torch's adaptive-pool kernel and its backward took
+    longer than the convolution before them; other sizes: ``adaptive_avg_pool2d`` itself. The
+    same values bit for bit (a sum of four floats in the kernel's order, and a division by a
+    power of two), so the networks built before it act exactly as they did."""
+
+    def __init__(self, side: int, size: int):
+        super().__init__()
+        self.side = side
+        self.size = size
+        # adaptive pooling's windows: [floor(i * size / side), ceil((i + 1) * size / side))
+        starts = [(i * size) // side for i in range(side)]
+        ends = [-(-((i + 1) * size) // side) for i in range(side)]
+        strides = {b - a for a, b in zip(starts[:-1], starts[1:], strict=True)}
+        widths = {e - s for s, e in zip(starts, ends, strict=True)}
+        self.stride = strides.pop() if len(strides) == 1 and widths == {2} else 0  # 0: torch's
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        s, k = self.stride, self.side
+        if not s or x.shape[-1] != self.size or x.shape[-2] != self.size:
+            return nn.functional.adaptive_avg_pool2d(x, k)
+        span = s * (k - 1) + 1
+        a, b = x[..., :span:s, :span:s], x[..., :span:s, 1 : span + 1 : s]
+        c, d = x[..., 1 : span + 1 : s, :span:s], x[..., 1 : span + 1 : s, 1 : span + 1 : s]
+        return (a + b + c + d) / 4
 
 
 class _ToFloat(nn.Module):
@@ -88,7 +147,7 @@ def image_cnn(
         if j < n_down:
             size = (size + 1) // 2
     if size != _POOLED:  # an identity at 4x4 still costs a pass
-        layers.append(nn.AdaptiveAvgPool2d(_POOLED))
+        layers.append(_AdaptiveMean(_POOLED, size))
     layers += [
         nn.Flatten(),
         nn.Linear(c * _POOLED * _POOLED, out_features),
@@ -219,12 +278,32 @@ class CriticExtractor(BaseFeaturesExtractor):
         self.planes = planes
         image = features_dim // 2
         cnn = image_cnn(c, -(-g // pool), image, tuple(cnn_channels))
-        self.cnn = nn.Sequential(nn.AvgPool2d(pool, ceil_mode=True), cnn) if pool > 1 else cnn
+        self.cnn = nn.Sequential(_BlockMean(pool), cnn) if pool > 1 else cnn
         self.mlp = _mlp(rest, features_dim - image)
 
     takes_raw_observations = True
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+        """With :data:`SHARED_ROWS` in ``observations`` (``(first, index)``: rows ``first`` hold
+        every distinct set of planes in the batch, row ``i`` has those of row
+        ``first[index[i]]``), the planes' CNN runs on the distinct ones only: the state is the
+        team's, so the robots of one world and step share it (:meth:`shared_rows` finds them;
+        ``RegularisedPPO`` passes them); the same features as a CNN pass per row."""
         x = observations[CRITIC_KEY].float()  # already float32: no copy
-        img = x[:, : self.n_planes].reshape(-1, *self.planes)
-        return th.cat([self.cnn(img), self.mlp(x[:, self.n_planes :])], dim=1)
+        rest = self.mlp(x[:, self.n_planes :])
+        rows = observations.get(SHARED_ROWS)
+        if rows is None:
+            img = self.cnn(x[:, : self.n_planes].reshape(-1, *self.planes))
+        else:
+            first, index = rows
+            img = self.cnn(x[first, : self.n_planes].reshape(-1, *self.planes))[index]
+        return th.cat([img, rest], dim=1)
+
+    def shared_rows(self, critic: np.ndarray) -> np.ndarray:
+        """Run ids of ``critic`` (``(steps, slots, n)``, a rollout's ``critic`` key): slot ``s``
+        of a step gets the id of slot ``s - 1`` where their planes are equal, the next id
+        otherwise (the slots of one world are side by side: a world's robots share an id)."""
+        planes = critic[..., : self.n_planes]
+        new = np.ones(critic.shape[:2], bool)
+        new[:, 1:] = (planes[:, 1:] != planes[:, :-1]).any(axis=-1)
+        return np.cumsum(new).reshape(new.shape) - 1

@@ -28,7 +28,7 @@ from agents.learning.callbacks import TeamMetricsCallback
 from agents.learning.checkpoint import load_checkpoint, save_checkpoint
 from agents.learning.dagger import dagger, default_teacher
 from agents.learning.policy import LearnedPolicy
-from agents.learning.ppo import actor_parameters, default_ppo_kwargs, make_ppo
+from agents.learning.ppo import actor_parameters, make_ppo
 from agents.observation.view import LearnerView
 from mrcov_env.evaluation import (
     evaluate,
@@ -67,6 +67,7 @@ FINETUNE_TARGET_KL = 0.02
 # (DAgger's below the table's, the table's below the curve's); the rest bound what a run can ask
 # of the machine (10**10 timesteps: months at the default job's ~3k samples/s).
 MAX_TIMESTEPS = 10**10
+ROLLOUT_WORLD_STEPS = 512  # a PPO rollout: world steps over all copies (TrainConfig.ppo_steps)
 MAX_N_ENVS = 1024  # env copies (and worker processes); their memory is checked besides
 LIMITS: dict[str, tuple[int, int] | tuple[float, float]] = {
     "dagger_rounds": (0, 1000),
@@ -158,9 +159,12 @@ class TrainConfig:
         "[2**31, 2**31 + 10000)",
     )
     n_envs: int = _field(
-        2,
-        "env copies; each robot of each copy is one PPO slot (a run whose worlds and rollout "
-        "buffer would not fit in this machine's memory is refused)",
+        16,
+        "env copies; each robot of each copy is one PPO slot. A rollout is 512 world steps split "
+        "over the copies, 64 to 256 steps each (TrainConfig.ppo_steps; 16 copies: 64 steps, "
+        "16 x 64 x 5 robots = 5,120 samples on thesis-multi5). The copies step together, in one "
+        "batched call, so more of them take fewer network calls per sample. A run whose worlds "
+        "and rollout buffer would not fit in this machine's memory is refused",
     )
     n_workers: int = _field(0, "worker processes for the env copies (0: in-process)")
     torch_threads: int = _field(
@@ -224,6 +228,14 @@ class TrainConfig:
         "custom": it names the run folder, the tables' scenario and the default teacher."""
         return scenario_label(self.scenario)
 
+    @property
+    def ppo_steps(self) -> int:
+        """PPO's ``n_steps`` (steps per slot a rollout): 512 world steps split over the
+        ``n_envs`` copies, at least 64 and at most 256 (1 or 2 copies: 256, as before issue 25;
+        8 copies: 64, the same 2,560-sample rollouts of 5 robots in a quarter of the network
+        calls; 16, the default: 64, rollouts of 5,120)."""
+        return min(256, max(64, ROLLOUT_WORLD_STEPS // self.n_envs))
+
     def view(self, scenario: Scenario) -> LearnerView:
         """What the learned policy reads on ``scenario`` (``agents.observation.view.LearnerView.fit``): the
         default pools as cells, the frontier keys asked for, the critic's key, direction vectors
@@ -249,7 +261,7 @@ class TrainConfig:
         label_bytes = sum(math.prod(b.shape) * b.dtype.itemsize for b in space)
         critic = view.observation_space(scenario)["critic"].shape[0]
         slots = self.n_envs * scenario.n_robots
-        rollout = default_ppo_kwargs()["n_steps"] * slots * 4 * (elements + critic)
+        rollout = self.ppo_steps * slots * 4 * (elements + critic)
         labels = 0
         if self.teacher_spec():
             steps = min(self.dagger_max_steps, scenario.max_steps)
@@ -600,7 +612,8 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
                                   critic=view.critic, max_episode_steps=config.train_max_steps),
                      scenario)  # fmt: skip
     venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
-    model = make_ppo(venv, config.seed, view=view, tensorboard_log=str(out / "tb"))
+    model = make_ppo(venv, config.seed, view=view, n_steps=config.ppo_steps,
+                     tensorboard_log=str(out / "tb"))  # fmt: skip
     report: dict[str, Any] = {"config": dataclasses.asdict(config),
                               "mine_features": view.mine_frontier,
                               "view": view.to_json()}  # fmt: skip
