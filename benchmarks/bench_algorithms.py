@@ -91,15 +91,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--algorithms",
-        nargs="+",
+        nargs="*",
         default=["mappo", "ippo", "masac"],
-        help="BenchMARL algorithms (default: %(default)s)",
+        help="BenchMARL algorithms, none for a run of controllers alone (default: %(default)s)",
     )
     p.add_argument(
         "--controllers",
         nargs="+",
         default=["discoverage", "lawnmower"],
-        help="scripted controllers (baselines.POLICIES) (default: %(default)s)",
+        help="scripted controllers, NAME or NAME:KEY=VALUE,... as evaluate.py's --policies "
+        "(baselines.POLICIES) (default: %(default)s)",
     )
     p.add_argument(
         "--frames",
@@ -351,6 +352,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     from agents.integrations import benchmarl as mb
     from baselines import make_policy
+    from mrcov_cli.args import parse_policy_spec
     from mrcov_env.evaluation import evaluate
 
     torch.set_num_threads(args.threads)
@@ -367,9 +369,10 @@ def main(argv: list[str] | None = None) -> dict:
         worlds = {k: v for k, v in overrides.items() if not k.startswith("obs_")}
         runs: dict[str, dict[int, list]] = {}
         frames: dict[str, int] = {}
-        for controller in args.controllers:
-            policy = make_policy(controller)
-            runs[controller] = {0: evaluate(policy, scenario, seeds, overrides=overrides)}
+        for spec in args.controllers:
+            controller, params = parse_policy_spec(spec)
+            policy = make_policy(controller, **params)
+            runs[spec] = {0: evaluate(policy, scenario, seeds, overrides=overrides)}
         learners = [*args.algorithms, *([MRCOV_LEARNER] if args.mrcov else [])]
         for algorithm in learners:
             runs[algorithm], frames[algorithm] = {}, args.frames
