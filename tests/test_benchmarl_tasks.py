@@ -11,8 +11,10 @@ from agents.learning.training import TrainConfig
 from mrcov_env.presets import DEFAULT_START_JITTER, SCENARIOS, get_scenario
 
 TASKS = sorted(
-    (pathlib.Path(__file__).resolve().parents[1] / "agents/integrations/benchmarl/conf/task/mrcov")
-    .glob("*.yaml")
+    (
+        pathlib.Path(__file__).resolve().parents[1]
+        / "agents/integrations/benchmarl/conf/task/mrcov"
+    ).glob("*.yaml")
 )
 
 

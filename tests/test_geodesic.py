@@ -191,9 +191,9 @@ def test_a_repeated_compute_keeps_the_field_and_any_change_recomputes(monkeypatc
         before = len(runs)
         field.compute(p, sources=src, targets=tg)
         repeat = bool(calls) and all(
-            (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
-            for a, b in zip(calls[-1], (p, src, tg))
-        )  # fmt: skip
+            (a is None) == (b is None) and (a is None or np.array_equal(a, b))
+            for a, b in zip(calls[-1], (p, src, tg), strict=True)
+        )
         assert len(runs) - before == (0 if repeat else 1)
         calls.append((p, src, tg))
         fresh = geo.GeodesicField(free, circles)
