@@ -112,7 +112,8 @@ def test_a_trillion_seeds_exit_2_at_once_in_2_gb(tmp_path, extra):
 @pytest.mark.parametrize(
     ("argv", "message"),
     [(["--seed", "-1"], "seed = -1 is invalid"), (["--seed", str(2**32)], "[0, 2**32 - 1]"),
-     (["--seed", str(2**32 - 1), "--dagger-rounds", "0"], "seed + k up to 4294967296"),
+     (["--seed", str(2**32 - 1), "--dagger-rounds", "0", "--n-envs", "2"],
+      "seed + k up to 4294967296"),
      (["--seed", str(2**32 - 3), "--n-envs", "1", "--dagger-rounds", "3"], "seed + k"),
      (["--dagger-rounds", "9", "--dagger-episodes", "600"], "below the final table's 10000"),
      (["--seed", str(2**31 - 1)], "meet the held-out evaluation seeds"),
