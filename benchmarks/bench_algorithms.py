@@ -15,6 +15,10 @@ step_j``, as BenchMARL's own JSON files name them, so both merge for marl-eval).
     python benchmarks/bench_algorithms.py ... --tasks thesis-multi5 clustered-5 --out runs/ba_open
     python benchmarks/bench_algorithms.py --merge runs/ba_*/marl_eval.json --out runs/bench_algorithms
 
+Memory: a process reaches ~9 GB resident once MASAC has run (BenchMARL's 20,000-frame replay of
+4,067-value observations and the rest of its state), so on a 24 GiB machine run at most two at once
+(three were killed by the kernel's OOM killer here).
+
 Both venvs' extras at once: the second venv of docs/integrations.md with ``train`` added
 (``pip install -e ".[benchmarl,rllib,train,test]"``). A task's table is written as soon as it is
 done (a run cut short keeps the tasks it finished).
