@@ -85,7 +85,9 @@ SMALL_EXPERIMENT: dict[str, Any] = dict(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    from mrcov_cli.args import OneLineParser  # refusals in one line, exit 2
+
+    p = OneLineParser(
         prog="bench_algorithms.py",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -307,24 +309,52 @@ def rows_from_report(report: dict) -> list[dict]:
     return rows
 
 
+def _nested_dicts(value, depth: int) -> bool:
+    """Whether ``value`` is a dict whose values are such dicts ``depth`` levels down."""
+    return isinstance(value, dict) and (
+        depth == 0 or all(_nested_dicts(v, depth - 1) for v in value.values())
+    )
+
+
+def _is_run(run: dict) -> bool:
+    """Whether ``run`` is one seed's entry as :func:`main` writes it."""
+    step, metrics = run.get("step_0"), run.get("absolute_metrics")
+    return (isinstance(step, dict) and isinstance(step.get("step_count"), int)
+            and _nested_dicts(metrics, 0) and all(
+                isinstance(metrics.get(key), list)
+                and all(isinstance(v, (int, float)) for v in metrics[key])
+                for key, *_ in METRICS))  # fmt: skip
+
+
 def merge(paths: list[str]) -> dict:
-    """The union of marl-eval dicts (``environment / task / algorithm / seed_k``); a task's
-    policy found in two of them is refused."""
+    """The union of marl-eval dicts (``environment / task / algorithm / seed_k``). Raises a
+    one-line ``ValueError`` naming the file for one that is not a regular file of at most
+    :data:`MAX_MERGE_BYTES`, not JSON of that layout, or repeats a task's policy."""
     from mrcov_env.untrusted import read_regular
 
     out: dict = {}
     for path in paths:
-        try:  # a regular file of at most 64 MiB, read before it is parsed
-            text = read_regular(path, "--merge file", MAX_MERGE_BYTES).decode("utf-8")
-        except (OSError, ValueError) as exc:
-            raise SystemExit(f"bench_algorithms.py: error: {exc}") from None
-        for env, tasks in json.loads(text).items():
+        try:  # the size is checked before anything is read
+            data = read_regular(path, "--merge file", MAX_MERGE_BYTES)
+        except OSError as exc:
+            raise ValueError(str(exc)) from None
+        try:
+            report = json.loads(data)
+        except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError
+            raise ValueError(f"--merge file {path!r}: not JSON ({exc})") from None
+        if not _nested_dicts(report, 3) or not all(
+            _is_run(run) for tasks in report.values() for policies in tasks.values()
+            for runs in policies.values() for run in runs.values()
+        ):  # fmt: skip
+            raise ValueError(f"--merge file {path!r}: expected marl-eval's JSON, "
+                             "{environment: {task: {policy: {seed_k: ...}}}}")  # fmt: skip
+        for env, tasks in report.items():
             for task, policies in tasks.items():
                 mine = out.setdefault(env, {}).setdefault(task, {})
                 for name, runs in policies.items():
                     if name in mine:
-                        raise SystemExit(f"bench_algorithms.py: error: {path}: {task} / {name} "
-                                         "is in an earlier file too")  # fmt: skip
+                        raise ValueError(f"--merge file {path!r}: {task} / {name} is in an "
+                                         "earlier file too")  # fmt: skip
                     mine[name] = runs
     return out
 
@@ -349,7 +379,10 @@ def main(argv: list[str] | None = None) -> dict:
             parser.error(f"--{flag.replace('_', '-')} {value}: expected an integer in [1, 10000]")
     out = Path(args.out)
     if args.merge:
-        report = merge(args.merge)
+        try:
+            report = merge(args.merge)
+        except ValueError as exc:
+            parser.error(str(exc))
         write(report, args, out)
         return report
     import torch

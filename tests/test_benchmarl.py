@@ -120,7 +120,7 @@ def test_mappo_from_benchmarls_command_line(tmp_path):
     _check_metrics(_scalars(tmp_path))
 
 
-def test_the_algorithm_table_trains_every_learner_and_merges_per_task_runs(tmp_path):
+def test_the_algorithm_table_trains_every_learner_and_merges_per_task_runs(tmp_path, capsys):
     """``benchmarks/bench_algorithms.py --small``: BenchMARL's three algorithms and mrcov's DAgger +
     PPO trained, every policy evaluated on the same held-out seeds, the marl-eval JSON's layout,
     and ``--merge`` of it rebuilding the same table."""
@@ -140,6 +140,9 @@ def test_the_algorithm_table_trains_every_learner_and_merges_per_task_runs(tmp_p
     bench.main(["--small", "--merge", str(tmp_path / "a" / "marl_eval.json"),
                 "--out", str(tmp_path / "b")])  # fmt: skip
     assert (tmp_path / "a" / "table.md").read_text() == (tmp_path / "b" / "table.md").read_text()
-    with pytest.raises(SystemExit, match="in an earlier file too"):
+    with pytest.raises(SystemExit) as exit_info:
         bench.main(["--merge", *[str(tmp_path / "a" / "marl_eval.json")] * 2,
                     "--out", str(tmp_path / "c")])  # fmt: skip
+    assert exit_info.value.code == 2
+    assert "is in an earlier file too" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
