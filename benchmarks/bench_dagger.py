@@ -112,8 +112,8 @@ def main(argv=None) -> None:
         print(f"| {r.round} | {r.beta:.2f} | {r.total_labels} | {cov} | {r.loss:.4f} | {r.seconds:.0f} |",
               flush=True)  # fmt: skip
 
-    data, _ = dagger(model, make_policy(name, **params), args.scenario, overrides, rounds=args.rounds,
-           episodes=args.episodes, epochs=args.epochs, seed_base=DAGGER_SEED_BASE,
+    data, _ = dagger(model, [(make_policy(name, **params), args.scenario, overrides, args.episodes)],
+           rounds=args.rounds, epochs=args.epochs, seed_base=DAGGER_SEED_BASE,
            max_steps=args.max_steps, turn_rate=turn_rate, seed=args.seed, final_lr=args.final_lr,
            progress=show)  # fmt: skip
     seconds = time.perf_counter() - t

@@ -1,13 +1,19 @@
 """Train a shared policy on mrcov and compare it with the scripted controllers.
 
-    python train.py                      # the default job (~6 min on 2 cores), prints the tables
+    python train.py                      # the default job (a mixture of worlds), prints the tables
+    python train.py --scenario thesis-multi5   # one scenario
     python train.py --scenario clustered-5 --total-timesteps 1000000 --out runs/long
     python train.py --scenario my_map.toml --set n_robots=8 --set width=200
+    python train.py --scenario my_mixture.toml  # [[part]] tables: agents/learning/worlds.py
 
-The pipeline: DAgger from a scripted teacher (demonstrations, then rounds in which the learner
+By default one policy trains on a mixture of worlds (agents.learning.worlds.DEFAULT_MIXTURE):
+teams of 3, 5 and 10 robots on the open field, obstacles, a 75 m radio, and generated floor plans
+and caves seen with line of sight, each part with its own teacher. The pipeline: DAgger from a
+scripted teacher (demonstrations, then rounds in which the learner
 drives more and more while the teacher labels every state it visits), then PPO with a centralised
 critic and an imitation term that fades out, then one table of the learned policy against the
-scripted controllers on the same seeds, with paired differences and their standard errors.
+scripted controllers on the same seeds, a row group per scenario of the mixture, with paired
+differences and their standard errors.
 
 Writes into one run folder (--out; by default a fresh
 runs/<scenario>__<exp_name>__<seed>__<unix time>, cleanrl's naming; a folder that holds a previous
@@ -72,7 +78,7 @@ def _range(name: str) -> str:
 def main(argv=None) -> int:
     """Parse the command line, resolve and check the scenario, every option (its range, the seeds,
     the memory the run needs) and that --out can be written, once: bad input exits with status 2
-    and one line, before any folder is made. Then train on that Scenario; an error there keeps
+    and one line, before any folder is made. Then train on those scenarios; an error there keeps
     its traceback."""
     parser = build_parser()
     args = vars(parser.parse_args(argv))
@@ -85,14 +91,14 @@ def main(argv=None) -> int:
         out = run_folder.check_writable(config.out if config.out is not None else "runs")
         if config.out is not None:
             config.out = str(out)
-        scenario = config.validate()
+        parts = config.validate()
         if config.out is None:  # its name too (the scenario's and exp_name's lengths)
             run_folder.check_writable(config.fresh_run_folder(), "the run folder")
     except (ValueError, TypeError, OSError) as exc:
         parser.exit(2, f"{parser.prog}: error: {error_line(exc)}\n")
     from agents.learning.training import train
 
-    result = train(config, scenario)
+    result = train(config, parts)
     t = result["throughput"]
     print(f"\nPPO: {t['samples_per_s']:.0f} samples/s ({t['env_steps_per_s']:.0f} env steps/s), "
           f"{100 * t['env_share']:.0f} % of the time in the env")  # fmt: skip

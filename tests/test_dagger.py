@@ -60,8 +60,8 @@ def test_labels_are_the_teachers_while_the_learner_drives():
 def test_dagger_aggregates_every_round_and_fits_the_teacher():
     venv = make_vec_env("thesis-multi5", 1, 0, TINY, critic=True)
     model = make_ppo(venv, seed=0, n_steps=16, batch_size=16)
-    data, rounds = dagger(model, Turn(0.3), "thesis-multi5", TINY, rounds=2, episodes=2,
-                          epochs=30, seed_base=100)  # fmt: skip
+    data, rounds = dagger(model, [(Turn(0.3), "thesis-multi5", TINY, 2)], rounds=2, epochs=30,
+                          seed_base=100)  # fmt: skip
     assert [r.beta for r in rounds] == [1.0, 0.5, 0.0]
     assert [r.labels for r in rounds] == [2 * 8 * 2] * 3
     assert [r.total_labels for r in rounds] == [32, 64, 96] == [32, 64, len(data)]
@@ -72,6 +72,23 @@ def test_dagger_aggregates_every_round_and_fits_the_teacher():
     with th.no_grad():
         mean = actor_mean(model.policy, model.policy.obs_to_tensor(data.observations)[0])
     assert obs and abs(float(mean.mean()) - 0.3) < 0.1
+    venv.close()
+
+
+def test_dagger_runs_every_task_each_round_on_seeds_of_its_own():
+    """A mixture's parts: each task its teacher, scenario and episodes; the seeds count on from
+    one task to the next and one round to the next; the labels are each teacher's."""
+    venv = make_vec_env("thesis-multi5", 1, 0, TINY, critic=True)
+    model = make_ppo(venv, seed=0, n_steps=16, batch_size=16)
+    three = dict(TINY, n_robots=3)
+    tasks = [(Turn(0.3), "thesis-multi5", TINY, 2), (Turn(-0.4), "thesis-multi5", three, 1)]
+    data, rounds = dagger(model, tasks, rounds=1, epochs=1, seed_base=100)
+    assert [r.labels for r in rounds] == [2 * 8 * 2 + 8 * 3] * 2  # 8 steps of 2 and 3 robots
+    seeds = [e["seed"] for e in data.episodes]
+    assert seeds == [100, 101, 102, 103, 104, 105]
+    first = data.actions[: 2 * 8 * 2]
+    second = data.actions[2 * 8 * 2 : 2 * 8 * 2 + 8 * 3]
+    assert np.allclose(first, 0.3) and np.allclose(second, -0.4)
     venv.close()
 
 
@@ -90,7 +107,7 @@ def test_dagger_records_the_frontier_key_of_a_model_that_reads_it():
     start = {k: v.clone() for k, v in model.policy.state_dict().items()}
     for scenario in (s, view.env_scenario(s)):  # the plain env, and the one at the view
         model.policy.load_state_dict(start)  # each run refits the actor
-        data, _ = dagger(model, Turn(0.3), scenario, None, rounds=1, episodes=1, epochs=1,
+        data, _ = dagger(model, [(Turn(0.3), scenario, None, 1)], rounds=1, epochs=1,
                          seed_base=100)  # fmt: skip
         got = data.observations[FRONTIER_KEY]
         assert got.shape == (len(data), 8) and got[:, 7].all()  # the map has a frontier early on

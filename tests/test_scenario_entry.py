@@ -195,7 +195,7 @@ def test_every_front_end_takes_every_source(folder, kind, overrides):
     ((label, s, _),) = evaluate_cli._load_scenarios([source], overrides, None)
     assert s == jittered and label == scenario_label(source)
     config = TrainConfig(scenario=source, overrides=dict(overrides), progress=False)
-    assert config.validate() == jittered
+    assert [p.scenario for p in config.validate()] == [jittered]
     assert config.scenario_name == label
 
 
@@ -216,7 +216,9 @@ PACKAGES = ("mrcov_env", "agents", "mrcov_cli", "baselines", "experiments", "ben
             "examples")  # fmt: skip
 # what each module may do: scenario.py defines load_toml and from_toml (the parser), presets.py
 # is the entry point; every other module goes through it
-ALLOWED = {"mrcov_env/scenario.py": {"toml"}, "mrcov_env/presets.py": {"toml", "presets"}}
+ALLOWED = {"mrcov_env/scenario.py": {"toml"}, "mrcov_env/presets.py": {"toml", "presets"},
+           # mixture files: lists of scenario sources (each resolved by resolve_source)
+           "agents/learning/worlds.py": {"toml"}}  # fmt: skip
 
 
 def _modules():

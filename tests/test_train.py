@@ -23,7 +23,8 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
         Scenario, "replace", lambda s, **kw: replaced.append(kw) or original(s, **kw)
     )
     out = tmp_path / "run"
-    argv = ["--set", *TINY[:3], "--set", *TINY[3:], "--total-timesteps", "1024", "--n-envs", "1",
+    argv = ["--scenario", "thesis-multi5", "--set", *TINY[:3], "--set", *TINY[3:],
+            "--total-timesteps", "1024", "--n-envs", "1",
             "--dagger-rounds", "1", "--dagger-episodes", "1", "--dagger-epochs", "1",
             "--eval-episodes", "2", "--curve-episodes", "2", "--eval-every", "128",
             "--baselines", "random", "lawnmower", "--out", str(out), "--no-progress"]  # fmt: skip
@@ -76,7 +77,8 @@ def test_without_the_frontier_key_the_policy_reads_the_images_and_state_only(tmp
     from agents.learning.policy import load_policy
 
     out = tmp_path / "run"
-    argv = ["--set", *TINY, "--total-timesteps", "256", "--n-envs", "1", "--dagger-rounds", "0",
+    argv = ["--scenario", "thesis-multi5", "--set", *TINY, "--total-timesteps", "256",
+            "--n-envs", "1", "--dagger-rounds", "0",
             "--dagger-episodes", "1", "--dagger-epochs", "1", "--eval-episodes", "1",
             "--curve-episodes", "1", "--baselines", "random", "--no-frontier-features",
             "--out", str(out), "--no-progress"]  # fmt: skip
@@ -146,7 +148,8 @@ def test_repeated_set_accumulates_and_toml_scenarios_load(tmp_path):
     path = tmp_path / "mine.toml"
     mrcov_env.Scenario(n_robots=3, width=80, height=80).to_toml(path)
     config = train.TrainConfig(scenario=str(path), overrides={"n_mines": 7})
-    scenario = config.validate()
+    [part] = config.validate()
+    scenario = part.scenario
     assert (scenario.n_robots, scenario.width, scenario.n_mines) == (3, 80, 7)
     assert scenario.start_jitter == DEFAULT_START_JITTER  # the evaluation protocol's ±5 m
     assert config.scenario_name == "mine"
@@ -156,11 +159,11 @@ def test_config_from_python_resolves_to_one_scenario():
     from agents.learning.training import TrainConfig
     from mrcov_env.presets import SCENARIOS
 
-    s = TrainConfig(scenario="clustered-5").validate()
-    assert s == SCENARIOS["clustered-5"].replace(start_jitter=DEFAULT_START_JITTER)
+    [part] = TrainConfig(scenario="clustered-5").validate()
+    assert part.scenario == SCENARIOS["clustered-5"].replace(start_jitter=DEFAULT_START_JITTER)
     mine = SCENARIOS["thesis-vig4"].replace(n_mines=10)
     config = TrainConfig(scenario=mine, start_jitter=0.0, overrides={"n_robots": 3})
-    assert config.validate() == mine.replace(n_robots=3)
+    assert config.validate()[0].scenario == mine.replace(n_robots=3)
     assert (
         config.scenario_name == "custom" and config.label() == "custom[start_jitter=0.0,n_robots=3]"
     )

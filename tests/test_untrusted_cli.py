@@ -126,7 +126,8 @@ def test_train_refuses_seeds_numpy_or_the_seed_ranges_cannot_take(cwd, capsys, a
 
 def test_the_two_command_lines_share_the_seed_range():
     assert cli_args.MAX_SEED == training.MAX_SEED == 2**32 - 1
-    assert training.TrainConfig(seed=2**32 - 2, n_envs=2, dagger_rounds=1).validate()
+    assert training.TrainConfig(scenario="thesis-multi5", seed=2**32 - 2, n_envs=2,
+                                dagger_rounds=1).validate()  # fmt: skip
     # the env copies' seeds keep clear of the held-out evaluation seeds, right up to their edges
     n = training.TrainConfig().n_envs
     assert training.TrainConfig(seed=2**31 - n).validate()
@@ -183,16 +184,19 @@ def test_train_refuses_a_billion_env_copies_and_runs_too_big_for_memory(cwd, cap
     _refused(capsys, train.main, ["--n-envs", "64"], "GiB for PPO's rollout buffer")
     _refused(capsys, train.main, ["--dagger-episodes", "400"], "DAgger's labels")
     _nothing_made(cwd)
-    config = training.TrainConfig(n_envs=4, teacher="none")
-    scenario = config.validate()
-    assert config.memory_estimate(scenario) < 2**30  # without a teacher: the buffer only
+    config = training.TrainConfig(scenario="thesis-multi5", n_envs=4, teacher="none")
+    [part] = config.validate()
+    assert config.memory_estimate(part.scenario) < 2**30  # without a teacher: the buffer only
 
 
 def test_the_scenarios_memory_check_is_asked_before_any_folder(cwd, capsys):
     """K worlds that would not fit (mrcov_env.scenario.check_memory) are refused naming
     n_envs; one world that would not fit is refused by the scenario's own validation."""
     big = ["--set", "width=1000", "--set", "height=1000"]
-    _refused(capsys, train.main, ["--n-envs", "1000", *big], "n_envs = 1000 is invalid")
+    one = ["--scenario", "thesis-multi5"]
+    _refused(capsys, train.main, [*one, "--n-envs", "1000", *big], "n_envs = 1000 is invalid")
+    _refused(capsys, train.main, ["--n-envs", "1000", *big], "n_envs = 1000 is invalid for "
+             "mixture: its parts' worlds")  # fmt: skip
     huge = ["--set", "n_robots=1024", "--set", "width=4096", "--set", "height=4096",
             "--set", "comm_range=75"]  # fmt: skip
     _refused(capsys, evaluate.main, ["--policies", "random", *huge], "GiB of memory per world")
@@ -283,8 +287,8 @@ def test_train_out_with_dotdot_makes_only_the_named_folder(tmp_path, monkeypatch
         raise Started
 
     monkeypatch.setattr(training, "make_vec_env", started)  # the first step after mkdir
-    argv = ["--set", *(f"{k}={v}" for k, v in TINY.items()), "--out", f"{tmp_path}/a/../b",
-            "--no-progress"]  # fmt: skip
+    argv = ["--scenario", "thesis-multi5", "--set", *(f"{k}={v}" for k, v in TINY.items()),
+            "--out", f"{tmp_path}/a/../b", "--no-progress"]  # fmt: skip
     with pytest.raises(Started):
         train.main(argv)
     _nothing_made(tmp_path, ("b",))

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,7 @@ from mrcov_env.actions import turn_to_vector
 
 __all__ = [
     "DEFAULT_TEACHER",
+    "GEODESIC_TEACHER",
     "DEFAULT_TEACHERS",
     "TEACHER_SELECTION_SEEDS",
     "DaggerRound",
@@ -52,11 +54,22 @@ DEFAULT_TEACHER: tuple[str, dict[str, Any]] = (
 # Presets whose measured best teacher differs from DEFAULT_TEACHER. On clustered-5 a strong pull to
 # the frontier beside every find (mine_gain, docs/controllers.md §2a) finds more mines in 100 steps
 # than VIG; its learner reads the mine_frontier key (agents.observation.frontier_features, by default).
+# On maps with walls the straight-line teacher stalls behind them (a learner imitating it covered
+# 11.5 % of office-5, BENCHMARKS.md §11): there the teacher plans along geodesic distances and keeps
+# the robots apart. On 10 selection seeds of rooms-5 and caves-5 (line of sight, 600 steps) it,
+# its sigma_theta = 0.5 twin and geodesic nearest-frontier all covered 99.4-100 % in 200 steps,
+# T90 within 7 steps of each other; sigma_theta = 1 keeps it the open maps' teacher's twin.
+GEODESIC_TEACHER: tuple[str, dict[str, Any]] = (
+    "discoverage",
+    {"idle_mode": "global", "sigma_theta": 1.0, "geodesic": True, "collision_avoidance": True},
+)
+MAP_PRESETS = ("office-5", "field-5", "cave-5", "rooms-5", "caves-5", "fields-5")
 DEFAULT_TEACHERS: dict[str, tuple[str, dict[str, Any]]] = {
     "clustered-5": (
         "discoverage",
         {"idle_mode": "global", "sigma_theta": 1.0, "mine_gain": 1000.0},
     ),
+    **{name: GEODESIC_TEACHER for name in MAP_PRESETS},
 }
 
 
@@ -87,12 +100,9 @@ class DaggerRound:
 
 def dagger(
     model: Any,
-    teacher: Any,
-    scenario: Any,
-    overrides: dict | None,
+    tasks: Sequence[tuple[Any, Any, dict | None, int]],
     *,
     rounds: int,
-    episodes: int,
     epochs: int,
     seed_base: int,
     max_steps: int | None = None,
@@ -101,9 +111,12 @@ def dagger(
     final_lr: float | None = None,
     progress: Any = None,
 ) -> tuple[Demonstrations, list[DaggerRound]]:
-    """Round 0 (demonstrations) plus ``rounds`` DAgger rounds of ``episodes`` episodes each.
+    """Round 0 (demonstrations) plus ``rounds`` DAgger rounds, each running every task
+    ``(teacher, scenario, overrides, episodes)``: ``episodes`` episodes of ``scenario`` labelled by
+    ``teacher`` (a mixture of scenarios: one task each, refit on all of them together).
 
-    Round ``r`` runs seeds ``seed_base + r * episodes + i``; ``max_steps`` cuts its episodes;
+    Round ``r`` runs seeds ``seed_base + r * E + i``, ``E`` the episodes of all tasks and ``i``
+    counting on from one task to the next; ``max_steps`` cuts its episodes;
     ``turn_rate`` (not None) converts the teacher's heading changes to the direction vectors the
     model acts with (``mrcov_env.actions.turn_to_vector``); observations are recorded as the
     model reads them (``LearnedPolicy.view``, its ``agents.observation.view.LearnerView``: give ``scenario``
@@ -116,25 +129,31 @@ def dagger(
     data: Demonstrations | None = None
     report: list[DaggerRound] = []
     learner = LearnedPolicy(model, deterministic=True)
+    per_round = sum(task[3] for task in tasks)
     for r, beta in enumerate(betas(rounds)):
         t = time.perf_counter()
-        seeds = [seed_base + r * episodes + i for i in range(episodes)]
-        new = collect_labelled(
-            teacher,
-            scenario,
-            seeds,
-            overrides,
-            learner=learner,  # reset in every episode, so its view knows the env
-            beta=beta,
-            max_steps=max_steps,
-            rng_seed=seed_base + r,
-            transform=learner.view,
-        )
-        if turn_rate is not None:  # the labels are env actions: heading changes
-            new = dataclasses.replace(
-                new,
-                actions=turn_to_vector(new.actions, new.observations["state"], turn_rate),
+        new: Demonstrations | None = None
+        first = seed_base + r * per_round
+        for j, (teacher, scenario, overrides, episodes) in enumerate(tasks):
+            seeds = list(range(first, first + episodes))
+            first += episodes
+            got = collect_labelled(
+                teacher,
+                scenario,
+                seeds,
+                overrides,
+                learner=learner,  # reset in every episode, so its view knows the env
+                beta=beta,
+                max_steps=max_steps,
+                rng_seed=seed_base + r + j * (rounds + 1),  # task 0: as with one task
+                transform=learner.view,
             )
+            if turn_rate is not None:  # the labels are env actions: heading changes
+                got = dataclasses.replace(
+                    got,
+                    actions=turn_to_vector(got.actions, got.observations["state"], turn_rate),
+                )
+            new = got if new is None else new + got
         data = new if data is None else data + new
         losses = pretrain_bc(model, data, epochs=epochs, seed=seed + r, final_lr=final_lr)
         covs = [e["coverage_200"] for e in new.episodes if e["coverage_200"] is not None]

@@ -23,12 +23,14 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
+from agents.envs.mixture import make_mixture_vec_env
 from agents.envs.vec_env import make_vec_env
 from agents.learning.callbacks import TeamMetricsCallback
 from agents.learning.checkpoint import load_checkpoint, save_checkpoint
 from agents.learning.dagger import dagger, default_teacher
 from agents.learning.policy import LearnedPolicy
 from agents.learning.ppo import actor_parameters, make_ppo
+from agents.learning.worlds import TrainingPart, allot, is_mixture, mixture_spec, part_label
 from agents.observation.view import LearnerView
 from mrcov_env.evaluation import (
     evaluate,
@@ -45,7 +47,8 @@ from mrcov_env.presets import (
     resolve_scenario,
     scenario_label,
 )
-from mrcov_env.scenario import MAX_STEPS, Scenario, check_memory
+from mrcov_env.scenario import MAX_BATCH_BYTES, MAX_STEPS, Scenario, check_memory
+from mrcov_env.scenario import memory_estimate as world_memory
 from mrcov_env.untrusted import MAX_SEED, new_folder_path, physical_memory, shorten
 
 # Seeds apart from training's (seed + k): DAgger's rollouts, the learning curve and the final
@@ -106,15 +109,19 @@ class TrainConfig:
     """Options of a training run; each field's ``help`` is its ``--help`` text."""
 
     scenario: str | os.PathLike | Scenario = _field(
-        "thesis-multi5",
-        "preset name (mrcov_env.SCENARIOS) or a .toml file (or a Scenario), resolved by "
-        "mrcov_env.presets.resolve_source",
+        "mixture",
+        "what to train on: 'mixture' (agents.learning.worlds.DEFAULT_MIXTURE: teams of 3-10, "
+        "obstacles, limited communication, generated floor plans and caves with line of sight), "
+        "a mixture file (.toml of [[part]] tables, agents/learning/worlds.py), a preset name "
+        "(mrcov_env.SCENARIOS) or a .toml scenario file (or a Scenario), resolved by "
+        "mrcov_env.presets.resolve_source; the final table has a row group per scenario",
     )
     teacher: str | None = _field(
         None,
-        "scripted controller DAgger imitates (a baselines name), or 'none' for PPO from scratch; "
-        "default: the scenario's measured best (agents.learning.dagger.DEFAULT_TEACHERS; DisCoverage "
-        "with idle_mode=global and sigma_theta=1.0 for most)",
+        "scripted controller DAgger imitates (a baselines name; in a mixture, on every part), or "
+        "'none' for PPO from scratch; default: a mixture part's own teacher, else the scenario's "
+        "measured best (agents.learning.dagger.DEFAULT_TEACHERS; DisCoverage with "
+        "idle_mode=global and sigma_theta=1.0, geodesic with collision avoidance on maps)",
         flags=("--teacher", "--bc-from"),
     )
     teacher_param: dict[str, Any] = _field(
@@ -123,7 +130,8 @@ class TrainConfig:
     dagger_rounds: int = _field(6, "DAgger rounds after the demonstrations (beta 1 -> 0)")
     dagger_episodes: int = _field(
         8,
-        "episodes per DAgger round (and of the demonstrations); (dagger_rounds + 1) x "
+        "episodes per DAgger round (and of the demonstrations), dealt to a mixture's parts in "
+        "proportion to their worlds, at least one each; (dagger_rounds + 1) x "
         "dagger_episodes <= 5000, so that DAgger's seeds stay below the final table's",
     )
     dagger_epochs: int = _field(6, "epochs of refitting on all labels after each round")
@@ -160,7 +168,8 @@ class TrainConfig:
     )
     n_envs: int = _field(
         16,
-        "env copies; each robot of each copy is one PPO slot. A rollout is 512 world steps split "
+        "env copies (a mixture's dealt to its parts in proportion to their worlds, at least one "
+        "each); each robot of each copy is one PPO slot. A rollout is 512 world steps split "
         "over the copies, 64 to 256 steps each (TrainConfig.ppo_steps; 16 copies: 64 steps, "
         "16 x 64 x 5 robots = 5,120 samples on thesis-multi5). The copies step together, in one "
         "batched call, so more of them take fewer network calls per sample. A run whose worlds "
@@ -189,7 +198,9 @@ class TrainConfig:
         "weighs found mines (mine_gain > 0, as clustered-5's does), whose labels depend on them; "
         "--no-mine-features: off",
     )
-    eval_episodes: int = _field(20, "seeds of the final learned-vs-scripted table")
+    eval_episodes: int = _field(
+        20, "seeds of the final learned-vs-scripted table (of each scenario of a mixture)"
+    )
     eval_every: int = _field(50_000, "PPO timesteps between learning-curve points")
     select_by: str = _field(
         "T90",
@@ -197,7 +208,10 @@ class TrainConfig:
         + "; ".join(f"{k}: {v}" for k, v in SELECTION_RULES.items()),
         choices=SELECTION_METRICS,
     )
-    curve_episodes: int = _field(20, "episodes (own seeds) per learning-curve point")
+    curve_episodes: int = _field(
+        20,
+        "episodes (own seeds) per learning-curve point, dealt to a mixture's parts as DAgger's",
+    )
     baselines: tuple[str, ...] = _field(
         ("discoverage", "vig", "lawnmower", "random"),
         "scripted controllers in the final table, on the same seeds (the teacher joins them)",
@@ -210,7 +224,8 @@ class TrainConfig:
     overrides: dict[str, Any] = _field(
         {},
         "KEY=VALUE Scenario overrides (repeatable, they accumulate), e.g. --set n_robots=10 "
-        "--set width=200; training and evaluation alike",
+        "--set width=200; training and evaluation alike, on every part of a mixture (over the "
+        "part's own)",
         flags=("--set",),
     )
     out: str | None = _field(
@@ -245,11 +260,16 @@ class TrainConfig:
                                mine_frontier=self.reads_mines(), critic=True,
                                heading_vector=self.heading_vector)  # fmt: skip
 
-    def memory_estimate(self, scenario: Scenario) -> int:
-        """Bytes the run's two big buffers take, about: PPO's rollout buffer (``n_steps`` x
-        ``n_envs`` x robots observations at the learner's view, float32, with the critic's key)
-        and, with a teacher, DAgger's labels (every round's episodes' steps x robots observations,
-        twice while they are concatenated). The worlds are ``check_memory``'s."""
+    def memory_estimate(self, scenario: Scenario, worlds: int | None = None,
+                        episodes: int | None = None, teacher: bool | None = None) -> int:  # fmt: skip
+        """Bytes the run's two big buffers take on ``scenario``, about: PPO's rollout buffer
+        (``n_steps`` x ``worlds`` (default ``n_envs``) x robots observations at the learner's
+        view, float32, with the critic's key) and, with a teacher, DAgger's labels (``episodes``
+        a round, default ``dagger_episodes``: every round's steps x robots observations, twice
+        while they are concatenated). The worlds are ``check_memory``'s."""
+        worlds = self.n_envs if worlds is None else worlds
+        episodes = self.dagger_episodes if episodes is None else episodes
+        teacher = bool(self.teacher_spec()) if teacher is None else teacher
         if scenario.obs_mode != "dict":
             return 0
         view = self.view(scenario)
@@ -260,23 +280,40 @@ class TrainConfig:
         elements = sum(math.prod(b.shape) for b in space)
         label_bytes = sum(math.prod(b.shape) * b.dtype.itemsize for b in space)
         critic = view.observation_space(scenario)["critic"].shape[0]
-        slots = self.n_envs * scenario.n_robots
+        slots = worlds * scenario.n_robots
         rollout = self.ppo_steps * slots * 4 * (elements + critic)
         labels = 0
-        if self.teacher_spec():
+        if teacher:
             steps = min(self.dagger_max_steps, scenario.max_steps)
-            episodes = (self.dagger_rounds + 1) * self.dagger_episodes
+            episodes = (self.dagger_rounds + 1) * episodes
             labels = 2 * episodes * steps * scenario.n_robots * label_bytes
         return rollout + labels
 
-    def _check_memory(self, scenario: Scenario) -> None:
-        check_memory(scenario, n_envs=self.n_envs)  # the n_envs worlds
+    def _check_memory(self, parts: list[TrainingPart]) -> None:
+        episodes = allot(self.dagger_episodes, [p.worlds for p in parts], "dagger_episodes")
+        need = 0
+        for part, n in zip(parts, episodes, strict=True):
+            try:
+                check_memory(part.scenario, n_envs=part.worlds)  # the part's worlds
+            except ValueError as exc:
+                if len(parts) == 1:
+                    raise
+                raise ValueError(f"{self.scenario_name} part {part.label} ({part.worlds} of "
+                                 f"n_envs = {self.n_envs} worlds): {exc}") from None  # fmt: skip
+            need += self.memory_estimate(part.scenario, part.worlds, n, bool(part.teacher))
+        worlds = sum(world_memory(p.scenario, p.worlds) for p in parts)
+        if len(parts) > 1 and worlds > MAX_BATCH_BYTES:  # one batch's bound, over them all
+            raise ValueError(
+                f"n_envs = {self.n_envs} is invalid for {self.scenario_name}: its parts' worlds "
+                f"need about {worlds / 2**30:.1f} GiB, more than MAX_BATCH_BYTES = "
+                f"{MAX_BATCH_BYTES / 2**30:.1f} GiB: lower --n-envs"
+            )
         have = physical_memory()
-        need = self.memory_estimate(scenario)
+        slots = sum(p.worlds * p.scenario.n_robots for p in parts)
         if have is not None and need > have:
             raise ValueError(
                 f"the run would need about {need / 2**30:.1f} GiB for PPO's rollout buffer "
-                f"(n_envs = {self.n_envs} x {scenario.n_robots} robots) and DAgger's labels "
+                f"(n_envs = {self.n_envs} worlds, {slots} robots) and DAgger's labels "
                 f"(dagger_rounds + 1 = {self.dagger_rounds + 1} rounds x {self.dagger_episodes} "
                 f"episodes), more than this machine's {have / 2**30:.1f} GiB: lower --n-envs, "
                 "--dagger-episodes, --dagger-rounds or --dagger-max-steps"
@@ -317,8 +354,30 @@ class TrainConfig:
 
     def label(self) -> str:
         """The tables' scenario column: the scenario's name with the overrides applied."""
-        settings = ",".join(f"{k}={v}" for k, v in self._overrides().items())
-        return f"{self.scenario_name}[{settings}]"
+        return part_label(self.scenario_name, self._overrides())
+
+    def is_mixture(self) -> bool:
+        """Whether the run trains on a mixture (``agents.learning.worlds``)."""
+        return not isinstance(self.scenario, Scenario) and is_mixture(self.scenario)
+
+    def parts(self) -> list[TrainingPart]:
+        """The scenarios the run trains on, resolved (:meth:`resolve` for one, with all
+        ``n_envs`` copies; a mixture's parts with the copies dealt by ``allot``), each with its
+        label and teacher."""
+        if not self.is_mixture():
+            return [TrainingPart(self.label(), self.resolve(), self.n_envs, self.teacher_spec())]
+        spec = mixture_spec(self.scenario)
+        worlds = allot(self.n_envs, [p["worlds"] for p in spec], "n_envs")
+        out = []
+        for i, (p, k) in enumerate(zip(spec, worlds, strict=True)):
+            settings = {"start_jitter": self.start_jitter, **p.get("set", {}), **self.overrides}
+            try:
+                scenario = resolve_scenario(p["scenario"], settings)
+            except (ValueError, TypeError) as exc:
+                raise type(exc)(f"{self.scenario_name} part {i} ({p['scenario']}): {exc}") from None
+            teacher = self.teacher_spec(p["scenario"], p.get("teacher"), p.get("teacher_param"))
+            out.append(TrainingPart(part_label(p["scenario"], settings), scenario, k, teacher))
+        return out
 
     def resolve(self) -> Scenario:
         """The run's Scenario: the preset, the .toml file or the given Scenario, with start_jitter
@@ -327,33 +386,45 @@ class TrainConfig:
         override, so it wins over a .toml file's own."""
         return resolve_scenario(self.scenario, self._overrides())
 
-    def teacher_spec(self) -> tuple[str, dict[str, Any]] | None:
-        """(name, parameters) of the teacher, or None for no imitation."""
+    def teacher_spec(self, preset: str | None = None, own: str | None = None,
+                     own_param: dict | None = None) -> tuple[str, dict[str, Any]] | None:  # fmt: skip
+        """(name, parameters) of the teacher, or None for no imitation: ``--teacher`` if given,
+        else a mixture part's ``own`` teacher, else ``preset``'s (default: the scenario's)
+        default teacher; ``--teacher-param`` over its parameters."""
         if self.teacher in ("none", ""):
             return None
-        if self.teacher is None:
-            name, default = default_teacher(self.scenario_name)
-            return name, {**default, **self.teacher_param}
-        return self.teacher, dict(self.teacher_param)
+        if self.teacher is not None:
+            return self.teacher, dict(self.teacher_param)
+        if own is not None:
+            return own, {**(own_param or {}), **self.teacher_param}
+        name, default = default_teacher(self.scenario_name if preset is None else preset)
+        return name, {**default, **self.teacher_param}
+
+    def teachers(self) -> list[tuple[str, dict[str, Any]] | None]:
+        """Every part's teacher (:meth:`teacher_spec`), without resolving the scenarios."""
+        if not self.is_mixture():
+            return [self.teacher_spec()]
+        return [self.teacher_spec(p["scenario"], p.get("teacher"), p.get("teacher_param"))
+                for p in mixture_spec(self.scenario)]  # fmt: skip
 
     def reads_mines(self) -> bool:
         """Whether the policy gets the ``mine_frontier`` key: ``mine_features``, or by default
-        whether the teacher weighs found mines."""
+        whether a teacher weighs found mines."""
         if self.mine_features is not None:
             return bool(self.mine_features)
-        spec = self.teacher_spec()
-        return bool(spec) and float(spec[1].get("mine_gain", 0.0)) > 0.0
+        return any(bool(spec) and float(spec[1].get("mine_gain", 0.0)) > 0.0
+                   for spec in self.teachers())  # fmt: skip
 
     def fresh_run_folder(self) -> Path:
         """``runs/<scenario>__<exp_name>__<seed>__<unix time>``, as cleanrl names its runs."""
         parts = (self.scenario_name, self.exp_name, str(self.seed), str(int(time.time())))
         return Path("runs") / "__".join(parts)
 
-    def validate(self) -> Scenario:
+    def validate(self) -> list[TrainingPart]:
         """Check every option (each number against its range in :data:`LIMITS`, the seeds
-        against :data:`MAX_SEED`, the memory the run needs against the machine's); returns the
-        resolved Scenario (:meth:`resolve`). Raises a one-line ``ValueError`` / ``TypeError``
-        naming the option."""
+        against :data:`MAX_SEED`, the memory the run needs against the machine's, a mixture's
+        parts against each other); returns the resolved parts (:meth:`parts`). Raises a
+        one-line ``ValueError`` / ``TypeError`` naming the option."""
         for name in ("overrides", "teacher_param"):
             value = getattr(self, name)
             if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
@@ -409,10 +480,11 @@ class TrainConfig:
             )
         import baselines
 
-        scenario = self.resolve()
-        self._check_memory(scenario)
-        spec = self.teacher_spec()
-        controllers = [("--teacher", *spec)] if spec else []
+        parts = self.parts()
+        if len(parts) > 1:
+            self._check_mixture(parts)
+        self._check_memory(parts)
+        controllers = [("--teacher", *p.teacher) for p in parts if p.teacher]
         controllers += [("--baselines", name, {}) for name in self.baselines]
         for flag, name, params in controllers:
             try:  # its errors name the controller or parameter and suggest the nearest name
@@ -426,7 +498,33 @@ class TrainConfig:
                     f"out = {self.out!r} holds a previous run ({', '.join(previous)}): pass "
                     "--overwrite (overwrite=True) to replace it, or choose another folder"
                 )
-        return scenario
+        return parts
+
+    def _check_mixture(self, parts: list[TrainingPart]) -> None:
+        """A mixture's parts must give one policy the same observation and action: equal
+        learner's spaces, and (direction vectors) the same turn rate; in one process."""
+        if self.n_workers:
+            raise ValueError(f"n_workers = {self.n_workers} is invalid with a mixture: its "
+                             "parts step in this process; expected 0")  # fmt: skip
+        first = parts[0]
+        view = self.view(first.scenario)
+        for part in parts[1:]:
+            for what, a, b in (
+                ("observation space", view.actor_space(first.scenario),
+                 view.actor_space(part.scenario)),
+                ("actions (action_mode, kinematics, speed_control, max_turn_rate)",
+                 _actions(first.scenario), _actions(part.scenario)),
+            ):  # fmt: skip
+                if a != b:
+                    raise ValueError(
+                        f"{self.scenario_name} part {part.label}: its learner's {what} "
+                        f"{shorten(b)} differs from part {first.label}'s {shorten(a)}: expected "
+                        "equal (the same obs sizes and cells, action mode and turn rate)"
+                    )
+
+
+def _actions(s: Scenario) -> tuple:
+    return (s.action_mode, s.kinematics, s.speed_control, s.max_turn_rate)
 
 
 def _is_int(x: Any) -> bool:
@@ -457,11 +555,16 @@ class _TimedVecEnv(VecEnvWrapper):
         return out
 
 
-def _curve_point(model, config: TrainConfig, scenario: Scenario, timesteps: int) -> dict[str, Any]:
-    """The learned policy on the curve's own seeds: mean and standard error of each metric."""
-    seeds = [CURVE_SEED_BASE + i for i in range(config.curve_episodes)]
-    res = evaluate(LearnedPolicy(model), scenario, seeds, policy_name=LEARNED,
-                   scenario_name=config.label())  # fmt: skip
+def _curve_point(model, config: TrainConfig, seen: list[tuple[TrainingPart, Scenario]],
+                 timesteps: int) -> dict[str, Any]:  # fmt: skip
+    """The learned policy on the curve's own seeds (``curve_episodes`` dealt to the parts,
+    each part's scenario at the view): mean and standard error of each metric over them all."""
+    counts = allot(config.curve_episodes, [part.worlds for part, _ in seen], "curve_episodes")
+    res, first = [], CURVE_SEED_BASE
+    for (part, scenario), n in zip(seen, counts, strict=True):
+        res += evaluate(LearnedPolicy(model), scenario, range(first, first + n),
+                        policy_name=LEARNED, scenario_name=part.label)  # fmt: skip
+        first += n
     point: dict[str, Any] = {"timesteps": timesteps}
     for key, attr in (("coverage_200", "coverage_at_200"), ("T90", "t90"),
                       ("mines_100", "mines_at_100")):  # fmt: skip
@@ -496,10 +599,11 @@ class _Curve(BaseCallback):
     every ``eval_every`` steps (the final policy is evaluated after ``learn``); also advances the
     PPO progress bar (capped at its total)."""
 
-    def __init__(self, config: TrainConfig, scenario, bar: Any, best_path: Path):
+    def __init__(self, config: TrainConfig, seen: list[tuple[TrainingPart, Scenario]], bar: Any,
+                 best_path: Path):  # fmt: skip
         super().__init__()
         self.config = config
-        self.scenario = scenario
+        self.seen = seen
         self.bar = bar
         self.best_path = best_path
         self.best: dict[str, Any] | None = None  # the curve point of the policy saved there
@@ -509,7 +613,7 @@ class _Curve(BaseCallback):
 
     def evaluate_now(self, timesteps: int) -> None:
         t = time.perf_counter()
-        point = _curve_point(self.model, self.config, self.scenario, timesteps)
+        point = _curve_point(self.model, self.config, self.seen, timesteps)
         self.add(point)
         self.seconds += time.perf_counter() - t
         if self.logger is not None:
@@ -588,29 +692,47 @@ def _learning_rate_schedule(model: Any, config: TrainConfig) -> None:
     model.lr_schedule = LinearSchedule(lr, 0.0, 1.0) if config.anneal_lr else ConstantSchedule(lr)
 
 
-def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, Any]:
+def _label(spec: tuple[str, dict[str, Any]]) -> str:
+    """A controller as ``evaluate.py --policies`` spells it (the bar, the report, the table)."""
+    name, params = spec
+    return name + (":" if params else "") + ",".join(f"{k}={v}" for k, v in params.items())
+
+
+def _training_env(config: TrainConfig, view: LearnerView, parts: list[TrainingPart],
+                  seen: list[Scenario]) -> Any:  # fmt: skip
+    """The PPO VecEnv at the view: one scenario's copies, or a mixture's parts end to end
+    (seeds ``seed, seed + 1, ...`` over all the worlds, the critic's key for the largest team)."""
+    kwargs = dict(critic=view.critic, max_episode_steps=config.train_max_steps)
+    if len(parts) == 1:
+        venv = make_vec_env(seen[0], config.n_envs, config.seed, n_workers=config.n_workers,
+                            **kwargs)  # fmt: skip
+    else:
+        venv = make_mixture_vec_env([(s, p.worlds, None) for p, s in zip(parts, seen, strict=True)],
+                                    config.seed, **kwargs)  # fmt: skip
+    return view.wrap(venv, parts[0].scenario)
+
+
+def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[str, Any]:
     """Run the whole job; returns the paths written and the figures measured.
 
-    ``scenario``: ``config.validate()``'s value, when the caller has validated already (the CLI
+    ``parts``: ``config.validate()``'s value, when the caller has validated already (the CLI
     does, to exit with status 2 before anything runs); otherwise ``train`` validates here.
     """
     from tqdm.auto import tqdm
 
     import baselines
 
-    if scenario is None:
-        scenario = config.validate()
+    if parts is None:
+        parts = config.validate()
     th.set_num_threads(config.torch_threads)
     out = new_folder_path(config.out) if config.out is not None else config.fresh_run_folder()
     out.mkdir(parents=True, exist_ok=config.out is not None)  # a fresh folder must be new
     say = print if config.progress else (lambda *a, **k: None)
     # The learner's view: the envs build the observation at the resolution it reads, with its
-    # frontier keys (no pooling after them); the same world as ``scenario``'s.
-    view = config.view(scenario)
-    seen = view.env_scenario(scenario)
-    venv = view.wrap(make_vec_env(seen, config.n_envs, config.seed, n_workers=config.n_workers,
-                                  critic=view.critic, max_episode_steps=config.train_max_steps),
-                     scenario)  # fmt: skip
+    # frontier keys (no pooling after them); the same worlds as the parts' scenarios.
+    view = config.view(parts[0].scenario)
+    seen = [view.env_scenario(p.scenario) for p in parts]
+    venv = _training_env(config, view, parts, seen)
     venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
     model = make_ppo(venv, config.seed, view=view, n_steps=config.ppo_steps,
                      tensorboard_log=str(out / "tb"))  # fmt: skip
@@ -619,12 +741,11 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
                               "view": view.to_json()}  # fmt: skip
     files = list(RUN_FILES)
 
-    spec = config.teacher_spec()
-    if spec:
-        name, params = spec
-        # as evaluate.py --policies spells it, in the bar, the report and the table
-        label = name + (":" if params else "") + ",".join(f"{k}={v}" for k, v in params.items())
-        bar = tqdm(total=config.dagger_rounds + 1, desc=f"DAgger from {label}", unit="round",
+    taught = [(p, s) for p, s in zip(parts, seen, strict=True) if p.teacher]
+    if taught:
+        labels = list(dict.fromkeys(_label(p.teacher) for p, _ in taught))
+        desc = f"DAgger from {labels[0]}" if len(labels) == 1 else f"DAgger ({len(labels)} teachers)"
+        bar = tqdm(total=config.dagger_rounds + 1, desc=desc, unit="round",
                    disable=not config.progress)  # fmt: skip
 
         def progress(r) -> None:
@@ -633,15 +754,18 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
                                 f"coverage@200 {cov}, loss {r.loss:.3f}")  # fmt: skip
             bar.update(1)
 
-        turn_rate = scenario.max_turn_rate if view.heading_vector else None
-        data, rounds = dagger(model, baselines.make_policy(name, **params), seen, None,
-                              rounds=config.dagger_rounds,
-                              episodes=config.dagger_episodes, epochs=config.dagger_epochs,
+        turn_rate = parts[0].scenario.max_turn_rate if view.heading_vector else None
+        episodes = allot(config.dagger_episodes, [p.worlds for p, _ in taught], "dagger_episodes")
+        tasks = [(baselines.make_policy(p.teacher[0], **p.teacher[1]), s, None, n)
+                 for (p, s), n in zip(taught, episodes, strict=True)]  # fmt: skip
+        data, rounds = dagger(model, tasks, rounds=config.dagger_rounds,
+                              epochs=config.dagger_epochs,
                               seed_base=DAGGER_SEED_BASE, max_steps=config.dagger_max_steps,
                               turn_rate=turn_rate, seed=config.seed,
                               progress=progress)  # fmt: skip
         bar.close()
-        report["dagger"] = {"teacher": label, "rounds": [dataclasses.asdict(r) for r in rounds]}
+        report["dagger"] = {"teacher": labels[0] if len(labels) == 1 else labels,
+                            "rounds": [dataclasses.asdict(r) for r in rounds]}  # fmt: skip
         if config.imitation_coef > 0:
             anneal = int(config.imitation_anneal * config.total_timesteps)
             model.set_imitation(data.observations, data.actions.reshape(len(data), -1),
@@ -650,13 +774,14 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     _learning_rate_schedule(model, config)
 
     say("learning curve: the imitated policy before PPO")
-    start = _curve_point(model, config, seen, 0)  # at the view: the world is scenario's
+    on_view = list(zip(parts, seen, strict=True))  # at the view: the worlds are the parts'
+    start = _curve_point(model, config, on_view, 0)
     bar = tqdm(total=config.total_timesteps, unit="step", desc="PPO", disable=not config.progress)
-    curve = _Curve(config, seen, bar, out / "model.zip")
+    curve = _Curve(config, on_view, bar, out / "model.zip")
     curve.model = model  # SB3 sets it again in learn(); add() saves through it
     curve.add(start)
     callbacks = [TeamMetricsCallback(), curve]
-    if spec and config.critic_warmup:
+    if taught and config.critic_warmup:
         callbacks.append(_CriticWarmup(config.critic_warmup))
     t_learn = time.perf_counter()
     model.learn(config.total_timesteps, callback=callbacks, tb_log_name="ppo")
@@ -668,7 +793,7 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     venv.close()
 
     # Throughput: slots are robots; an env step moves every robot of one copy.
-    n_robots = venv.num_envs // config.n_envs
+    n_robots = venv.num_envs / config.n_envs  # a mixture's: the mean team
     report["throughput"] = {
         "samples_per_s": model.num_timesteps / learn_seconds,
         "env_steps_per_s": model.num_timesteps / n_robots / learn_seconds,
@@ -680,22 +805,26 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
 
     seeds = [EVAL_SEED_BASE + i for i in range(config.eval_episodes)]
     chosen = curve.best["timesteps"]
-    policies = [(LEARNED, LearnedPolicy(load_checkpoint(out / "model.zip", device="cpu")))]
+    learned = [(LEARNED, LearnedPolicy(load_checkpoint(out / "model.zip", device="cpu")))]
     if chosen != model.num_timesteps:
-        policies.append((f"{LEARNED} (PPO last, step {model.num_timesteps})", LearnedPolicy(model)))
+        learned.append((f"{LEARNED} (PPO last, step {model.num_timesteps})", LearnedPolicy(model)))
     report["selected"] = curve.best
-    if spec:  # what imitation started from, on the same seeds: learned - teacher is its cost
-        name, params = spec
-        policies.append((f"{label} (teacher)", baselines.make_policy(name, **params)))
-    policies += [(name, baselines.make_policy(name)) for name in config.baselines]
-    results = []
-    for name, policy in tqdm(policies, desc=f"final table ({len(seeds)} seeds)", unit="policy",
-                             disable=not config.progress):  # fmt: skip
+    runs = []  # (part, its scenario for this policy, name, policy), every part on the same seeds
+    for part, at_view in on_view:
+        policies = list(learned)
+        if part.teacher:  # what imitation started from, on the same seeds: learned - teacher
+            policies.append((f"{_label(part.teacher)} (teacher)",
+                             baselines.make_policy(part.teacher[0], **part.teacher[1])))  # fmt: skip
+        policies += [(name, baselines.make_policy(name)) for name in config.baselines]
         # the learned policies observe at their view, the scripted ones read the world: the same
-        # worlds and episodes as on scenario itself
-        where = seen if isinstance(policy, LearnedPolicy) else scenario
+        # worlds and episodes as on the part's scenario itself
+        runs += [(part, at_view if isinstance(policy, LearnedPolicy) else part.scenario, name,
+                  policy) for name, policy in policies]  # fmt: skip
+    results = []
+    for part, where, name, policy in tqdm(runs, desc=f"final table ({len(seeds)} seeds)",
+                                          unit="policy", disable=not config.progress):  # fmt: skip
         results += evaluate(policy, where, seeds, policy_name=name,
-                            scenario_name=config.label())  # fmt: skip
+                            scenario_name=part.label)  # fmt: skip
     rows = summarise(results)
     paired = paired_differences(results, LEARNED)
     table = to_markdown(rows)
@@ -708,7 +837,12 @@ def train(config: TrainConfig, scenario: Scenario | None = None) -> dict[str, An
     )
     to_csv(rows, out / "results.csv")
     to_csv(paired, out / "paired.csv")
-    levels = {r["policy"]: r["coverage_200_mean"] for r in rows if r["policy"] != LEARNED}
+    # the controllers' levels: their mean over the parts (those in every part of a mixture)
+    by_policy: dict[str, list[float]] = {}
+    for r in rows:
+        if r["policy"] != LEARNED and r["coverage_200_mean"] is not None:
+            by_policy.setdefault(r["policy"], []).append(r["coverage_200_mean"])
+    levels = {k: float(np.mean(v)) for k, v in by_policy.items() if len(v) == len(parts)}
     if not _write_curve(curve.points, levels, out):
         files.remove("learning_curve.png")
     report["paired"] = paired

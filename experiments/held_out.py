@@ -1,0 +1,184 @@
+"""A learned policy on held-out worlds against the best scripted controller of each family
+(issue 25, item 2).
+
+Families: the generated floor plans, caves and fields (a new map per seed), the example maps
+office-5, field-5 and cave-5 (none of them in the default training mixture), and obstacles-5,
+thesis-multi5 and comm-5. Every family runs the first ``--seeds`` held-out seeds
+(``mrcov_env.presets.HELD_OUT_SEEDS``, which no training run draws) with the ±5 m start jitter;
+the maps are sensed with line of sight, as the default mixture trains on them. Per family every
+scripted candidate runs on the same seeds, the best by mean T90 (then coverage@200) is named,
+and the learned policy is compared with it: paired differences of coverage@200 and T90, mean ±
+standard error, a level never reached counted as the episode's length (episodes cut at
+``--step-limit``). The goal: on every family coverage@200 and T90 within 2 SE of the best or
+better; on at least two, T90 better by more than 2 SE.
+
+    python -m experiments.held_out runs/<run>/model.zip             # 40 seeds, every family
+    python -m experiments.held_out runs/<run>/model.zip --seeds 4 --families office-5
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import multiprocessing
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from experiments.sensing import machine
+from mrcov_env.evaluation import evaluate, paired_value
+from mrcov_env.presets import DEFAULT_START_JITTER, HELD_OUT_SEEDS, resolve_scenario
+
+STEP_LIMIT = 600
+MAP_SET = {"line_of_sight": True}
+#: family -> overrides (besides the start jitter)
+FAMILIES: dict[str, dict] = {
+    "rooms-5": MAP_SET, "caves-5": MAP_SET, "fields-5": MAP_SET,
+    "office-5": MAP_SET, "field-5": MAP_SET, "cave-5": MAP_SET,
+    "obstacles-5": {}, "thesis-multi5": {}, "comm-5": {},
+}  # fmt: skip
+GEODESIC = {"geodesic": True, "collision_avoidance": True}
+#: (label, make_policy name, parameters): the candidates for "best scripted"
+CANDIDATES: tuple[tuple[str, str, dict], ...] = (
+    ("DisCoverage", "discoverage", {"idle_mode": "global", "sigma_theta": 1.0}),
+    ("DisCoverage (geodesic, CA)", "discoverage", {"idle_mode": "global", **GEODESIC}),
+    ("nearest frontier (geodesic, CA)", "nearest-frontier", GEODESIC),
+    ("boustrophedon planner", "boustrophedon", {}),
+    ("lawnmower", "lawnmower", {}),
+)
+LEARNED = "learned"
+METRICS = (("coverage_200", "coverage_at_200", 100.0), ("T90", "t90", 1.0))
+
+
+def _one(job) -> dict:
+    """One (family, policy) over the seeds: per seed (coverage@200 %, T90)."""
+    family, label, spec, seeds, step_limit = job
+    scenario = resolve_scenario(family, {"start_jitter": DEFAULT_START_JITTER, **FAMILIES[family]})
+    if label == LEARNED:
+        from agents.learning.policy import load_policy
+
+        policy = load_policy(spec)  # one torch thread
+        # at its view, as train.py's table runs it: the same worlds, observed as it reads them
+        scenario = policy.learner_view.env_scenario(scenario)
+    else:
+        from baselines import make_policy
+
+        policy = make_policy(spec[0], **spec[1])
+    results = evaluate(policy, scenario, seeds, policy_name=label, scenario_name=family,
+                       step_limit=step_limit)  # fmt: skip
+    values = {key: [float(paired_value(r, attr)) * scale for r in results]
+              for key, attr, scale in METRICS}  # fmt: skip
+    return {"family": family, "policy": label, **values}
+
+
+def run(model: str, n_seeds: int, families: Sequence[str], processes: int = 2,
+        step_limit: int = STEP_LIMIT, progress: bool = False) -> list[dict]:  # fmt: skip
+    seeds = list(HELD_OUT_SEEDS[:n_seeds])
+    jobs = [(f, LEARNED, model, seeds, step_limit) for f in families]
+    jobs += [(f, label, (name, params), seeds, step_limit) for f in families
+             for label, name, params in CANDIDATES]  # fmt: skip
+    with multiprocessing.get_context("spawn").Pool(processes) as pool:
+        rows = []
+        for i, row in enumerate(pool.imap_unordered(_one, jobs), 1):
+            rows.append(row)
+            if progress:
+                print(f"[{i}/{len(jobs)}] {row['family']} | {row['policy']}", file=sys.stderr,
+                      flush=True)  # fmt: skip
+    return rows
+
+
+def _mean_se(v: np.ndarray) -> tuple[float, float]:
+    return float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else math.nan
+
+
+def compare(rows: list[dict]) -> list[dict]:
+    """Per family: the best candidate (lowest mean T90, then highest coverage@200), the learned
+    policy's and its means, and learned − best, paired, mean ± SE, with the goal's verdicts."""
+    out = []
+    for family in dict.fromkeys(r["family"] for r in rows):
+        mine = {r["policy"]: r for r in rows if r["family"] == family}
+        scripted = [r for p, r in mine.items() if p != LEARNED]
+        best = min(scripted, key=lambda r: (np.mean(r["T90"]), -np.mean(r["coverage_200"])))
+        row = {"family": family, "best": best["policy"], "seeds": len(best["T90"])}
+        for key, _, _ in METRICS:
+            a, b = np.array(mine[LEARNED][key]), np.array(best[key])
+            row[f"{key}_learned"], row[f"{key}_best"] = float(a.mean()), float(b.mean())
+            row[f"{key}_diff"], row[f"{key}_se"] = _mean_se(a - b)
+        cov_ok = row["coverage_200_diff"] >= -2 * row["coverage_200_se"]
+        t90_ok = row["T90_diff"] <= 2 * row["T90_se"]
+        row["within"] = bool(cov_ok and t90_ok)
+        row["t90_better"] = bool(row["T90_diff"] < -2 * row["T90_se"])
+        out.append(row)
+    return out
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| family | best scripted | seeds | coverage@200 learned / best (%) | "
+             "Δ coverage@200 (points) | T90 learned / best | Δ T90 (steps) | goal |",
+             "|---|---|---:|---:|---:|---:|---:|---|"]  # fmt: skip
+    for r in compare(rows):
+        verdict = ("T90 better by > 2 SE" if r["t90_better"] else
+                   "within 2 SE" if r["within"] else "missed")  # fmt: skip
+        lines.append(
+            f"| {r['family']} | {r['best']} | {r['seeds']} | {r['coverage_200_learned']:.1f} / "
+            f"{r['coverage_200_best']:.1f} | {r['coverage_200_diff']:+.1f} ± "
+            f"{r['coverage_200_se']:.1f} | {r['T90_learned']:.1f} / {r['T90_best']:.1f} | "
+            f"{r['T90_diff']:+.1f} ± {r['T90_se']:.1f} | {verdict} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def scripted_table(rows: list[dict]) -> str:
+    """Every candidate and the learned policy per family: mean coverage@200 and T90."""
+    policies = [LEARNED] + [c[0] for c in CANDIDATES]
+    lines = ["| family | " + " | ".join(policies) + " |", "|---|" + "---:|" * len(policies)]
+    for family in dict.fromkeys(r["family"] for r in rows):
+        mine = {r["policy"]: r for r in rows if r["family"] == family}
+        cells = [f"{np.mean(mine[p]['coverage_200']):.1f} % / {np.mean(mine[p]['T90']):.0f}"
+                 for p in policies]  # fmt: skip
+        lines.append(f"| {family} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.held_out",
+                                 description=__doc__.split("\n\n")[0])  # fmt: skip
+    ap.add_argument("model", help="the learned policy's checkpoint (train.py's model.zip)")
+    ap.add_argument("--seeds", type=int, default=40, help="held-out seeds per family (default: 40)")
+    ap.add_argument("--families", nargs="+", default=list(FAMILIES), choices=FAMILIES,
+                    help="families (default: all nine)")  # fmt: skip
+    ap.add_argument("--processes", type=int, default=2, help="worker processes (default: 2)")
+    ap.add_argument("--step-limit", type=int, default=STEP_LIMIT,
+                    help=f"steps per episode at most, 200 to 2000 (default: {STEP_LIMIT})")  # fmt: skip
+    ap.add_argument("--out", help="also write the tables to this markdown file")
+    ap.add_argument("--progress", action="store_true", help="one line per finished job on stderr")
+    args = ap.parse_args(argv)
+    if not 2 <= args.seeds <= len(HELD_OUT_SEEDS):
+        ap.error(f"--seeds {args.seeds}: expected 2 to {len(HELD_OUT_SEEDS)}")
+    if not 1 <= args.processes <= 64:
+        ap.error(f"--processes {args.processes}: expected 1 to 64")
+    if not 200 <= args.step_limit <= 2000:  # coverage@200 needs 200 steps
+        ap.error(f"--step-limit {args.step_limit}: expected 200 to 2000")
+    try:  # the checkpoint is untrusted input: checked (and refused in one line) before any work
+        from agents.learning.policy import load_policy
+
+        load_policy(args.model)
+    except (ValueError, TypeError, OSError) as exc:
+        ap.error(f"model {args.model!r}: {exc}")
+    if args.out is not None and Path(args.out).is_dir():
+        ap.error(f"--out {args.out!r} is a directory: expected a file path")
+    rows = run(args.model, args.seeds, args.families, args.processes, args.step_limit,
+               args.progress)  # fmt: skip
+    text = (f"Held-out evaluation of {args.model} on {machine()}: {args.seeds} seeds per family, "
+            f"episodes cut at {args.step_limit} steps.\n\n{table(rows)}\n"
+            f"coverage@200 / T90 (means) of every policy:\n\n{scripted_table(rows)}")  # fmt: skip
+    print(text)
+    if args.out is not None:
+        Path(args.out).write_text(text, encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
