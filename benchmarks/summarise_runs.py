@@ -2,7 +2,8 @@
 of the learned policy against each controller, the learning curve and the time of each phase.
 
     for s in 0 1 2; do python train.py --seed $s --out runs/seed$s; done
-    python benchmarks/summarise_runs.py runs/seed0 runs/seed1 runs/seed2
+    python benchmarks/summarise_runs.py runs/seed0 runs/seed1 runs/seed2 --against teacher \
+        discoverage --only-against      # a mixture's rows: per part, against these two
 
 A goal is met when the learned policy is not worse than the controller by more than two standard
 errors: coverage difference + 2 SE >= 0 and T90 difference - 2 SE <= 0 (``--goal at-least``),
@@ -36,16 +37,18 @@ def main(argv=None) -> None:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     p.add_argument("runs", nargs="+", type=Path, help="output folders of train.py")
     p.add_argument("--against", nargs="+", default=["discoverage"],
-                   help="controllers the goal is checked on")  # fmt: skip
+                   help="controllers the goal is checked on ('teacher': each part's teacher)")  # fmt: skip
     p.add_argument("--goal", choices=tuple(GOALS), default="at-least",
                    help="at-least: coverage + 2 SE >= 0 and T90 - 2 SE <= 0 (issue 8's goal (a)); "
                         "more-mines: mines@100 - 2 SE > 0 (goal (b) on clustered-5)")  # fmt: skip
+    p.add_argument("--only-against", action="store_true",
+                   help="print only the rows against the --against controllers")  # fmt: skip
     args = p.parse_args(argv)
     text, check = GOALS[args.goal]
 
-    print("| run | seed | vs | pairs | Δ coverage@200 (points) | Δ T90 (steps) | Δ mines@100 "
-          f"| goal ({text}) |")  # fmt: skip
-    print("|---|---:|---|---:|---:|---:|---:|---|")
+    print("| run | seed | scenario | vs | pairs | Δ coverage@200 (points) | Δ T90 (steps) | "
+          f"Δ mines@100 | goal ({text}) |")  # fmt: skip
+    print("|---|---:|---|---|---:|---:|---:|---:|---|")
     for run in args.runs:
         seed = json.loads((run / "report.json").read_text())["config"]["seed"]
         with (run / "paired.csv").open() as fh:
@@ -53,10 +56,14 @@ def main(argv=None) -> None:
                 c, cse = _f(row["coverage_200_diff"]), _f(row["coverage_200_se"])
                 t, tse = _f(row["T90_diff"]), _f(row["T90_se"])
                 m, mse = _f(row["mines_100_diff"]), _f(row["mines_100_se"])
-                ok = None not in (c, t, m) and check(c, cse, t, tse, m, mse)
-                goal = ("met" if ok else "missed") if row["against"] in args.against else ""
-                print(f"| {run.name} | {seed} | {row['against']} | {row['pairs']} | "
-                      f"{c:+.1f} ± {cse:.1f} | {t:+.1f} ± {tse:.1f} | {m:+.1f} ± {mse:.1f} | {goal} |")  # fmt: skip
+                ok = None not in (c, t, m, cse, tse, mse) and check(c, cse, t, tse, m, mse)
+                name = "teacher" if row["against"].endswith(" (teacher)") else row["against"]
+                goal = ("met" if ok else "missed") if name in args.against else ""
+                if args.only_against and not goal:
+                    continue
+                print(f"| {run.name} | {seed} | {short_label(row['scenario'])} | "
+                      f"{row['against']} | {row['pairs']} | {_pm(c, cse)} | {_pm(t, tse)} | "
+                      f"{_pm(m, mse)} | {goal} |")  # fmt: skip
 
     episodes = {json.loads((r / "report.json").read_text())["config"]["curve_episodes"]
                 for r in args.runs}  # fmt: skip
@@ -75,6 +82,17 @@ def main(argv=None) -> None:
         print(f"| {run.name} | {curve} | {t90} | {mines} | {ppo_improves(rep['curve'])} | "
               f"{rep['selected']['timesteps']} | {dagger_s:.0f} | "
               f"{t['learn_seconds']:.0f} | {t['samples_per_s']:.0f} |")  # fmt: skip
+
+
+def _pm(value: float | None, se: float | None) -> str:
+    return "–" if value is None else f"{value:+.1f} ± {se or 0:.1f}"
+
+
+def short_label(label: str) -> str:
+    """A table's scenario label without the settings every row shares (the ±5 m jitter)."""
+    name, _, settings = label.partition("[")
+    kept = [kv for kv in settings.rstrip("]").split(",") if kv and not kv.startswith("start_jitter=")]
+    return name + (f" ({', '.join(kept)})" if kept else "")
 
 
 def ppo_improves(curve: list[dict]) -> str:
