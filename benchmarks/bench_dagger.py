@@ -58,7 +58,7 @@ def main(argv=None) -> None:
     d = TrainConfig()
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    p.add_argument("--scenario", default=d.scenario, help="preset name")
+    p.add_argument("--scenario", default="thesis-multi5", help="preset name")
     p.add_argument("--rounds", type=int, default=d.dagger_rounds, help="DAgger rounds")
     p.add_argument("--episodes", type=int, default=d.dagger_episodes, help="episodes per round")
     p.add_argument("--epochs", type=int, default=d.dagger_epochs, help="refit epochs per round")

@@ -2,7 +2,7 @@
 configuration, side by side with one ``parallel_env`` (default observation) and with one
 ``parallel_env`` at the learner's view, in one run.
 
-``train.py``'s configuration: ``TrainConfig()``'s scenario (thesis-multi5) seen through its
+``train.py``'s configuration: thesis-multi5 (``TrainConfig(scenario="thesis-multi5")``) seen through its
 ``LearnerView`` (the crop in 4 m cells, the map pooled 2x, the frontier key, the critic's key,
 direction-vector actions), ``parallel=False`` kernels as SB3 gets them. Every system is stepped
 with uniform random actions drawn before the clock starts, resets included (episodes of
@@ -86,8 +86,9 @@ def main(argv=None) -> None:
     )
     p.add_argument("--out", help="also write the markdown table to this file")
     args = p.parse_args(argv)
-    config = TrainConfig()
-    scenario = config.validate()
+    config = TrainConfig(scenario="thesis-multi5")
+    [part] = config.validate()
+    scenario = part.scenario
     view = config.view(scenario)
     seen = view.env_scenario(scenario)
     steps, seed = args.episode_steps, args.seed

@@ -215,8 +215,10 @@ def train_setup(setup: dict, seed: int = 0, target_kl: bool = True):
     from baselines import make_policy
     from mrcov_env.actions import turn_to_vector
 
-    config = TrainConfig(n_envs=setup.get("n_envs", TrainConfig.n_envs), progress=False)
-    scenario = config.validate()
+    config = TrainConfig(scenario="thesis-multi5", n_envs=setup.get("n_envs", TrainConfig.n_envs),
+                         progress=False)  # fmt: skip
+    [part] = config.validate()
+    scenario = part.scenario
     view = config.view(scenario)
     seen = view.env_scenario(scenario)
     venv = view.wrap(make_vec_env(seen, config.n_envs, seed, critic=view.critic,
