@@ -119,3 +119,7 @@ def test_train_on_a_mixture_end_to_end(tmp_path, capsys):
                                            "lawnmower"]  # fmt: skip
     assert all(r["labels"] > 0 for r in report["dagger"]["rounds"])
     assert report["curve"][0]["timesteps"] == 0
+    again = tmp_path / "again"  # same seed, same run: every table byte for byte
+    assert train.main([*argv[:-2], str(again), "--no-progress"]) == 0
+    for name in ("results.csv", "paired.csv", "learning_curve.csv"):
+        assert (again / name).read_bytes() == (out / name).read_bytes(), name
