@@ -88,6 +88,12 @@ def test_parts_that_one_policy_cannot_read_together_are_refused(tmp_path, capsys
     with pytest.raises(SystemExit):
         train.main(["--scenario", path, "--n-envs", "2", "--n-workers", "2"])
     assert "n_workers = 2 is invalid with a mixture" in capsys.readouterr().err
+    for option in ("--curve-episodes", "--dagger-episodes"):  # each part needs one
+        with pytest.raises(SystemExit):
+            train.main(["--curve-episodes", "20", option, "3"])
+        assert f"{option[2:].replace('-', '_')} = 3 is too few for the mixture's 7 parts" in (
+            capsys.readouterr().err)
+    train.TrainConfig(teacher="none", dagger_episodes=1).validate()  # no DAgger: not dealt
 
 
 def test_train_on_a_mixture_end_to_end(tmp_path, capsys):

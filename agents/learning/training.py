@@ -290,7 +290,9 @@ class TrainConfig:
         return rollout + labels
 
     def _check_memory(self, parts: list[TrainingPart]) -> None:
-        episodes = allot(self.dagger_episodes, [p.worlds for p in parts], "dagger_episodes")
+        taught = [p.worlds for p in parts if p.teacher]
+        counts = iter(allot(self.dagger_episodes, taught, "dagger_episodes") if taught else [])
+        episodes = [next(counts) if p.teacher else 0 for p in parts]  # as train() deals them
         need = 0
         for part, n in zip(parts, episodes, strict=True):
             try:
@@ -506,6 +508,7 @@ class TrainConfig:
         if self.n_workers:
             raise ValueError(f"n_workers = {self.n_workers} is invalid with a mixture: its "
                              "parts step in this process; expected 0")  # fmt: skip
+        allot(self.curve_episodes, [p.worlds for p in parts], "curve_episodes")  # one each
         first = parts[0]
         view = self.view(first.scenario)
         for part in parts[1:]:
