@@ -65,6 +65,10 @@ def main(argv=None) -> None:
                       f"{row['against']} | {row['pairs']} | {_pm(c, cse)} | {_pm(t, tse)} | "
                       f"{_pm(m, mse)} | {goal} |")  # fmt: skip
 
+    print("\nlearned vs its teacher, per scenario: coverage@200 / T90 (seeds that reached 90 %), "
+          "means over the table's seeds\n")  # fmt: skip
+    print(parts_table(args.runs))
+
     episodes = {json.loads((r / "report.json").read_text())["config"]["curve_episodes"]
                 for r in args.runs}  # fmt: skip
     print(f"\n| run | curve: coverage@200 % (mean ± s.e., {'/'.join(map(str, sorted(episodes)))} "
@@ -93,6 +97,34 @@ def short_label(label: str) -> str:
     name, _, settings = label.partition("[")
     kept = [kv for kv in settings.rstrip("]").split(",") if kv and not kv.startswith("start_jitter=")]
     return name + (f" ({', '.join(kept)})" if kept else "")
+
+
+def parts_table(runs: list[Path]) -> str:
+    """Per scenario (a mixture's parts), the learned policy's and its teacher's coverage@200 and
+    T90 (means over the table's seeds) in each run, side by side."""
+    cells: dict[str, dict[str, str]] = {}
+    for run in runs:
+        with (run / "results.csv").open() as fh:
+            rows = list(csv.DictReader(fh))
+        for part in dict.fromkeys(r["scenario"] for r in rows):
+            mine = {r["policy"]: r for r in rows if r["scenario"] == part}
+            teacher = next((r for p, r in mine.items() if p.endswith(" (teacher)")), None)
+            shown = [_cov_t90(mine.get("learned")), _cov_t90(teacher)]
+            cells.setdefault(short_label(part), {})[run.name] = " vs ".join(shown)
+    head = " | ".join(r.name for r in runs)
+    lines = [f"| scenario | {head} |", "|---|" + "---|" * len(runs)]
+    for part, by_run in cells.items():
+        lines.append(f"| {part} | " + " | ".join(by_run.get(r.name, "–") for r in runs) + " |")
+    return "\n".join(lines)
+
+
+def _cov_t90(row: dict | None) -> str:
+    if row is None:
+        return "–"
+    cov, t90 = _f(row["coverage_200_mean"]), _f(row["T90_mean"])
+    cov_s = "–" if cov is None else f"{100 * cov:.1f} %"
+    t90_s = "–" if t90 is None else f"{t90:.0f}"
+    return f"{cov_s} / {t90_s} ({row['T90_n']}/{row['seeds']})"
 
 
 def ppo_improves(curve: list[dict]) -> str:

@@ -12,6 +12,11 @@ summarise_runs = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(summarise_runs)
 
 
+RESULTS = ("policy,scenario,seeds,coverage_200_mean,T90_mean,T90_n\n"
+           "learned,thesis-multi5[start_jitter=5.0],20,0.99,131.5,20\n"
+           "vig (teacher),thesis-multi5[start_jitter=5.0],20,0.98,,0\n")
+
+
 def _point(step, cov, t90=130.0):
     return {"timesteps": step, "coverage_200": cov, "coverage_200_se": 0.001, "T90": t90,
             "mines_100": 110.0}  # fmt: skip
@@ -39,6 +44,7 @@ def test_the_tables_read_each_run_folder(tmp_path, capsys):
               "selected": curve[0], "dagger": {"rounds": [{"seconds": 10.0}]},
               "throughput": {"learn_seconds": 100.0, "samples_per_s": 1200.0}}  # fmt: skip
     (run / "report.json").write_text(json.dumps(report))
+    (run / "results.csv").write_text(RESULTS)
     (run / "paired.csv").write_text(
         "against,scenario,pairs,coverage_200_diff,coverage_200_se,T90_diff,T90_se,mines_100_diff,"
         "mines_100_se\ndiscoverage,thesis-multi5[start_jitter=5.0],20,0.5,0.4,-5.4,4.4,5.1,2.3\n"
@@ -59,6 +65,7 @@ def test_the_more_mines_goal_needs_two_standard_errors_against_each_controller(t
     report = {"config": {"seed": 1, "curve_episodes": 40}, "curve": curve, "selected": curve[1],
               "throughput": {"learn_seconds": 1.0, "samples_per_s": 1.0}}  # fmt: skip
     (run / "report.json").write_text(json.dumps(report))
+    (run / "results.csv").write_text(RESULTS)
     (run / "paired.csv").write_text(
         "against,scenario,pairs,coverage_200_diff,coverage_200_se,T90_diff,T90_se,mines_100_diff,"
         "mines_100_se\ndiscoverage,c,40,0.0,0.3,10.0,3.0,9.0,3.9\nvig,c,40,0.8,0.4,-6.7,2.8,7.2,3.8\n"
@@ -79,6 +86,7 @@ def test_a_mixture_s_rows_name_their_part_and_can_be_kept_to_the_teachers(tmp_pa
     report = {"config": {"seed": 2, "curve_episodes": 20}, "curve": curve, "selected": curve[1],
               "throughput": {"learn_seconds": 1.0, "samples_per_s": 1.0}}  # fmt: skip
     (run / "report.json").write_text(json.dumps(report))
+    (run / "results.csv").write_text(RESULTS)
     (run / "paired.csv").write_text(
         "against,scenario,pairs,coverage_200_diff,coverage_200_se,T90_diff,T90_se,mines_100_diff,"
         "mines_100_se\nlawnmower (teacher),\"rooms-5[start_jitter=5.0,line_of_sight=True]\",20,"
@@ -90,3 +98,16 @@ def test_a_mixture_s_rows_name_their_part_and_can_be_kept_to_the_teachers(tmp_pa
     assert rows[0].startswith("| mix | 2 | rooms-5 (line_of_sight=True) | lawnmower (teacher) |")
     assert rows[0].endswith("| missed |")  # 1.5 points below, 2 SE = 1.0: not within
     assert rows[1] == "| mix | 2 | rooms-5 | vig | 20 | – | – | – | missed |" and len(rows) == 2
+
+
+def test_the_parts_table_puts_each_run_s_learned_policy_beside_its_teacher(tmp_path, capsys):
+    runs = []
+    for name in ("a", "b"):
+        run = tmp_path / name
+        run.mkdir()
+        (run / "results.csv").write_text(RESULTS)
+        runs.append(run)
+    table = summarise_runs.parts_table(runs).splitlines()
+    assert table[0] == "| scenario | a | b |"
+    assert table[2] == ("| thesis-multi5 | 99.0 % / 132 (20/20) vs 98.0 % / – (0/20) | "
+                        "99.0 % / 132 (20/20) vs 98.0 % / – (0/20) |")  # fmt: skip
