@@ -129,3 +129,15 @@ def test_train_on_a_mixture_end_to_end(tmp_path, capsys):
     assert train.main([*argv[:-2], str(again), "--no-progress"]) == 0
     for name in ("results.csv", "paired.csv", "learning_curve.csv"):
         assert (again / name).read_bytes() == (out / name).read_bytes(), name
+
+
+def test_crop_cell_sets_the_cells_of_the_crop_the_policy_reads():
+    from mrcov_env.presets import get_scenario
+
+    s = get_scenario("rooms-5")
+    assert TrainConfig().view(s).local_cell == 4  # 64 m in 16 x 16
+    small = s.replace(obs_local_size=32)
+    view = TrainConfig(crop_cell=2).view(small)
+    assert view.local_cell == 2 and view.actor_space(small)["local"].shape == (7, 16, 16)
+    with pytest.raises(SystemExit):
+        train.main(["--crop-cell", "0"])

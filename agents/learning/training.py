@@ -31,7 +31,7 @@ from agents.learning.dagger import dagger, default_teacher
 from agents.learning.policy import LearnedPolicy
 from agents.learning.ppo import actor_parameters, make_ppo
 from agents.learning.worlds import TrainingPart, allot, is_mixture, mixture_spec, part_label
-from agents.observation.view import LearnerView
+from agents.observation.view import DEFAULT_POOLS, LearnerView
 from mrcov_env.evaluation import (
     evaluate,
     paired_differences,
@@ -86,6 +86,7 @@ LIMITS: dict[str, tuple[int, int] | tuple[float, float]] = {
     "n_envs": (1, MAX_N_ENVS),
     "n_workers": (0, MAX_N_ENVS),
     "torch_threads": (1, 256),
+    "crop_cell": (1, 64),
     "eval_episodes": (1, CURVE_SEED_BASE - EVAL_SEED_BASE),
     "eval_every": (1, MAX_TIMESTEPS),
     "curve_episodes": (1, 10_000),
@@ -179,6 +180,13 @@ class TrainConfig:
     torch_threads: int = _field(
         1, "torch threads (1: the env and the network alternate, more threads only spin-wait)"
     )
+    crop_cell: int = _field(
+        DEFAULT_POOLS["local"],
+        "metres per cell of the crop the policy reads (the env builds it so, block-max of the 1 m "
+        "crop; the largest size up to this that divides the crop and leaves 8 cells): 4 turns "
+        "the 64 m crop into 16 x 16; 2 shows 3 m doors that 4 m cells wall over (with "
+        "--set obs_local_size=32, the same 16 x 16)",
+    )
     heading_vector: bool = _field(
         True,
         "the learned policy acts with a target direction (cos, sin), turned into the env's "
@@ -258,7 +266,8 @@ class TrainConfig:
         evaluations are built at it (``LearnerView.env_scenario``)."""
         return LearnerView.fit(scenario, frontier=self.frontier_features,
                                mine_frontier=self.reads_mines(), critic=True,
-                               heading_vector=self.heading_vector)  # fmt: skip
+                               heading_vector=self.heading_vector,
+                               pools={**DEFAULT_POOLS, "local": self.crop_cell})  # fmt: skip
 
     def memory_estimate(self, scenario: Scenario, worlds: int | None = None,
                         episodes: int | None = None, teacher: bool | None = None) -> int:  # fmt: skip
