@@ -78,11 +78,14 @@ def _run(ident: str, code: str) -> dict:
 
 
 @pytest.mark.parametrize("ident, info, code", SNIPPETS, ids=_ids(SNIPPETS))
-def test_snippet_runs(ident, info, code):
+def test_snippet_runs(ident, info, code, tmp_path, monkeypatch):
     if info == "python skip-ci":
         compile(code, ident, "exec")  # not run: its library is not installed in CI
         return
     assert info == "python", f"{ident}: unknown fence {info!r} (python or python skip-ci)"
+    # in a folder of its own, as a reader runs it: what a library writes to its working directory
+    # by default (skrl's runs/<time>_MAPPO checkpoints) stays out of the checkout
+    monkeypatch.chdir(tmp_path)
     _run(ident, code)
 
 
