@@ -141,3 +141,31 @@ def test_crop_cell_sets_the_cells_of_the_crop_the_policy_reads():
     assert view.local_cell == 2 and view.actor_space(small)["local"].shape == (7, 16, 16)
     with pytest.raises(SystemExit):
         train.main(["--crop-cell", "0"])
+
+
+def test_a_huge_or_overlong_mixture_file_is_refused_in_one_line(tmp_path, capsys):
+    from mrcov_env.scenario import MAX_TOML_BYTES
+
+    huge = tmp_path / "huge.toml"
+    with open(huge, "wb") as fh:  # sparse: a declared size, nothing to read
+        fh.truncate(MAX_TOML_BYTES + 1)
+    many = tmp_path / "many.toml"
+    many.write_text('[[part]]\nscenario = "thesis-multi5"\n' * 65)
+    for path, message in ((huge, f"is {MAX_TOML_BYTES + 1:,} bytes, expected at most"),
+                          (many, "1 to 64 [[part]] tables")):  # fmt: skip
+        with pytest.raises(SystemExit) as exc:
+            train.main(["--scenario", str(path), "--out", str(tmp_path / "run")])
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and len(err.strip().splitlines()) == 1
+        assert message in err, err
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_mixture_file_is_read_once_per_config(tmp_path):
+    path = tmp_path / "mix.toml"
+    path.write_text(_part("thesis-multi5", 1, 'teacher = "lawnmower"\n'))
+    config = TrainConfig(scenario=str(path), n_envs=1)
+    assert [p.teacher[0] for p in config.parts()] == ["lawnmower"]
+    path.write_text(_part("thesis-multi5", 1, 'teacher = "vig"\n'))  # changed behind its back
+    assert config.teachers() == [("lawnmower", {})]  # the parts it resolved, not a second read
+    assert TrainConfig(scenario=str(path)).teachers() == [("vig", {})]

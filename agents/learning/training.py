@@ -30,7 +30,7 @@ from agents.learning.checkpoint import load_checkpoint, save_checkpoint
 from agents.learning.dagger import dagger, default_teacher
 from agents.learning.policy import LearnedPolicy
 from agents.learning.ppo import actor_parameters, make_ppo
-from agents.learning.worlds import TrainingPart, allot, is_mixture, mixture_spec, part_label
+from agents.learning.worlds import TrainingPart, allot, part_label, read_mixture
 from agents.observation.view import DEFAULT_POOLS, LearnerView
 from mrcov_env.evaluation import (
     evaluate,
@@ -299,11 +299,8 @@ class TrainConfig:
         return rollout + labels
 
     def _check_memory(self, parts: list[TrainingPart]) -> None:
-        taught = [p.worlds for p in parts if p.teacher]
-        counts = iter(allot(self.dagger_episodes, taught, "dagger_episodes") if taught else [])
-        episodes = [next(counts) if p.teacher else 0 for p in parts]  # as train() deals them
         need = 0
-        for part, n in zip(parts, episodes, strict=True):
+        for part, n in zip(parts, self.dagger_counts(parts), strict=True):
             try:
                 check_memory(part.scenario, n_envs=part.worlds)  # the part's worlds
             except ValueError as exc:
@@ -367,9 +364,30 @@ class TrainConfig:
         """The tables' scenario column: the scenario's name with the overrides applied."""
         return part_label(self.scenario_name, self._overrides())
 
+    def mixture(self) -> list[dict[str, Any]] | None:
+        """The mixture's checked parts (``agents.learning.worlds.read_mixture``), or None for one
+        scenario. A mixture file is read once per ``scenario`` value: every later question
+        (the parts, the teachers, the view's mine key) sees the same parts."""
+        key = None if isinstance(self.scenario, Scenario) else self.scenario
+        cached = self.__dict__.get("_mixture")
+        if cached is None or cached[0] is not key:
+            self.__dict__["_mixture"] = cached = (key, None if key is None else read_mixture(key))
+        return cached[1]
+
     def is_mixture(self) -> bool:
         """Whether the run trains on a mixture (``agents.learning.worlds``)."""
-        return not isinstance(self.scenario, Scenario) and is_mixture(self.scenario)
+        return self.mixture() is not None
+
+    def dagger_counts(self, parts: list[TrainingPart]) -> list[int]:
+        """DAgger's episodes a round per part: ``dagger_episodes`` dealt to the parts with a
+        teacher in proportion to their worlds (``allot``), 0 to the others."""
+        taught = [p.worlds for p in parts if p.teacher]
+        counts = iter(allot(self.dagger_episodes, taught, "dagger_episodes") if taught else [])
+        return [next(counts) if p.teacher else 0 for p in parts]
+
+    def curve_counts(self, parts: list[TrainingPart]) -> list[int]:
+        """The learning curve's episodes per part: ``curve_episodes`` dealt as the worlds."""
+        return allot(self.curve_episodes, [p.worlds for p in parts], "curve_episodes")
 
     def parts(self) -> list[TrainingPart]:
         """The scenarios the run trains on, resolved (:meth:`resolve` for one, with all
@@ -377,7 +395,7 @@ class TrainConfig:
         label and teacher."""
         if not self.is_mixture():
             return [TrainingPart(self.label(), self.resolve(), self.n_envs, self.teacher_spec())]
-        spec = mixture_spec(self.scenario)
+        spec = self.mixture()
         worlds = allot(self.n_envs, [p["worlds"] for p in spec], "n_envs")
         out = []
         for i, (p, k) in enumerate(zip(spec, worlds, strict=True)):
@@ -416,7 +434,7 @@ class TrainConfig:
         if not self.is_mixture():
             return [self.teacher_spec()]
         return [self.teacher_spec(p["scenario"], p.get("teacher"), p.get("teacher_param"))
-                for p in mixture_spec(self.scenario)]  # fmt: skip
+                for p in self.mixture()]  # fmt: skip
 
     def reads_mines(self) -> bool:
         """Whether the policy gets the ``mine_frontier`` key: ``mine_features``, or by default
@@ -517,7 +535,7 @@ class TrainConfig:
         if self.n_workers:
             raise ValueError(f"n_workers = {self.n_workers} is invalid with a mixture: its "
                              "parts step in this process; expected 0")  # fmt: skip
-        allot(self.curve_episodes, [p.worlds for p in parts], "curve_episodes")  # one each
+        self.curve_counts(parts)  # one episode each at least
         first = parts[0]
         view = self.view(first.scenario)
         for part in parts[1:]:
@@ -571,7 +589,7 @@ def _curve_point(model, config: TrainConfig, seen: list[tuple[TrainingPart, Scen
                  timesteps: int) -> dict[str, Any]:  # fmt: skip
     """The learned policy on the curve's own seeds (``curve_episodes`` dealt to the parts,
     each part's scenario at the view): mean and standard error of each metric over them all."""
-    counts = allot(config.curve_episodes, [part.worlds for part, _ in seen], "curve_episodes")
+    counts = config.curve_counts([part for part, _ in seen])
     res, first = [], CURVE_SEED_BASE
     for (part, scenario), n in zip(seen, counts, strict=True):
         res += evaluate(LearnedPolicy(model), scenario, range(first, first + n),
@@ -753,9 +771,10 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
                               "view": view.to_json()}  # fmt: skip
     files = list(RUN_FILES)
 
-    taught = [(p, s) for p, s in zip(parts, seen, strict=True) if p.teacher]
+    taught = [(p, s, n) for p, s, n in zip(parts, seen, config.dagger_counts(parts), strict=True)
+              if p.teacher]  # fmt: skip
     if taught:
-        labels = list(dict.fromkeys(_label(p.teacher) for p, _ in taught))
+        labels = list(dict.fromkeys(_label(p.teacher) for p, _, _ in taught))
         desc = f"DAgger from {labels[0]}" if len(labels) == 1 else f"DAgger ({len(labels)} teachers)"
         bar = tqdm(total=config.dagger_rounds + 1, desc=desc, unit="round",
                    disable=not config.progress)  # fmt: skip
@@ -767,9 +786,8 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
             bar.update(1)
 
         turn_rate = parts[0].scenario.max_turn_rate if view.heading_vector else None
-        episodes = allot(config.dagger_episodes, [p.worlds for p, _ in taught], "dagger_episodes")
         tasks = [(baselines.make_policy(p.teacher[0], **p.teacher[1]), s, None, n)
-                 for (p, s), n in zip(taught, episodes, strict=True)]  # fmt: skip
+                 for p, s, n in taught]  # fmt: skip
         data, rounds = dagger(model, tasks, rounds=config.dagger_rounds,
                               epochs=config.dagger_epochs,
                               seed_base=DAGGER_SEED_BASE, max_steps=config.dagger_max_steps,

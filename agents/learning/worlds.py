@@ -30,7 +30,7 @@ from mrcov_env.scenario import Scenario, load_toml
 from mrcov_env.untrusted import shorten
 
 __all__ = ["DEFAULT_MIXTURE", "MIXTURES", "TrainingPart", "allot", "is_mixture", "mixture_spec",
-           "part_label"]
+           "part_label", "read_mixture"]
 
 MAX_PARTS = 64
 PART_KEYS = ("scenario", "worlds", "set", "teacher", "teacher_param")
@@ -61,17 +61,31 @@ class TrainingPart:
     teacher: tuple[str, dict[str, Any]] | None
 
 
+def _read(source: Any) -> dict[str, Any] | None:
+    """A file's top-level table if ``source`` names a TOML file that holds ``[[part]]`` tables,
+    else None (read once, size-checked; a file that cannot be read is left to the scenario
+    resolution, whose error names it)."""
+    if not is_scenario_file(source):  # the one rule of what names a file
+        return None
+    try:
+        data = load_toml(source)
+    except (OSError, ValueError):
+        return None
+    return data if "part" in data else None
+
+
 def is_mixture(source: Any) -> bool:
     """Whether ``source`` names a mixture: a name in :data:`MIXTURES`, or a TOML file whose
-    top level holds ``[[part]]`` tables (read, size-checked, to tell)."""
+    top level holds ``[[part]]`` tables."""
+    return (isinstance(source, str) and source in MIXTURES) or _read(source) is not None
+
+
+def read_mixture(source: Any) -> list[dict[str, Any]] | None:
+    """:func:`mixture_spec` of a mixture, None for anything else; a file is read once."""
     if isinstance(source, str) and source in MIXTURES:
-        return True
-    if not is_scenario_file(source):  # the one rule of what names a file
-        return False
-    try:
-        return "part" in load_toml(source)
-    except (OSError, ValueError):  # resolving it as a scenario file says what is wrong
-        return False
+        return mixture_spec(source)
+    data = _read(source)
+    return None if data is None else _checked(data, source)
 
 
 def mixture_spec(source: str | os.PathLike) -> list[dict[str, Any]]:
@@ -79,13 +93,16 @@ def mixture_spec(source: str | os.PathLike) -> list[dict[str, Any]]:
     ``TypeError`` in one line naming the file, the part and the field."""
     if isinstance(source, str) and source in MIXTURES:
         return [dict(p) for p in MIXTURES[source]]
+    return _checked(load_toml(source), source)
+
+
+def _checked(data: dict[str, Any], source: str | os.PathLike) -> list[dict[str, Any]]:
     shown = shorten(os.fspath(source), 200)
-    data = load_toml(source)
     extra = sorted(set(data) - {"part"})
     if extra:
         raise ValueError(f"mixture file {shown}: unknown top-level key {shorten(extra[0])}: "
                          "expected only [[part]] tables")  # fmt: skip
-    parts = data["part"]
+    parts = data.get("part")
     if not isinstance(parts, list) or not 1 <= len(parts) <= MAX_PARTS:
         raise ValueError(f"mixture file {shown}: 'part' must be 1 to {MAX_PARTS} [[part]] tables, "
                          f"got {shorten(parts)}")  # fmt: skip
