@@ -32,11 +32,11 @@ from mrcov_env.evaluation import evaluate, paired_value
 from mrcov_env.presets import DEFAULT_START_JITTER, HELD_OUT_SEEDS, resolve_scenario
 
 STEP_LIMIT = 600
-MAP_SET = {"line_of_sight": True}
+LINE_OF_SIGHT = {"line_of_sight": True}
 #: family -> overrides (besides the start jitter)
 FAMILIES: dict[str, dict] = {
-    "rooms-5": MAP_SET, "caves-5": MAP_SET, "fields-5": MAP_SET,
-    "office-5": MAP_SET, "field-5": MAP_SET, "cave-5": MAP_SET,
+    "rooms-5": LINE_OF_SIGHT, "caves-5": LINE_OF_SIGHT, "fields-5": LINE_OF_SIGHT,
+    "office-5": LINE_OF_SIGHT, "field-5": LINE_OF_SIGHT, "cave-5": LINE_OF_SIGHT,
     "obstacles-5": {}, "thesis-multi5": {}, "comm-5": {},
 }  # fmt: skip
 GEODESIC = {"geodesic": True, "collision_avoidance": True}
