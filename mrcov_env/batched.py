@@ -411,10 +411,11 @@ class BatchedEnv:
         a, w, s = self._batch.arrays, self._batch.worlds[0], self.scenario
         frontier = buffers.get("frontier", _NO_FEATURES[0])  # (0, F): the key is not observed
         mines = buffers.get("mine_frontier", _NO_FEATURES[1])
+        paths = buffers.get("frontier_path", _NO_FEATURES[2])
         return (
             a["positions"], a["headings"], a["planes"], a["gplanes"], a["counts"],
             a["mine_finder"], self._n_free, s.max_steps, w.factor, s.obs_local_size,
-            buffers["local"], buffers["global"], buffers["state"], frontier, mines,
+            buffers["local"], buffers["global"], buffers["state"], frontier, mines, paths,
         )  # fmt: skip
 
     def _encode(self, buffers: dict):
@@ -446,19 +447,19 @@ class BatchedEnv:
 @njit(nogil=True, inline="always")
 def _step_and_observe_world(
     k, controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
-    mine_finder, n_free, max_steps, factor, size, local, glob, state, frontier, mines,
+    mine_finder, n_free, max_steps, factor, size, local, glob, state, frontier, mines, paths,
 ):  # fmt: skip
     move_and_sense(k, controls, *sense_args)
     account(k, *account_args)
     observe_world(
         k, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
-        size, local, glob, state, frontier, mines,
+        size, local, glob, state, frontier, mines, paths,
     )  # fmt: skip
 
 
 def _step_and_observe_impl(
     controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
-    mine_finder, n_free, max_steps, factor, size, local, glob, state, frontier, mines,
+    mine_finder, n_free, max_steps, factor, size, local, glob, state, frontier, mines, paths,
 ):  # fmt: skip
     """``WorldBatch.step`` and ``observe_worlds`` fused, world by world: each world is observed
     while its planes are still in cache."""
@@ -466,6 +467,7 @@ def _step_and_observe_impl(
         _step_and_observe_world(
             k, controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
             mine_finder, n_free, max_steps, factor, size, local, glob, state, frontier, mines,
+            paths,
         )  # fmt: skip
 
 

@@ -23,6 +23,10 @@ frontier cell of the robot's own Voronoi cell and of the whole map are, and the 
 frontier cell beside a found mine (:func:`frontier_features`, :func:`mine_features`). They are
 searched on the 1 m crop and the G x G map image whatever the cells, so their values do not depend
 on ``obs_local_cell`` / ``obs_global_cell``; the learned policy reads them (``agents.observation.view``).
+With ``obs_frontier_path``, ``frontier_path`` (float32 (8,), :data:`FRONTIER_PATH_KEY`) has the same
+layout for the nearest frontier cells *along free paths* on the whole 1 m map: the direction of
+the path's first straight leg and the path's length (``mrcov_env.core.paths``; on a map with no
+blocked cell, the ``frontier`` key's values).
 
 With ``comm_range`` set, each robot reads its own knowledge (``mrcov_env.core.knowledge``): its
 planes, the other robots where it last knew them, its Voronoi cell from those positions, and in
@@ -31,7 +35,7 @@ planes, the other robots where it last knew them, its Voronoi cell from those po
 ``Scenario.obs_mode`` chooses how the parts reach the robot (:class:`ObservationEncoder`), all of
 them without loss except the image mode's 8-bit state (S' = S / c, G' = G / p below):
 
-- ``"dict"`` (default): ``Dict(local, global, state[, frontier][, mine_frontier])`` as above, for
+- ``"dict"`` (default): ``Dict(local, global, state[, frontier][, mine_frontier][, frontier_path])``, for
   SB3's ``MultiInputPolicy`` (whose ``NatureCNN`` needs S', G' >= 36) and mrcov's own agents.
 - ``"flat"``: one float32 ``Box`` of ``7 S'^2 + 7 G'^2 + 7`` values: ``local / 255`` and
   ``global / 255`` flattened in C order (channel, row, column), then ``state``; bounds 0 to 1 for
@@ -54,6 +58,7 @@ from numba import njit, prange
 from mrcov_env.core import World
 from mrcov_env.core import kernels as K
 from mrcov_env.core.jit import parallel_and_serial
+from mrcov_env.core.paths import frontier_paths
 from mrcov_env.core.world import block_side
 
 # ---------------------------------------------------------------------- the observation contract
@@ -68,11 +73,12 @@ STATE_FIELDS = ("x", "y", "cos_heading", "sin_heading", "coverage", "time_left",
 STATE_LOW = np.array((0, 0, -1, -1, 0, 0, 0), np.float32)  # each field's lower bound; upper: 1
 # The observation's keys in obs_mode="dict" (the frontier keys where the scenario asks for them).
 LOCAL_KEY, GLOBAL_KEY, STATE_KEY = "local", "global", "state"
-FRONTIER_KEY, MINE_KEY = "frontier", "mine_frontier"
+FRONTIER_KEY, MINE_KEY, FRONTIER_PATH_KEY = "frontier", "mine_frontier", "frontier_path"
 FRONTIER_SPACE = spaces.Box(-1.0, 1.0, (8,), np.float32)
 MINE_SPACE = spaces.Box(-1.0, 1.0, (5,), np.float32)
 MINE_REACH = 20.0  # m: a frontier cell this close to a found mine is "beside a find"
-_NO_FEATURES = (np.zeros((0, 8), np.float32), np.zeros((0, 5), np.float32))
+_NO_FEATURES = (np.zeros((0, 8), np.float32), np.zeros((0, 5), np.float32),
+                np.zeros((0, 8), np.float32))  # fmt: skip
 
 
 def observed_sizes(scenario) -> tuple[int, int]:
@@ -83,12 +89,14 @@ def observed_sizes(scenario) -> tuple[int, int]:
 
 def extra_keys(scenario) -> dict[str, spaces.Box]:
     """The frontier keys the scenario's observation holds (``obs_frontier``,
-    ``obs_mine_frontier``), by name."""
+    ``obs_mine_frontier``, ``obs_frontier_path``), by name."""
     keys = {}
     if scenario.obs_frontier:
         keys[FRONTIER_KEY] = FRONTIER_SPACE
     if scenario.obs_mine_frontier:
         keys[MINE_KEY] = MINE_SPACE
+    if scenario.obs_frontier_path:
+        keys[FRONTIER_PATH_KEY] = FRONTIER_SPACE
     return keys
 
 
@@ -714,11 +722,11 @@ def _mines_world(plane_k, x0, y0, size, lo, hi, state_r, width, height, mx, my, 
 @njit(nogil=True, inline="always")
 def observe_world(
     k, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
-    size, local, glob, state, frontier, mines,
+    size, local, glob, state, frontier, mines, paths,
 ):  # fmt: skip
     """World k of a batch on its shared map: every robot's parts into rows ``k N .. k N + N - 1``
     of ``local``, ``glob``, ``state`` and, where they have rows (a (0, F) array: not observed),
-    ``frontier`` and ``mines``, from ``core.batch``'s (K, ...) world arrays (a single world is
+    ``frontier``, ``mines`` and ``paths`` (the frontier_path key), from ``core.batch``'s (K, ...) world arrays (a single world is
     K = 1); ``size`` is the crop's side in map cells, the images' cells follow from their sides.
     Inlined into its callers: as a called function it runs 1.5x slower."""
     n = positions.shape[1]
@@ -743,6 +751,7 @@ def observe_world(
     fine = np.zeros((size, size) if cell > 1 else (1, 1), np.uint8)
     pooled_rows = np.empty(size, np.uint8)
     n_mines = size * size if mines.shape[0] else 0
+    walls_free = n_free[k] == width * height
     mx = np.empty(n_mines)
     my = np.empty(n_mines)
     for i in range(n):
@@ -760,11 +769,18 @@ def observe_world(
         if mines.shape[0]:
             _mines_world(planes[k], ox + pad, oy + pad, size, lo, hi, state[r], float(width),
                          float(height), mx, my, mines[r])  # fmt: skip
+        if paths.shape[0] and walls_free:  # the straight line is the shortest path
+            _frontier_world(planes[k], gplanes[k], labels, i, ox + pad, oy + pad, size, lo, hi,
+                            state[r], float(width), float(height), float(factor),
+                            paths[r])  # fmt: skip
+    if paths.shape[0] and not walls_free:
+        frontier_paths(planes[k, K.OBSTACLE], planes[k, K.FRONTIER], pad, positions[k],
+                       np.arange(n), paths[rows])  # fmt: skip
 
 
 def _observe_worlds(
     worlds, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
-    size, local, glob, state, frontier, mines,
+    size, local, glob, state, frontier, mines, paths,
 ):  # fmt: skip
     """:func:`observe_world` for each world index in ``worlds`` (``observe_worlds`` on numba's
     threads; ``observe_worlds_serial`` in the calling thread, for a single env or a few worlds,
@@ -772,7 +788,7 @@ def _observe_worlds(
     for j in prange(len(worlds)):
         observe_world(
             worlds[j], positions, headings, planes, gplanes, counts, mine_finder, n_free,
-            max_steps, factor, size, local, glob, state, frontier, mines,
+            max_steps, factor, size, local, glob, state, frontier, mines, paths,
         )  # fmt: skip
 
 
@@ -808,16 +824,18 @@ class ObservationBuilder:
         n, n_ch = self.n, len(CHANNELS)
         (cl, cg), size, g = self.cells, self.local_size, self.global_size
         state = np.empty((n, len(STATE_FIELDS)), np.float32)
-        frontier, mines = (np.empty((n if key in self.extra else 0, *space.shape), np.float32)
-                           for key, space in ((FRONTIER_KEY, FRONTIER_SPACE),
-                                              (MINE_KEY, MINE_SPACE)))  # fmt: skip
+        frontier, mines, paths = (
+            np.empty((n if key in self.extra else 0, *space.shape), np.float32)
+            for key, space in ((FRONTIER_KEY, FRONTIER_SPACE), (MINE_KEY, MINE_SPACE),
+                               (FRONTIER_PATH_KEY, FRONTIER_SPACE))
+        )  # fmt: skip
         if w.knowledge is None:  # the batch kernel on this world alone (K = 1)
             local = np.empty((n, n_ch, size // cl, size // cl), np.uint8)
             glob = np.empty((n, n_ch, g // cg, g // cg), np.uint8)
             observe_worlds_serial(
                 _WORLD_0, w.positions[None], w.headings[None], w.planes[None], w.gplanes[None],
                 w._counts[None], w.mine_finder[None], w._n_free, w.scenario.max_steps, w.factor,
-                size, local, glob, state, frontier, mines,
+                size, local, glob, state, frontier, mines, paths,
             )  # fmt: skip
         else:  # each robot's own knowledge: its 1 m images, then the keys and the pooling
             local = np.empty((n, n_ch, size, size), np.uint8)
@@ -828,13 +846,29 @@ class ObservationBuilder:
                 frontier[:] = frontier_features(local, glob, state, geom)
             if len(mines):
                 mines[:] = mine_features(local, state, geom)
+            if len(paths):
+                self._known_paths(local, glob, state, geom, paths)
             local, glob = block_max(local, cl), block_max(glob, cg)
         parts = {LOCAL_KEY: local, GLOBAL_KEY: glob, STATE_KEY: state}
         if FRONTIER_KEY in self.extra:
             parts[FRONTIER_KEY] = frontier
         if MINE_KEY in self.extra:
             parts[MINE_KEY] = mines
+        if FRONTIER_PATH_KEY in self.extra:
+            parts[FRONTIER_PATH_KEY] = paths
         return parts
+
+    def _known_paths(self, local, glob, state, geom, out) -> None:
+        """The frontier_path key of each robot from its own knowledge: its frontier plane and
+        the positions it knows (the straight-line key's values where the map has no wall)."""
+        w = self.world
+        if w.n_free == w.width * w.height:
+            out[:] = frontier_features(local, glob, state, geom)
+            return
+        k = w.knowledge
+        for i in range(self.n):
+            frontier_paths(w.planes[K.OBSTACLE], k.planes[i, K.FRONTIER], w.pad, k.positions[i],
+                           np.array([i]), out[i : i + 1])  # fmt: skip
 
     def _build_known(self, local, glob, state) -> None:
         """Each robot from its own knowledge (``comm_range``), at 1 m."""

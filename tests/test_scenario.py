@@ -41,10 +41,10 @@ def test_field_order_and_names():
         "start_headings",
         "start_jitter",
     ]
-    assert names[-8:] == ["max_steps", "obs_local_size", "obs_global_size", "obs_mode",
+    assert names[-9:] == ["max_steps", "obs_local_size", "obs_global_size", "obs_mode",
                           "obs_local_cell", "obs_global_cell", "obs_frontier",
-                          "obs_mine_frontier"]  # fmt: skip
-    assert len(names) == 70
+                          "obs_mine_frontier", "obs_frontier_path"]  # fmt: skip
+    assert len(names) == 71
 
 
 def test_frozen_hashable_picklable():

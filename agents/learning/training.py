@@ -206,6 +206,14 @@ class TrainConfig:
         "weighs found mines (mine_gain > 0, as clustered-5's does), whose labels depend on them; "
         "--no-mine-features: off",
     )
+    path_features: bool | None = _field(
+        None,
+        "the policy also reads where the nearest frontier cells are along free paths: the "
+        "direction of the path's first straight leg and its length (the env's frontier_path key, "
+        "mrcov_env/core/paths.py). Default: on when a training world has walls or obstacles (a "
+        "map file, a generated map or discs), where the frontier key points through them; "
+        "--no-path-features: off",
+    )
     eval_episodes: int = _field(
         20, "seeds of the final learned-vs-scripted table (of each scenario of a mixture)"
     )
@@ -267,6 +275,7 @@ class TrainConfig:
         return LearnerView.fit(scenario, frontier=self.frontier_features,
                                mine_frontier=self.reads_mines(), critic=True,
                                heading_vector=self.heading_vector,
+                               frontier_path=self.reads_paths(),
                                pools={**DEFAULT_POOLS, "local": self.crop_cell})  # fmt: skip
 
     def memory_estimate(self, scenario: Scenario, worlds: int | None = None,
@@ -444,6 +453,14 @@ class TrainConfig:
         return any(bool(spec) and float(spec[1].get("mine_gain", 0.0)) > 0.0
                    for spec in self.teachers())  # fmt: skip
 
+    def reads_paths(self) -> bool:
+        """Whether the policy gets the ``frontier_path`` key: ``path_features``, or by default
+        whether a training world has walls or obstacles."""
+        if self.path_features is not None:
+            return bool(self.path_features)
+        return any(p.scenario.map_file or p.scenario.map_generator or p.scenario.obstacles
+                   for p in self.parts())  # fmt: skip
+
     def fresh_run_folder(self) -> Path:
         """``runs/<scenario>__<exp_name>__<seed>__<unix time>``, as cleanrl names its runs."""
         parts = (self.scenario_name, self.exp_name, str(self.seed), str(int(time.time())))
@@ -502,11 +519,11 @@ class TrainConfig:
                 f"select_by = {shorten(self.select_by)} is invalid: expected one of "
                 f"{', '.join(SELECTION_METRICS)}"
             )
-        if self.mine_features is not None and not isinstance(self.mine_features, bool):
-            raise TypeError(
-                f"mine_features must be True, False or None, got "
-                f"{type(self.mine_features).__name__} {shorten(self.mine_features)}"
-            )
+        for name in ("mine_features", "path_features"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, bool):
+                raise TypeError(f"{name} must be True, False or None, got "
+                                f"{type(value).__name__} {shorten(value)}")  # fmt: skip
         import baselines
 
         parts = self.parts()

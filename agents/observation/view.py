@@ -3,7 +3,7 @@
 :class:`LearnerView` names everything the learned policy's observation is made of beyond the
 env's own contract (``mrcov_env.observations``): the cells of its crop and of its map image
 (``local_cell`` metres per crop cell, ``global_cell`` map blocks per image cell), whether it reads
-the ``frontier`` and ``mine_frontier`` keys, whether its training observations carry the
+the ``frontier``, ``mine_frontier`` and ``frontier_path`` keys, whether its training observations carry the
 centralised critic's ``critic`` key, and whether it acts with direction vectors
 (``agents.envs.heading_vector``). From it come the scenario the env is built with to give that
 observation directly (:meth:`LearnerView.env_scenario`: the env builds the coarse images and the
@@ -16,7 +16,8 @@ It travels whole with the model, as plain JSON in ``policy_kwargs["view"]``
 (``agents.learning.ppo.MappoPolicy(view=...)``, :meth:`to_json` / :meth:`from_json`, which accepts exactly
 what :meth:`to_json` writes); checkpoints written before it existed carry ``observation_pools``,
 ``frontier_features`` and ``mine_features`` instead, which :meth:`legacy` reads (their pools are
-cells: their envs were all at 1 m).
+cells: their envs were all at 1 m); views written before ``frontier_path`` existed lack it and
+read as without it.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from agents.envs.critic_obs import CRITIC_KEY
 from mrcov_env.actions import ActionCodec
 from mrcov_env.observations import (
     FRONTIER_KEY,
+    FRONTIER_PATH_KEY,
     GLOBAL_KEY,
     LOCAL_KEY,
     MINE_KEY,
@@ -73,6 +75,8 @@ class LearnerView:
     :param critic: its training observations carry the ``critic`` key (the actor never reads it).
     :param heading_vector: it acts with a direction ``(cos, sin)``, turned into the env's heading
         change with the observed heading (``agents.envs.heading_vector``).
+    :param frontier_path: it reads the ``frontier_path`` key (``Scenario.obs_frontier_path``),
+        which only the env computes (it needs the whole 1 m map).
     """
 
     local_cell: int = 1
@@ -81,6 +85,7 @@ class LearnerView:
     mine_frontier: bool = False
     critic: bool = False
     heading_vector: bool = False
+    frontier_path: bool = False
 
     def __post_init__(self) -> None:
         for name in ("local_cell", "global_cell"):
@@ -95,7 +100,7 @@ class LearnerView:
                     f"[1, {MAX_OBS_SIZE}]"
                 )
             object.__setattr__(self, name, int(v))
-        for name in ("frontier", "mine_frontier", "critic", "heading_vector"):
+        for name in ("frontier", "mine_frontier", "critic", "heading_vector", "frontier_path"):
             v = getattr(self, name)
             if not isinstance(v, (bool, np.bool_)):
                 raise ValueError(f"LearnerView.{name} = {shorten(v)} is invalid: expected a bool")
@@ -111,6 +116,7 @@ class LearnerView:
         mine_frontier: bool = False,
         critic: bool = False,
         heading_vector: bool = False,
+        frontier_path: bool = False,
         pools: Mapping[str, int] = DEFAULT_POOLS,
     ) -> LearnerView:
         """The view training reads ``scenario`` through: its images pooled by the largest factor
@@ -126,6 +132,7 @@ class LearnerView:
             mine_frontier=mine_frontier,
             critic=critic,
             heading_vector=vector,
+            frontier_path=frontier_path,
         )
 
     @classmethod
@@ -168,7 +175,7 @@ class LearnerView:
             scenario is None or _supports_vector(scenario)
         )
         return cls(cells[0], cells[1], FRONTIER_KEY in keys, MINE_KEY in keys, CRITIC_KEY in keys,
-                   bool(vector))  # fmt: skip
+                   bool(vector), FRONTIER_PATH_KEY in keys)  # fmt: skip
 
     # ------------------------------------------------------------------ plain JSON
     def to_json(self) -> dict[str, Any]:
@@ -177,9 +184,12 @@ class LearnerView:
 
     @classmethod
     def from_json(cls, value: Any, where: str = "view") -> LearnerView:
-        """The view :meth:`to_json` wrote, checked strictly: exactly its keys, integers and bools
-        of their ranges; a one-line ``ValueError`` naming ``where`` otherwise."""
+        """The view :meth:`to_json` wrote, checked strictly: exactly its keys (``frontier_path``
+        may be missing: views written before it existed), integers and bools of their ranges; a
+        one-line ``ValueError`` naming ``where`` otherwise."""
         names = [f.name for f in dataclasses.fields(cls)]
+        if isinstance(value, dict) and "frontier_path" not in value:
+            value = {**value, "frontier_path": False}
         if not isinstance(value, dict) or set(value) != {"format", *names}:
             raise ValueError(
                 f"{where} = {shorten(value)}: expected a mapping of exactly {['format', *names]}"
@@ -214,6 +224,7 @@ class LearnerView:
             obs_global_cell=self.global_cell,
             obs_frontier=self.frontier,
             obs_mine_frontier=self.mine_frontier,
+            obs_frontier_path=self.frontier_path,
         )
 
     def observation_space(self, scenario: Scenario) -> spaces.Dict:
@@ -286,6 +297,11 @@ class LearnerView:
                     "or give its 1 m crop and whole map image (obs_local_cell = "
                     "obs_global_cell = 1)"
                 )
+        if self.frontier_path and not source.obs_frontier_path:
+            raise ValueError(
+                "the model reads the frontier_path key: the env must observe it "
+                "(obs_frontier_path=True; LearnerView.env_scenario sets it)"
+            )
 
     def transform(self, batch: Mapping[str, np.ndarray], source: Scenario | None = None) -> dict:
         """A batch ``{key: (K, ...)}`` of ``source``'s env (None: one at 1 m without the
@@ -314,6 +330,11 @@ class LearnerView:
                                              geom)  # fmt: skip
             else:
                 out[key] = mine_features(batch[LOCAL_KEY], batch[STATE_KEY], geom)
+        if self.frontier_path:
+            if FRONTIER_PATH_KEY not in batch:
+                raise ValueError("this model reads the 'frontier_path' key, which only the env "
+                                 "computes: build the env with obs_frontier_path=True")  # fmt: skip
+            out[FRONTIER_PATH_KEY] = batch[FRONTIER_PATH_KEY]
         out[LOCAL_KEY] = block_max(batch[LOCAL_KEY], self.local_cell // lc)
         out[GLOBAL_KEY] = block_max(batch[GLOBAL_KEY], self.global_cell // gc)
         return out

@@ -1,11 +1,12 @@
-"""Plain numpy reference implementations of sensing, frontier, Voronoi labels, the VIG update, and
-line of sight and radio links.
+"""Plain numpy reference implementations of sensing, frontier, Voronoi labels, the VIG update,
+line of sight and radio links, and shortest free paths on the grid.
 
 Full-grid recomputation, written to be obviously right rather than fast: the incremental numba
-kernels in ``kernels.py``, ``gain.py``, ``line_of_sight.py`` and ``radio.py`` are tested against
+kernels in ``kernels.py``, ``gain.py``, ``line_of_sight.py``, ``radio.py`` and ``paths.py`` are tested against
 these on many random worlds (line of sight from its definition, in exact rational arithmetic).
 """
 
+import heapq
 import math
 
 import numpy as np
@@ -208,3 +209,31 @@ def radio_links(positions, model: str, comm_range: float, blocked: np.ndarray,
                 up = True
             out[i, j] = out[j, i] = up
     return out
+
+
+def grid_distances(blocked: np.ndarray, start) -> np.ndarray:
+    """Shortest path length from cell ``start`` to every cell over the 8-connected free cells
+    (steps 1 and sqrt 2, a diagonal only where both cells beside it are free; the start may be
+    blocked); inf where unreachable. Dijkstra with a heap, every cell settled."""
+    w, h = blocked.shape
+    dist = np.full((w, h), np.inf)
+    dist[start] = 0.0
+    heap = [(0.0, tuple(start))]
+    done = np.zeros((w, h), bool)
+    while heap:
+        d, (x, y) = heapq.heappop(heap)
+        if done[x, y]:
+            continue
+        done[x, y] = True
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                nx, ny = x + dx, y + dy
+                if (dx, dy) == (0, 0) or not (0 <= nx < w and 0 <= ny < h) or blocked[nx, ny]:
+                    continue
+                if dx and dy and (blocked[x + dx, y] or blocked[x, y + dy]):
+                    continue
+                v = d + (math.sqrt(2.0) if dx and dy else 1.0)
+                if v < dist[nx, ny]:
+                    dist[nx, ny] = v
+                    heapq.heappush(heap, (v, (nx, ny)))
+    return dist
