@@ -51,6 +51,17 @@ def test_the_default_job_trains_on_the_default_mixture():
     assert any(p.scenario.comm_range is not None for p in parts)
     assert parts[0].label == "thesis-multi5[start_jitter=5.0]"  # comparable with the runs before
     assert len({p.label for p in parts}) == len(parts)
+    assert config.reads_paths() and config.view(parts[0].scenario).frontier_path  # walls in it
+
+
+def test_path_features_default_to_worlds_with_walls():
+    assert not TrainConfig(scenario="thesis-multi5").reads_paths()  # as before the key existed
+    assert TrainConfig(scenario="obstacles-5").reads_paths()
+    assert TrainConfig(scenario="office-5").reads_paths()
+    assert not TrainConfig(path_features=False).reads_paths()
+    assert TrainConfig(scenario="thesis-multi5", path_features=True).reads_paths()
+    with pytest.raises(TypeError, match="path_features must be True, False or None"):
+        TrainConfig(path_features="yes").validate()
 
 
 def test_mixture_files_are_checked_naming_the_file_part_and_field(tmp_path, capsys):

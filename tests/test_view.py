@@ -139,6 +139,28 @@ def test_sources_the_view_cannot_read_are_named():
     assert isinstance(LearnerView().observation_space(s), spaces.Dict)
 
 
+def test_the_frontier_path_key_comes_from_the_env_only():
+    """A view that reads frontier_path: the env built at it gives the key; a source without it
+    is refused naming the field, and a batch without it naming the key; a view written before
+    the key existed (no ``frontier_path`` in its JSON) reads as without it."""
+    s = mrcov_env.get_scenario("thesis-multi5", **SMALL)
+    view = LearnerView(2, 1, frontier=True, frontier_path=True)
+    assert view.env_scenario(s).obs_frontier_path
+    assert "frontier_path" in view.observation_space(s).spaces
+    assert LearnerView.from_json(view.to_json()) == view
+    old = {k: v for k, v in LearnerView(2, 1, frontier=True).to_json().items()
+           if k != "frontier_path"}  # fmt: skip
+    assert LearnerView.from_json(old) == LearnerView(2, 1, frontier=True)
+    with pytest.raises(ValueError, match="obs_frontier_path=True"):
+        view.check_source(s)
+    batch = BatchedEnv(s.replace(obs_frontier=True), 1).reset(seed=0)[0]
+    with pytest.raises(ValueError, match="'frontier_path' key"):
+        view.transform(batch, s)
+    given = BatchedEnv(view.env_scenario(s), 1).reset(seed=0)[0]
+    assert view.transform(given, view.env_scenario(s))["frontier_path"] is given["frontier_path"]
+    assert LearnerView.of(view.observation_space(s), spaces.Box(-1, 1, (1,)), s) == view
+
+
 def _imports(path: Path) -> set[str]:
     names = set()
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
