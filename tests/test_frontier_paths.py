@@ -13,21 +13,16 @@ import mrcov_env
 from mrcov_env.core import kernels as K
 from mrcov_env.core import paths as P
 from mrcov_env.core import reference as R
-from mrcov_env.core.line_of_sight import MEMO
 from mrcov_env.observations import FRONTIER_PATH_KEY
 
 
-def _workspace(plane):
-    size = plane.size
-    return (np.zeros(size, np.int32), np.empty(size), np.empty(size, np.int64),
-            np.empty(8 * size + 1), np.empty(8 * size + 1, np.int64))  # fmt: skip
-
-
 @pytest.mark.parametrize("seed", range(40))
-def test_search_finds_the_nearest_frontier_along_free_paths(seed):
-    """Both targets' path lengths are the reference's minima (over the free frontier cells of
-    the robot's Voronoi cell, and over all), the target cells are such cells, and the first leg
-    ends on a shortest path to the target at a cell the robot sees (or the path's next cell)."""
+def test_the_floods_find_the_nearest_frontier_along_free_paths(seed):
+    """Against the reference's per-robot Dijkstra: ANY's path length is the minimum over the free
+    frontier cells; OWN's over those of the robot's geodesic cell (no other robot nearer by
+    path; equal paths go to the lower index, so a cell within rounding of a tie may go either
+    way); the first leg ends on a shortest path to the target at a cell the robot sees (or on
+    the path's second cell), and the rest is the path from there."""
     rng = np.random.default_rng(seed)
     w, h = (int(v) for v in rng.integers(4, 36, 2))
     pad = int(rng.integers(1, 4))
@@ -35,40 +30,46 @@ def test_search_finds_the_nearest_frontier_along_free_paths(seed):
     frontier = rng.random((w, h)) < rng.choice([0.002, 0.02, 0.2])
     n = int(rng.integers(1, 6))
     positions = rng.uniform(0, 1, (n, 2)) * (w, h)
-    if rng.random() < 0.5:  # on the quarter-metre grid: ties between cells, exactly
+    if rng.random() < 0.5:  # on the quarter-metre grid: robots sharing cells, ties exactly
         positions = np.round(positions * 4) / 4
     positions = np.minimum(positions, (w - 1e-9, h - 1e-9))
     obstacle = padded(blocked, pad)
     fplane = np.zeros_like(obstacle)
     fplane[pad : pad + w, pad : pad + h] = np.where(frontier, 255, 0)
-    labels = R.voronoi_labels(positions, w, h)
-    targets, lengths = np.empty(2, np.int64), np.empty(2)
-    path, memo = np.empty(obstacle.size, np.int64), np.empty((MEMO, 4), np.int64)
-    mark, dist, parent, keys, cells = _workspace(obstacle)
     hp = obstacle.shape[1]
-    for i in range(n):
-        start = tuple(min(int(v), s - 1) for v, s in zip(positions[i], (w, h), strict=True))
-        ref = R.grid_distances(blocked, start)
-        cand = frontier & ~blocked
-        own_cells = cand & (labels == i)
-        P.search(obstacle, fplane, pad, positions, i, int(own_cells.sum()), mark, 2 * i + 1,
-                 dist, parent, keys, cells, targets, lengths)  # fmt: skip
-        for t, allowed in ((P.OWN, own_cells), (P.ANY, cand)):
-            best = ref[allowed].min() if allowed.any() else np.inf
-            if not np.isfinite(best):
-                assert targets[t] == -1
+    robots = np.arange(n) if rng.random() < 0.7 else np.array([int(rng.integers(n))])
+    k = len(robots)
+    targets, ends = np.empty((k, 2), np.int64), np.empty((k, 2), np.int64)
+    lengths, rests = np.empty((k, 2)), np.empty((k, 2))
+    P.key_cells(obstacle, fplane, pad, positions, robots, targets, lengths, ends, rests)
+    starts = [tuple(min(int(v), s - 1) for v, s in zip(p, (w, h), strict=True)) for p in positions]
+    ref = np.stack([R.grid_distances(blocked, s) for s in starts])  # (N, W, H)
+    cand = frontier & ~blocked
+    tol = 1e-9
+    for j, i in enumerate(robots):
+        others = np.delete(ref, i, axis=0).min(axis=0) if n > 1 else np.full((w, h), np.inf)
+        surely = cand & (ref[i] < others - tol)  # i's for certain
+        maybe = cand & (ref[i] <= others + tol) & np.isfinite(ref[i])
+        for t, strict, loose in ((P.OWN, surely, maybe), (P.ANY, cand, cand)):
+            reach = loose & np.isfinite(ref[i])
+            if not reach.any():
+                assert targets[j, t] == -1
                 continue
-            c = int(targets[t])
+            c = int(targets[j, t])
+            assert c >= 0, (t, "a reachable target was missed")
             x, y = c // hp - pad, c % hp - pad
-            assert allowed[x, y]
-            assert lengths[t] == pytest.approx(best, abs=1e-9)
-            assert ref[x, y] == pytest.approx(best, abs=1e-9)
-            end = int(P.waypoint(obstacle, pad, parent, c, *positions[i], path, memo))
+            assert loose[x, y]
+            assert lengths[j, t] == pytest.approx(ref[i, x, y], abs=tol)
+            if strict.any():
+                assert lengths[j, t] <= ref[i][strict].min() + tol
+            if t == P.ANY:
+                assert lengths[j, t] == pytest.approx(ref[i][cand].min(), abs=tol)
+            end = int(ends[j, t])
             ex, ey = end // hp - pad, end % hp - pad
             back = R.grid_distances(blocked, (ex, ey))
-            assert ref[ex, ey] + back[x, y] == pytest.approx(best, abs=1e-9)  # on a shortest path
-            assert dist[end] == pytest.approx(ref[ex, ey], abs=1e-9)
-            next_to_start = max(abs(ex - start[0]), abs(ey - start[1])) <= 1
+            assert ref[i, ex, ey] + back[x, y] == pytest.approx(lengths[j, t], abs=tol)
+            assert rests[j, t] == pytest.approx(back[x, y], abs=tol)
+            next_to_start = max(abs(ex - starts[i][0]), abs(ey - starts[i][1])) <= 1
             assert R.sees(blocked, positions[i], (ex, ey)) or next_to_start
 
 
@@ -125,7 +126,7 @@ def test_the_env_key_is_the_kernel_on_the_world(name):
         P.frontier_paths(a["planes"][k, K.OBSTACLE], a["planes"][k, K.FRONTIER],
                          env.scenario.obs_local_size // 2, a["positions"][k], np.arange(n), out)
         np.testing.assert_array_equal(obs[FRONTIER_PATH_KEY][_rows(env, k, n)], out)
-    assert obs[FRONTIER_PATH_KEY][:, 3].all()  # early on, every robot has a frontier of its own
+    assert obs[FRONTIER_PATH_KEY][:, 3].any() and obs[FRONTIER_PATH_KEY][:, 7].all()  # early on
 
 
 def test_without_walls_the_key_is_the_frontier_key():
