@@ -870,6 +870,7 @@ _SPECS = _field_specs()
 _PLANES = 5  # core.kernels.N_SHARED_PLANES: uint8 map planes, padded by obs_local_size / 2
 _CHANNELS = 7  # observations.CHANNELS
 _STATE = 7  # observations.STATE_FIELDS
+_PATH_BYTES = 113  # core.paths.PATH_BYTES: a padded cell's share of the frontier_path floods
 _WORLD_OBJECTS = 64 * 1024  # a world's Python objects (World, gain, views, generator), bytes
 _PAIR_CHUNK = 1 << 22  # core.world._PAIR_CHUNK: (robot, mine) pairs of one sector draw
 _PAIR_BYTES = 160  # the temporaries of one such pair (indices, offsets, qualities)
@@ -925,6 +926,8 @@ def _memory_parts(s: Scenario) -> tuple[int, dict[str, int], int, int, int]:
         run = max(run, 4 * cells + 340 * m)
     if s.map_generator is not None:  # a reset's map: the generator's, labels, nearest cells
         run = max(run, 48 * cells)
+    if s.obs_frontier_path:  # a world's floods to the frontier (mrcov_env.core.paths)
+        run = max(run, _PATH_BYTES * padded)
     if s.sensor == "sector":  # a step's chance detections, one chunk of (robot, mine) pairs
         box = min(m, math.ceil(math.pi * (s.vision_radius + 1.0) ** 2))  # mines in its disk
         pairs = min(n * box, max(_PAIR_CHUNK, box))

@@ -21,7 +21,7 @@ import pytest
 import mrcov_env
 from mrcov_env import scenario as scenario_module
 from mrcov_env.batched import BatchedEnv, batched_env
-from mrcov_env.core import kernels
+from mrcov_env.core import kernels, paths
 from mrcov_env.core import world as world_module
 from mrcov_env.observations import CHANNELS, STATE_FIELDS
 from mrcov_env.presets import SCENARIOS
@@ -51,6 +51,14 @@ def test_the_estimate_mirrors_core_layout_constants():
     assert scenario_module._CHANNELS == len(CHANNELS)
     assert scenario_module._STATE == len(STATE_FIELDS)
     assert scenario_module._PAIR_CHUNK == world_module._PAIR_CHUNK
+    assert scenario_module._PATH_BYTES == paths.PATH_BYTES
+
+
+def test_the_estimate_counts_the_frontier_path_floods():
+    """Their temporaries, about 113 bytes a padded cell, dominate a big map's step."""
+    big = Scenario(width=3000, height=3000, n_mines=0)
+    grown = memory_estimate(big.replace(obs_frontier_path=True)) - memory_estimate(big)
+    assert grown > 100 * 3000 * 3000 // 2
 
 
 def test_presets_and_large_valid_scenarios_fit():

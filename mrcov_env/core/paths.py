@@ -25,7 +25,8 @@ waypoint). The length is the leg's plus the rest of the grid path. ``core.refere
 grid_distances`` computes the distances from their definition; tests/test_frontier_paths.py
 compares them on random maps.
 
-A map without blocked cells needs no search: the straight line is the shortest path, and the env
+Memory: a flood's arrays take at most ``PATH_BYTES`` a padded cell (``Scenario``'s memory
+estimate counts them). A map without blocked cells needs no search: the straight line is the shortest path, and the env
 gives the ``frontier`` key's values there (``mrcov_env.observations``).
 """
 
@@ -39,6 +40,9 @@ from numba import njit
 from mrcov_env.core.line_of_sight import MEMO, cell_index, sees
 
 SQRT2 = math.sqrt(2.0)
+# bytes a padded cell: mark, start flag, distance, label, parent, path, distance along it, and
+# the bucket queue's entries (at most 9 a cell: the sources, then one per improvement)
+PATH_BYTES = 4 + 1 + 8 + 4 + 4 + 8 + 8 + 9 * (4 + 4)
 OWN, ANY = 0, 1  # the two targets' rows
 
 
@@ -222,9 +226,9 @@ def key_cells(obstacle, frontier, pad, positions, robots, targets, lengths, ends
     is_start = np.zeros(size, np.bool_)
     d = np.empty(size)
     label = np.empty(size, np.int32)
-    parent = np.empty(size, np.int64)
-    nxt = np.empty(9 * size + n, np.int64)  # every entry ever pushed: sources, then <= 8 a cell
-    node = np.empty(9 * size + n, np.int64)
+    parent = np.empty(size, np.int32)
+    nxt = np.empty(9 * size + n, np.int32)  # every entry ever pushed: sources, then <= 8 a cell
+    node = np.empty(9 * size + n, np.int32)
     head = np.empty(3, np.int64)
     path = np.empty(size, np.int64)
     along = np.empty(size)
