@@ -55,7 +55,7 @@ def test_the_estimate_mirrors_core_layout_constants():
 
 
 def test_the_estimate_counts_the_frontier_path_floods():
-    """Their temporaries, about 113 bytes a padded cell, dominate a big map's step."""
+    """Their temporaries, about 109 bytes a padded cell, dominate a big map's step."""
     big = Scenario(width=3000, height=3000, n_mines=0)
     grown = memory_estimate(big.replace(obs_frontier_path=True)) - memory_estimate(big)
     assert grown > 100 * 3000 * 3000 // 2
