@@ -37,6 +37,7 @@ from mrcov_cli.args import (
     parse_assignment,
     parse_policy_spec,
 )
+from mrcov_env.evaluation.policy import observed_scenario
 from mrcov_env.presets import DEFAULT_START_JITTER, resolve_source
 from mrcov_env.scenario import MAX_STEPS, Scenario
 from mrcov_env.untrusted import new_folder_path, physical_memory, shorten
@@ -381,18 +382,17 @@ def _check_fit(runs: Sequence[tuple[str, Scenario, str, Any]]) -> None:
         if _is_checkpoint(spec):
             by_scenario.setdefault(label, []).append((scenario, spec, policy))
     for label, todo in by_scenario.items():
-        env = mrcov_env.parallel_env(todo[0][0])
-        try:
-            for _, spec, policy in todo:
-                try:
-                    policy.reset(env, None)
-                except (ValueError, TypeError, KeyError) as exc:
-                    raise ValueError(
-                        f"checkpoint {shorten(spec)} does not fit scenario {label!r}: "
-                        f"{error_line(exc)}"
-                    ) from None
-        finally:
-            env.close()
+        for scenario, spec, policy in todo:
+            env = mrcov_env.parallel_env(observed_scenario(policy, scenario))
+            try:
+                policy.reset(env, None)
+            except (ValueError, TypeError, KeyError) as exc:
+                raise ValueError(
+                    f"checkpoint {shorten(spec)} does not fit scenario {label!r}: "
+                    f"{error_line(exc)}"
+                ) from None
+            finally:
+                env.close()
 
 
 def prepare(args: argparse.Namespace, make_policy: Callable[..., Any]) -> dict[str, Any]:

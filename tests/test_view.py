@@ -161,6 +161,28 @@ def test_the_frontier_path_key_comes_from_the_env_only():
     assert LearnerView.of(view.observation_space(s), spaces.Box(-1, 1, (1,)), s) == view
 
 
+def test_a_model_that_reads_frontier_path_is_evaluated_in_an_env_that_gives_it():
+    """``evaluate`` (and evaluate.py's fit check) build its env with obs_frontier_path: the
+    world, hence every metric, is the plain scenario's; a model without the key is evaluated on
+    the scenario as given."""
+    from agents.learning.policy import LearnedPolicy
+    from mrcov_env.evaluation import evaluate
+    from mrcov_env.evaluation.policy import observed_scenario
+
+    s = mrcov_env.get_scenario("rooms-5", **{**SMALL, "mine_layout": "uniform"})
+    view = LearnerView.fit(s, frontier=True, critic=True, heading_vector=True, frontier_path=True)
+    venv = view.make_vec_env(s, 1, 0)
+    policy = LearnedPolicy(make_ppo(venv, 0, view=view, n_steps=8, batch_size=8))
+    venv.close()
+    assert observed_scenario(policy, s) == s.replace(obs_frontier_path=True)
+    assert observed_scenario(policy, "rooms-5", {"max_steps": 7}).max_steps == 7
+    results = evaluate(policy, s, [0, 1])
+    assert [r.steps for r in results] == [s.max_steps] * 2
+    plain = LearnedPolicy(make_ppo(LearnerView.fit(s, critic=True).make_vec_env(s, 1, 0), 0,
+                                   n_steps=8, batch_size=8))  # fmt: skip
+    assert observed_scenario(plain, s) == s
+
+
 def _imports(path: Path) -> set[str]:
     names = set()
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):

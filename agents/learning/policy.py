@@ -10,6 +10,7 @@ global random state (which a training run may be using).
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -87,6 +88,15 @@ class LearnedPolicy:
             else:
                 gen.manual_seed(int(seed))
             self._rng_state = gen.get_state()
+
+    def env_scenario(self, scenario: Any) -> Any:
+        """The scenario to build this policy's env with (``mrcov_env.evaluation.
+        observed_scenario``): ``scenario`` with the ``frontier_path`` key where the view reads it
+        (only the env computes it), else ``scenario`` itself (a finer observation is made into the
+        view, the same values)."""
+        if self.learner_view.frontier_path:
+            return dataclasses.replace(scenario, obs_frontier_path=True)
+        return scenario
 
     def _actor_space(self, scenario: Any, given: spaces.Space) -> spaces.Space | str:
         """What the model's view makes of ``scenario``'s observations, or why it cannot."""

@@ -4,6 +4,9 @@
 ``reset(env, seed)`` at the start of an episode, then ``act(observations, world)`` every step,
 returning ``{agent: action}`` in the env's action space. Scripted controllers read ``world``
 (``env.unwrapped.world``, the map the thesis's robots share); learned ones read ``observations``.
+A policy may also have ``env_scenario(scenario)``: the scenario its env is built with, the same
+world with the observation fields it reads (a learned policy whose observation holds a key only
+the env computes: ``agents.learning.policy.LearnedPolicy``); :func:`observed_scenario` applies it.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 
 from mrcov_env.core import WorldView
 
-__all__ = ["Policy"]
+__all__ = ["Policy", "observed_scenario"]
 
 
 @runtime_checkable
@@ -24,3 +27,14 @@ class Policy(Protocol):
 
     def act(self, observations: dict, world: WorldView) -> dict:
         """Actions for every live agent, in ``env.action_space(agent)``."""
+
+
+def observed_scenario(policy: Any, scenario: Any, overrides: Any = None) -> Any:
+    """``scenario`` (a preset name, a TOML path or a ``Scenario``) with ``overrides``, resolved,
+    then as ``policy.env_scenario`` makes it, where the policy has that method: the scenario
+    of the env ``policy`` is evaluated in (the world, and so every metric, is the same)."""
+    from mrcov_env.batched import resolve_scenario
+
+    resolved = resolve_scenario(scenario, dict(overrides or {}))
+    fields = getattr(policy, "env_scenario", None)
+    return fields(resolved) if callable(fields) else resolved

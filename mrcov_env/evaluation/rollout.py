@@ -16,7 +16,7 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from mrcov_env.evaluation.metrics import EpisodeRecorder, EpisodeResult
-from mrcov_env.evaluation.policy import Policy
+from mrcov_env.evaluation.policy import Policy, observed_scenario
 from mrcov_env.presets import scenario_label
 from mrcov_env.scenario import Scenario
 
@@ -76,7 +76,8 @@ def evaluate(
         video_seeds = set(record_video)
     pname = policy_name or _policy_name(policy)
     sname = scenario_name or _scenario_name(scenario, overrides)
-    env = parallel_env(scenario, render_mode="rgb_array" if video_seeds else None, **overrides)
+    env = parallel_env(observed_scenario(policy, scenario, overrides),
+                       render_mode="rgb_array" if video_seeds else None)  # fmt: skip
     cfg = env.unwrapped.scenario
     limit = cfg.max_steps if step_limit is None else min(step_limit, cfg.max_steps)
     bar = tqdm(
