@@ -267,30 +267,33 @@ class TrainConfig:
         calls; 16, the default: 64, rollouts of 5,120)."""
         return min(256, max(64, ROLLOUT_WORLD_STEPS // self.n_envs))
 
-    def view(self, scenario: Scenario) -> LearnerView:
+    def view(self, scenario: Scenario, parts: list[TrainingPart] | None = None) -> LearnerView:
         """What the learned policy reads on ``scenario`` (``agents.observation.view.LearnerView.fit``): the
         default pools as cells, the frontier keys asked for, the critic's key, direction vectors
         where the actions allow them. The training envs, DAgger and the learned policy's
-        evaluations are built at it (``LearnerView.env_scenario``)."""
+        evaluations are built at it (``LearnerView.env_scenario``). ``parts``: the run's, if
+        resolved already (:meth:`reads_paths`)."""
         return LearnerView.fit(scenario, frontier=self.frontier_features,
                                mine_frontier=self.reads_mines(), critic=True,
                                heading_vector=self.heading_vector,
-                               frontier_path=self.reads_paths(),
+                               frontier_path=self.reads_paths(parts),
                                pools={**DEFAULT_POOLS, "local": self.crop_cell})  # fmt: skip
 
     def memory_estimate(self, scenario: Scenario, worlds: int | None = None,
-                        episodes: int | None = None, teacher: bool | None = None) -> int:  # fmt: skip
+                        episodes: int | None = None, teacher: bool | None = None,
+                        parts: list[TrainingPart] | None = None) -> int:  # fmt: skip
         """Bytes the run's two big buffers take on ``scenario``, about: PPO's rollout buffer
         (``n_steps`` x ``worlds`` (default ``n_envs``) x robots observations at the learner's
         view, float32, with the critic's key) and, with a teacher, DAgger's labels (``episodes``
         a round, default ``dagger_episodes``: every round's steps x robots observations, twice
-        while they are concatenated). The worlds are ``check_memory``'s."""
+        while they are concatenated). The worlds are ``check_memory``'s; ``parts`` as
+        :meth:`view`'s."""
         worlds = self.n_envs if worlds is None else worlds
         episodes = self.dagger_episodes if episodes is None else episodes
         teacher = bool(self.teacher_spec()) if teacher is None else teacher
         if scenario.obs_mode != "dict":
             return 0
-        view = self.view(scenario)
+        view = self.view(scenario, parts)
         try:
             space = view.actor_space(scenario).spaces.values()
         except ValueError:  # sizes the view does not fit: validate's own check says so
@@ -317,7 +320,7 @@ class TrainConfig:
                     raise
                 raise ValueError(f"{self.scenario_name} part {part.label} ({part.worlds} of "
                                  f"n_envs = {self.n_envs} worlds): {exc}") from None  # fmt: skip
-            need += self.memory_estimate(part.scenario, part.worlds, n, bool(part.teacher))
+            need += self.memory_estimate(part.scenario, part.worlds, n, bool(part.teacher), parts)
         worlds = sum(world_memory(p.scenario, p.worlds) for p in parts)
         if len(parts) > 1 and worlds > MAX_BATCH_BYTES:  # one batch's bound, over them all
             raise ValueError(
@@ -453,13 +456,13 @@ class TrainConfig:
         return any(bool(spec) and float(spec[1].get("mine_gain", 0.0)) > 0.0
                    for spec in self.teachers())  # fmt: skip
 
-    def reads_paths(self) -> bool:
+    def reads_paths(self, parts: list[TrainingPart] | None = None) -> bool:
         """Whether the policy gets the ``frontier_path`` key: ``path_features``, or by default
-        whether a training world has walls or obstacles."""
+        whether a training world (of ``parts``, default :meth:`parts`) has walls or obstacles."""
         if self.path_features is not None:
             return bool(self.path_features)
         return any(p.scenario.map_file or p.scenario.map_generator or p.scenario.obstacles
-                   for p in self.parts())  # fmt: skip
+                   for p in (self.parts() if parts is None else parts))  # fmt: skip
 
     def fresh_run_folder(self) -> Path:
         """``runs/<scenario>__<exp_name>__<seed>__<unix time>``, as cleanrl names its runs."""
@@ -554,7 +557,7 @@ class TrainConfig:
                              "parts step in this process; expected 0")  # fmt: skip
         self.curve_counts(parts)  # one episode each at least
         first = parts[0]
-        view = self.view(first.scenario)
+        view = self.view(first.scenario, parts)
         for part in parts[1:]:
             for what, a, b in (
                 ("observation space", view.actor_space(first.scenario),
@@ -777,7 +780,7 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
     say = print if config.progress else (lambda *a, **k: None)
     # The learner's view: the envs build the observation at the resolution it reads, with its
     # frontier keys (no pooling after them); the same worlds as the parts' scenarios.
-    view = config.view(parts[0].scenario)
+    view = config.view(parts[0].scenario, parts)
     seen = [view.env_scenario(p.scenario) for p in parts]
     venv = _training_env(config, view, parts, seen)
     venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
