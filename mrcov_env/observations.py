@@ -24,9 +24,9 @@ frontier cell beside a found mine (:func:`frontier_features`, :func:`mine_featur
 searched on the 1 m crop and the G x G map image whatever the cells, so their values do not depend
 on ``obs_local_cell`` / ``obs_global_cell``; the learned policy reads them (``agents.observation.view``).
 With ``obs_frontier_path``, ``frontier_path`` (float32 (8,), :data:`FRONTIER_PATH_KEY`) has the same
-layout for the nearest frontier cells *along free paths* on the whole 1 m map: the direction of
-the path's first straight leg and the path's length (``mrcov_env.core.paths``; on a map with no
-blocked cell, the ``frontier`` key's values).
+layout for the nearest frontier cells *along free paths* on the whole 1 m map, of the robot's
+geodesic Voronoi cell and at all: the direction of the path's first straight leg and the path's
+length (``mrcov_env.core.paths``; on a map with no blocked cell, the ``frontier`` key's values).
 
 With ``comm_range`` set, each robot reads its own knowledge (``mrcov_env.core.knowledge``): its
 planes, the other robots where it last knew them, its Voronoi cell from those positions, and in
