@@ -10,24 +10,27 @@ first straight leg and the path's length: what a geodesic teacher's labels depen
 
 **Paths.** Shortest paths over the 8-connected free cells of the obstacle plane (steps 1 and
 sqrt 2; a diagonal step only where both cells beside it are free), from each robot's cell (which
-may itself be blocked: the robot is there). Two floods per world, each settling every cell at
-most once: one from all the robots at once (a cell goes to the robot with the shortest path, ties
-to the lower index) that stops once every robot's nearest own frontier cell is settled, and one
-from all the free frontier cells at once that stops once every robot's cell is (robots with an own target search the
-nearest frontier cell at all from themselves instead, no farther than that target, where those
-discs hold fewer cells than the map). All are
-Dijkstra's order kept by a bucket queue of width 1 (all steps are >= 1, so a bucket's cells are
-final when it is reached: Dinitz's refinement of Dial's algorithm; three circular buckets hold
-every live distance, as steps are < 2). The first leg ends at the farthest cell of the path,
-counted from the robot, up to which every path cell's centre is in the robot's line of sight
-(``line_of_sight.sees``): where a robot that follows the path heads (the geodesic controllers'
-waypoint). The length is the leg's plus the rest of the grid path. ``core.reference.
-grid_distances`` computes the distances from their definition; tests/test_frontier_paths.py
-compares them on random maps.
+may itself be blocked: the robot is there). Per world, each flood settling a cell at most once:
 
-Memory: a flood's arrays take at most ``PATH_BYTES`` a padded cell (``Scenario``'s memory
-estimate counts them). A map without blocked cells needs no search: the straight line is the shortest path, and the env
-gives the ``frontier`` key's values there (``mrcov_env.observations``).
+- OWN: one flood from all the robots at once (a cell goes to the robot with the shortest path,
+  ties to the lower index), stopped once every robot's nearest own frontier cell is settled;
+- ANY: a flood from each robot that has an own target, no farther than that target, where those
+  discs hold fewer cells than the map; for the others (idle, usually far from the frontier), or
+  for all, one flood from all the free frontier cells at once, stopped once their cells are
+  settled.
+
+Every flood keeps Dijkstra's order in a bucket queue of width 1 (all steps are >= 1, so a
+bucket's cells are final when it is reached: Dinitz's refinement of Dial's algorithm; three
+circular buckets hold every live distance, as steps are < 2). The first leg ends at the farthest
+cell of the path, counted from the robot, up to which every path cell's centre is in the robot's
+line of sight (``line_of_sight.sees``): where a robot that follows the path heads (the geodesic
+controllers' waypoint). The length is the leg's plus the rest of the grid path.
+``core.reference.grid_distances`` computes the distances from their definition;
+tests/test_frontier_paths.py compares them on random maps.
+
+Memory: a world's floods take at most ``PATH_BYTES`` a padded cell (``Scenario``'s memory
+estimate counts them). A map without blocked cells needs no search: the straight line is the
+shortest path, and the env gives the ``frontier`` key's values there (``mrcov_env.observations``).
 """
 
 from __future__ import annotations
