@@ -151,6 +151,8 @@ def test_the_frontier_path_key_comes_from_the_env_only():
     old = {k: v for k, v in LearnerView(2, 1, frontier=True).to_json().items()
            if k != "frontier_path"}  # fmt: skip
     assert LearnerView.from_json(old) == LearnerView(2, 1, frontier=True)
+    with pytest.raises(ValueError, match=r"view\['frontier_path'\] = 1: expected a bool"):
+        LearnerView.from_json({**view.to_json(), "frontier_path": 1})  # a checkpoint's JSON
     with pytest.raises(ValueError, match="obs_frontier_path=True"):
         view.check_source(s)
     batch = BatchedEnv(s.replace(obs_frontier=True), 1).reset(seed=0)[0]
