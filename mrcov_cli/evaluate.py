@@ -382,16 +382,22 @@ def _check_fit(runs: Sequence[tuple[str, Scenario, str, Any]]) -> None:
         if _is_checkpoint(spec):
             by_scenario.setdefault(label, []).append((scenario, spec, policy))
     for label, todo in by_scenario.items():
-        for scenario, spec, policy in todo:
-            env = mrcov_env.parallel_env(observed_scenario(policy, scenario))
-            try:
-                policy.reset(env, None)
-            except (ValueError, TypeError, KeyError) as exc:
-                raise ValueError(
-                    f"checkpoint {shorten(spec)} does not fit scenario {label!r}: "
-                    f"{error_line(exc)}"
-                ) from None
-            finally:
+        envs: dict[Scenario, Any] = {}  # one env per scenario the checkpoints observe it as
+        try:
+            for scenario, spec, policy in todo:
+                seen = observed_scenario(policy, scenario)
+                if seen not in envs:
+                    envs[seen] = mrcov_env.parallel_env(seen)
+                env = envs[seen]
+                try:
+                    policy.reset(env, None)
+                except (ValueError, TypeError, KeyError) as exc:
+                    raise ValueError(
+                        f"checkpoint {shorten(spec)} does not fit scenario {label!r}: "
+                        f"{error_line(exc)}"
+                    ) from None
+        finally:
+            for env in envs.values():
                 env.close()
 
 

@@ -770,9 +770,12 @@ def observe_world(
             _mines_world(planes[k], ox + pad, oy + pad, size, lo, hi, state[r], float(width),
                          float(height), mx, my, mines[r])  # fmt: skip
         if paths.shape[0] and walls_free:  # the straight line is the shortest path
-            _frontier_world(planes[k], gplanes[k], labels, i, ox + pad, oy + pad, size, lo, hi,
-                            state[r], float(width), float(height), float(factor),
-                            paths[r])  # fmt: skip
+            if frontier.shape[0]:
+                paths[r, :] = frontier[r]
+            else:
+                _frontier_world(planes[k], gplanes[k], labels, i, ox + pad, oy + pad, size, lo,
+                                hi, state[r], float(width), float(height), float(factor),
+                                paths[r])  # fmt: skip
     if paths.shape[0] and not walls_free:
         frontier_paths(planes[k, K.OBSTACLE], planes[k, K.FRONTIER], pad, positions[k],
                        np.arange(n), paths[rows])  # fmt: skip
@@ -847,7 +850,7 @@ class ObservationBuilder:
             if len(mines):
                 mines[:] = mine_features(local, state, geom)
             if len(paths):
-                self._known_paths(local, glob, state, geom, paths)
+                self._known_paths(local, glob, state, geom, frontier, paths)
             local, glob = block_max(local, cl), block_max(glob, cg)
         parts = {LOCAL_KEY: local, GLOBAL_KEY: glob, STATE_KEY: state}
         if FRONTIER_KEY in self.extra:
@@ -858,12 +861,13 @@ class ObservationBuilder:
             parts[FRONTIER_PATH_KEY] = paths
         return parts
 
-    def _known_paths(self, local, glob, state, geom, out) -> None:
+    def _known_paths(self, local, glob, state, geom, frontier, out) -> None:
         """The frontier_path key of each robot from its own knowledge: its frontier plane and
-        the positions it knows (the straight-line key's values where the map has no wall)."""
+        the positions it knows (the straight-line key's values where the map has no wall:
+        ``frontier``, where it has rows)."""
         w = self.world
         if w.n_free == w.width * w.height:
-            out[:] = frontier_features(local, glob, state, geom)
+            out[:] = frontier if len(frontier) else frontier_features(local, glob, state, geom)
             return
         k = w.knowledge
         for i in range(self.n):

@@ -139,6 +139,24 @@ def test_without_walls_the_key_is_the_frontier_key():
     np.testing.assert_array_equal(obs[FRONTIER_PATH_KEY], obs["frontier"])
 
 
+def test_without_walls_under_limited_communication_the_key_is_the_frontier_key():
+    env = mrcov_env.parallel_env("comm-5", obs_frontier=True, obs_frontier_path=True,
+                                 max_steps=20)  # fmt: skip
+    obs, _ = env.reset(seed=2)
+    rng = np.random.default_rng(3)
+    for _ in range(6):
+        obs, *_ = env.step({a: rng.uniform(-1, 1, 1).astype(np.float32) for a in env.agents})
+    for agent in env.agents:
+        np.testing.assert_array_equal(obs[agent][FRONTIER_PATH_KEY], obs[agent]["frontier"])
+    alone = mrcov_env.parallel_env("comm-5", obs_frontier_path=True, max_steps=20)
+    first, _ = alone.reset(seed=2)
+    again = mrcov_env.parallel_env("comm-5", obs_frontier=True, obs_frontier_path=True,
+                                   max_steps=20).reset(seed=2)[0]  # fmt: skip
+    for agent in alone.possible_agents:  # computed without the frontier key, the same values
+        np.testing.assert_array_equal(first[agent][FRONTIER_PATH_KEY],
+                                      again[agent][FRONTIER_PATH_KEY])  # fmt: skip
+
+
 def test_under_limited_communication_each_robot_uses_its_own_knowledge():
     """With a radio range the key of robot i is the kernel on its own frontier plane and the
     positions it knows; with everyone in range, the shared map's key."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import Any, Protocol, runtime_checkable
 
 from mrcov_env.core import WorldView
+from mrcov_env.presets import resolve_scenario
 
 __all__ = ["Policy", "observed_scenario"]
 
@@ -33,8 +34,6 @@ def observed_scenario(policy: Any, scenario: Any, overrides: Any = None) -> Any:
     """``scenario`` (a preset name, a TOML path or a ``Scenario``) with ``overrides``, resolved,
     then as ``policy.env_scenario`` makes it, where the policy has that method: the scenario
     of the env ``policy`` is evaluated in (the world, and so every metric, is the same)."""
-    from mrcov_env.batched import resolve_scenario
-
     resolved = resolve_scenario(scenario, dict(overrides or {}))
     fields = getattr(policy, "env_scenario", None)
     return fields(resolved) if callable(fields) else resolved
