@@ -65,6 +65,7 @@ from mrcov_env.core.jit import parallel_and_serial
 from mrcov_env.observations import (
     _NO_FEATURES,
     CHANNELS,
+    CONTACT_KEY,
     STATE_FIELDS,
     ObservationBuilder,
     extra_keys,
@@ -234,6 +235,7 @@ class BatchedEnv:
             self._turn ^= 1
             fused = _step_and_observe if batch.threads(self.n_envs) else _step_and_observe_serial
             fused(controls, batch.sense_args, batch.account_args, *self._obs_args(buffers))
+            self._contact(self._all, buffers)
             obs = self._encode(buffers)
         fill_batch_rewards(
             *self._weights, rec.new_cells, rec.mines_found, rec.collisions, rec.blocked,
@@ -397,6 +399,14 @@ class BatchedEnv:
             return
         observe = observe_worlds if self._batch.threads(len(worlds)) else observe_worlds_serial
         observe(worlds, *self._obs_args(buffers))
+        self._contact(worlds, buffers)
+
+    def _contact(self, worlds: np.ndarray, buffers: dict) -> None:
+        """The ``contact`` key of the robots of ``worlds``: whether their last move was cut."""
+        out = buffers.get(CONTACT_KEY)
+        if out is not None:
+            blocked = self._batch.arrays["blocked"]
+            out.reshape(blocked.shape)[worlds] = blocked[worlds]
 
     def _states(self, worlds: np.ndarray) -> np.ndarray:
         a, w = self._batch.arrays, self._batch.worlds[0]

@@ -27,6 +27,10 @@ With ``obs_frontier_path``, ``frontier_path`` (float32 (8,), :data:`FRONTIER_PAT
 layout for the nearest frontier cells *along free paths* on the whole 1 m map, of the robot's
 geodesic Voronoi cell and at all: the direction of the path's first straight leg and the path's
 length (``mrcov_env.core.paths``; on a map with no blocked cell, the ``frontier`` key's values).
+With ``obs_contact``, ``contact`` (float32 (1,), :data:`CONTACT_KEY`) is 1 where the robot's last
+move was cut short by a wall, an obstacle or the map's edge (a bumper), else 0: a robot pressed
+against a wall sees nearly what a free one sees at the learner's coarse cells, and a policy that
+cannot tell them apart can stay there (BENCHMARKS.md §5.1).
 
 With ``comm_range`` set, each robot reads its own knowledge (``mrcov_env.core.knowledge``): its
 planes, the other robots where it last knew them, its Voronoi cell from those positions, and in
@@ -75,6 +79,8 @@ STATE_LOW = np.array((0, 0, -1, -1, 0, 0, 0), np.float32)  # each field's lower 
 LOCAL_KEY, GLOBAL_KEY, STATE_KEY = "local", "global", "state"
 FRONTIER_KEY, MINE_KEY, FRONTIER_PATH_KEY = "frontier", "mine_frontier", "frontier_path"
 FRONTIER_SPACE = spaces.Box(-1.0, 1.0, (8,), np.float32)
+CONTACT_KEY = "contact"
+CONTACT_SPACE = spaces.Box(0.0, 1.0, (1,), np.float32)
 MINE_SPACE = spaces.Box(-1.0, 1.0, (5,), np.float32)
 MINE_REACH = 20.0  # m: a frontier cell this close to a found mine is "beside a find"
 _NO_FEATURES = (np.zeros((0, 8), np.float32), np.zeros((0, 5), np.float32),
@@ -88,8 +94,8 @@ def observed_sizes(scenario) -> tuple[int, int]:
 
 
 def extra_keys(scenario) -> dict[str, spaces.Box]:
-    """The frontier keys the scenario's observation holds (``obs_frontier``,
-    ``obs_mine_frontier``, ``obs_frontier_path``), by name."""
+    """The 1-D keys beside the images and ``state`` that the scenario's observation holds
+    (``obs_frontier``, ``obs_mine_frontier``, ``obs_frontier_path``, ``obs_contact``), by name."""
     keys = {}
     if scenario.obs_frontier:
         keys[FRONTIER_KEY] = FRONTIER_SPACE
@@ -97,6 +103,8 @@ def extra_keys(scenario) -> dict[str, spaces.Box]:
         keys[MINE_KEY] = MINE_SPACE
     if scenario.obs_frontier_path:
         keys[FRONTIER_PATH_KEY] = FRONTIER_SPACE
+    if scenario.obs_contact:
+        keys[CONTACT_KEY] = CONTACT_SPACE
     return keys
 
 
@@ -859,6 +867,8 @@ class ObservationBuilder:
             parts[MINE_KEY] = mines
         if FRONTIER_PATH_KEY in self.extra:
             parts[FRONTIER_PATH_KEY] = paths
+        if CONTACT_KEY in self.extra:
+            parts[CONTACT_KEY] = w.blocked.astype(np.float32)[:, None]
         return parts
 
     def _known_paths(self, local, glob, state, geom, frontier, out) -> None:

@@ -290,11 +290,12 @@ class Scenario:
     # (obs_global_size / obs_global_cell cells); 1: every observation as before they existed
     obs_local_cell: int = _f(1, _ints(1, MAX_OBS_SIZE))
     obs_global_cell: int = _f(1, _ints(1, MAX_OBS_SIZE))
-    # the observation also holds the "frontier" / "mine_frontier" / "frontier_path" keys
-    # (obs_mode "dict" only)
+    # the observation also holds the "frontier" / "mine_frontier" / "frontier_path" / "contact"
+    # keys (obs_mode "dict" only)
     obs_frontier: bool = _f(False)
     obs_mine_frontier: bool = _f(False)
     obs_frontier_path: bool = _f(False)
+    obs_contact: bool = _f(False)
 
     # ------------------------------------------------------------------ construction
 
@@ -360,11 +361,11 @@ class Scenario:
                 f"({local_side}, obs_local_size = {self.obs_local_size}) (the map is padded into "
                 "the crop's channels, not shrunk)"
             )
-        for name in ("obs_frontier", "obs_mine_frontier", "obs_frontier_path"):
+        for name in ("obs_frontier", "obs_mine_frontier", "obs_frontier_path", "obs_contact"):
             if getattr(self, name) and self.obs_mode != "dict":
                 raise ValueError(
                     f"Scenario.{name} = True is invalid with obs_mode={self.obs_mode!r}: the "
-                    "frontier keys exist in obs_mode='dict' only"
+                    "frontier and contact keys exist in obs_mode='dict' only"
                 )
 
         self._validate_dynamics()

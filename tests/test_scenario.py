@@ -41,10 +41,10 @@ def test_field_order_and_names():
         "start_headings",
         "start_jitter",
     ]
-    assert names[-9:] == ["max_steps", "obs_local_size", "obs_global_size", "obs_mode",
-                          "obs_local_cell", "obs_global_cell", "obs_frontier",
-                          "obs_mine_frontier", "obs_frontier_path"]  # fmt: skip
-    assert len(names) == 71
+    assert names[-10:] == ["max_steps", "obs_local_size", "obs_global_size", "obs_mode",
+                           "obs_local_cell", "obs_global_cell", "obs_frontier",
+                           "obs_mine_frontier", "obs_frontier_path", "obs_contact"]  # fmt: skip
+    assert len(names) == 72
 
 
 def test_frozen_hashable_picklable():

@@ -64,6 +64,18 @@ def test_path_features_default_to_worlds_with_walls():
         TrainConfig(path_features="yes").validate()
 
 
+def test_contact_features_default_to_where_the_paths_are_read():
+    assert not TrainConfig(scenario="thesis-multi5").reads_contact()  # as before the key existed
+    assert TrainConfig().reads_contact() and TrainConfig(scenario="rooms-5").reads_contact()
+    assert not TrainConfig(scenario="rooms-5", contact_features=False).reads_contact()
+    assert TrainConfig(scenario="rooms-5", path_features=False).reads_contact() is False
+    assert TrainConfig(scenario="thesis-multi5", contact_features=True).reads_contact()
+    parts = TrainConfig().parts()
+    assert TrainConfig().view(parts[0].scenario, parts).contact
+    with pytest.raises(TypeError, match="contact_features must be True, False or None"):
+        TrainConfig(contact_features=1).validate()
+
+
 def test_mixture_files_are_checked_naming_the_file_part_and_field(tmp_path, capsys):
     cases = [
         ('[[part]]\nscenario = "thesis-multi5"\nworld = 2\n', "part 0: unknown key 'world'"),

@@ -163,6 +163,30 @@ def test_the_frontier_path_key_comes_from_the_env_only():
     assert LearnerView.of(view.observation_space(s), spaces.Box(-1, 1, (1,)), s) == view
 
 
+def test_the_contact_key_comes_from_the_env_only():
+    """As frontier_path: the env built at the view gives it, a source or a batch without it is
+    refused naming it, a view written before it existed reads as without it, a non-bool is
+    refused naming the field."""
+    s = mrcov_env.get_scenario("rooms-5", **SMALL)
+    view = LearnerView(2, 1, frontier=True, contact=True)
+    assert view.env_scenario(s).obs_contact
+    assert view.observation_space(s)["contact"] == spaces.Box(0.0, 1.0, (1,), np.float32)
+    assert LearnerView.from_json(view.to_json()) == view
+    old = {k: v for k, v in LearnerView(2, 1, frontier=True).to_json().items()
+           if k not in ("contact", "frontier_path")}  # fmt: skip
+    assert LearnerView.from_json(old) == LearnerView(2, 1, frontier=True)
+    with pytest.raises(ValueError, match=r"view\['contact'\] = 'yes': expected a bool"):
+        LearnerView.from_json({**view.to_json(), "contact": "yes"})
+    with pytest.raises(ValueError, match="obs_contact=True"):
+        view.check_source(s.replace(obs_frontier=True))
+    batch = BatchedEnv(s.replace(obs_frontier=True), 1).reset(seed=0)[0]
+    with pytest.raises(ValueError, match="'contact' key"):
+        view.transform(batch, s)
+    given = BatchedEnv(view.env_scenario(s), 1).reset(seed=0)[0]
+    assert view.transform(given, view.env_scenario(s))["contact"] is given["contact"]
+    assert LearnerView.of(view.observation_space(s), spaces.Box(-1, 1, (1,)), s) == view
+
+
 def test_a_model_that_reads_frontier_path_is_evaluated_in_an_env_that_gives_it():
     """``evaluate`` (and evaluate.py's fit check) build its env with obs_frontier_path: the
     world, hence every metric, is the plain scenario's; a model without the key is evaluated on
@@ -183,6 +207,9 @@ def test_a_model_that_reads_frontier_path_is_evaluated_in_an_env_that_gives_it()
     plain = LearnedPolicy(make_ppo(LearnerView.fit(s, critic=True).make_vec_env(s, 1, 0), 0,
                                    n_steps=8, batch_size=8))  # fmt: skip
     assert observed_scenario(plain, s) == s
+    both = LearnedPolicy(make_ppo(LearnerView.fit(s, critic=True, frontier_path=True, contact=True)
+                                  .make_vec_env(s, 1, 0), 0, n_steps=8, batch_size=8))  # fmt: skip
+    assert observed_scenario(both, s) == s.replace(obs_frontier_path=True, obs_contact=True)
 
 
 def _imports(path: Path) -> set[str]:

@@ -91,11 +91,15 @@ class LearnedPolicy:
 
     def env_scenario(self, scenario: Any) -> Any:
         """The scenario to build this policy's env with (``mrcov_env.evaluation.
-        observed_scenario``): ``scenario`` with the ``frontier_path`` key where the view reads it
-        (only the env computes it), else ``scenario`` itself (a finer observation is made into the
-        view, the same values)."""
-        if self.learner_view.frontier_path:
-            return dataclasses.replace(scenario, obs_frontier_path=True)
+        observed_scenario``): ``scenario`` with the ``frontier_path`` and ``contact`` keys where the
+        view reads them (only the env computes them), else ``scenario`` itself (a finer
+        observation is made into the view, the same values)."""
+        view = self.learner_view
+        if view.frontier_path or view.contact:
+            return dataclasses.replace(
+                scenario, obs_frontier_path=scenario.obs_frontier_path or view.frontier_path,
+                obs_contact=scenario.obs_contact or view.contact,
+            )  # fmt: skip
         return scenario
 
     def _actor_space(self, scenario: Any, given: spaces.Space) -> spaces.Space | str:

@@ -108,7 +108,8 @@ class MappoPolicy(MultiInputActorCriticPolicy):
         elif not isinstance(view, LearnerView):
             view = LearnerView.from_json(view)
         keys = ((view.frontier, "frontier"), (view.mine_frontier, "mine_frontier"),
-                (view.frontier_path, "frontier_path"), (view.critic, CRITIC_KEY))  # fmt: skip
+                (view.frontier_path, "frontier_path"), (view.contact, "contact"),
+                (view.critic, CRITIC_KEY))  # fmt: skip
         wrong = [key for wanted, key in keys if wanted != (key in space)]
         if wrong:
             raise ValueError(

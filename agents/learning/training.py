@@ -214,6 +214,12 @@ class TrainConfig:
         "map file, a generated map or discs), where the frontier key points through them; "
         "--no-path-features: off",
     )
+    contact_features: bool | None = _field(
+        None,
+        "the policy also reads whether its last move was cut short by a wall, an obstacle or the "
+        "map's edge (the env's contact key): at its coarse cells a robot pressed against a wall "
+        "sees nearly what a free one sees. Default: as --path-features; --no-contact-features: off",
+    )
     eval_episodes: int = _field(
         20, "seeds of the final learned-vs-scripted table (of each scenario of a mixture)"
     )
@@ -277,6 +283,7 @@ class TrainConfig:
                                mine_frontier=self.reads_mines(), critic=True,
                                heading_vector=self.heading_vector,
                                frontier_path=self.reads_paths(parts),
+                               contact=self.reads_contact(parts),
                                pools={**DEFAULT_POOLS, "local": self.crop_cell})  # fmt: skip
 
     def memory_estimate(self, scenario: Scenario, worlds: int | None = None,
@@ -464,6 +471,13 @@ class TrainConfig:
         return any(p.scenario.map_file or p.scenario.map_generator or p.scenario.obstacles
                    for p in (self.parts() if parts is None else parts))  # fmt: skip
 
+    def reads_contact(self, parts: list[TrainingPart] | None = None) -> bool:
+        """Whether the policy gets the ``contact`` key: ``contact_features``, or by default
+        where it gets the ``frontier_path`` key (:meth:`reads_paths`)."""
+        if self.contact_features is not None:
+            return bool(self.contact_features)
+        return self.reads_paths(parts)
+
     def fresh_run_folder(self) -> Path:
         """``runs/<scenario>__<exp_name>__<seed>__<unix time>``, as cleanrl names its runs."""
         parts = (self.scenario_name, self.exp_name, str(self.seed), str(int(time.time())))
@@ -522,7 +536,7 @@ class TrainConfig:
                 f"select_by = {shorten(self.select_by)} is invalid: expected one of "
                 f"{', '.join(SELECTION_METRICS)}"
             )
-        for name in ("mine_features", "path_features"):
+        for name in ("mine_features", "path_features", "contact_features"):
             value = getattr(self, name)
             if value is not None and not isinstance(value, bool):
                 raise TypeError(f"{name} must be True, False or None, got "

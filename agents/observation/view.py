@@ -3,7 +3,7 @@
 :class:`LearnerView` names everything the learned policy's observation is made of beyond the
 env's own contract (``mrcov_env.observations``): the cells of its crop and of its map image
 (``local_cell`` metres per crop cell, ``global_cell`` map blocks per image cell), whether it reads
-the ``frontier``, ``mine_frontier`` and ``frontier_path`` keys, whether its training observations carry the
+the ``frontier``, ``mine_frontier``, ``frontier_path`` and ``contact`` keys, whether its training observations carry the
 centralised critic's ``critic`` key, and whether it acts with direction vectors
 (``agents.envs.heading_vector``). From it come the scenario the env is built with to give that
 observation directly (:meth:`LearnerView.env_scenario`: the env builds the coarse images and the
@@ -16,8 +16,8 @@ It travels whole with the model, as plain JSON in ``policy_kwargs["view"]``
 (``agents.learning.ppo.MappoPolicy(view=...)``, :meth:`to_json` / :meth:`from_json`, which accepts exactly
 what :meth:`to_json` writes); checkpoints written before it existed carry ``observation_pools``,
 ``frontier_features`` and ``mine_features`` instead, which :meth:`legacy` reads (their pools are
-cells: their envs were all at 1 m); views written before ``frontier_path`` existed lack it and
-read as without it.
+cells: their envs were all at 1 m); views written before ``frontier_path`` or ``contact`` existed
+lack them and read as without them.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ from agents.envs import heading_vector
 from agents.envs.critic_obs import CRITIC_KEY
 from mrcov_env.actions import ActionCodec
 from mrcov_env.observations import (
+    CONTACT_KEY,
     FRONTIER_KEY,
     FRONTIER_PATH_KEY,
     GLOBAL_KEY,
@@ -54,6 +55,7 @@ __all__ = ["DEFAULT_POOLS", "LearnerView"]
 
 DEFAULT_POOLS: dict[str, int] = {"local": 4, "global": 2}  # training's: 64 m -> 16 x 16, 36 -> 18
 VIEW_FORMAT = 1
+LATER_FIELDS = ("frontier_path", "contact")  # added to format 1 later: a view without them has False
 _MIN_SIDE = 8  # SB3 takes a 7-channel image smaller than this for channel-last
 
 
@@ -77,6 +79,8 @@ class LearnerView:
         change with the observed heading (``agents.envs.heading_vector``).
     :param frontier_path: it reads the ``frontier_path`` key (``Scenario.obs_frontier_path``),
         which only the env computes (it needs the whole 1 m map).
+    :param contact: it reads the ``contact`` key (``Scenario.obs_contact``: the last move was cut
+        short), which only the env knows.
     """
 
     local_cell: int = 1
@@ -86,6 +90,7 @@ class LearnerView:
     critic: bool = False
     heading_vector: bool = False
     frontier_path: bool = False
+    contact: bool = False
 
     def __post_init__(self) -> None:
         for name in ("local_cell", "global_cell"):
@@ -100,7 +105,8 @@ class LearnerView:
                     f"[1, {MAX_OBS_SIZE}]"
                 )
             object.__setattr__(self, name, int(v))
-        for name in ("frontier", "mine_frontier", "critic", "heading_vector", "frontier_path"):
+        for name in ("frontier", "mine_frontier", "critic", "heading_vector", "frontier_path",
+                     "contact"):
             v = getattr(self, name)
             if not isinstance(v, (bool, np.bool_)):
                 raise ValueError(f"LearnerView.{name} = {shorten(v)} is invalid: expected a bool")
@@ -117,6 +123,7 @@ class LearnerView:
         critic: bool = False,
         heading_vector: bool = False,
         frontier_path: bool = False,
+        contact: bool = False,
         pools: Mapping[str, int] = DEFAULT_POOLS,
     ) -> LearnerView:
         """The view training reads ``scenario`` through: its images pooled by the largest factor
@@ -133,6 +140,7 @@ class LearnerView:
             critic=critic,
             heading_vector=vector,
             frontier_path=frontier_path,
+            contact=contact,
         )
 
     @classmethod
@@ -175,7 +183,7 @@ class LearnerView:
             scenario is None or _supports_vector(scenario)
         )
         return cls(cells[0], cells[1], FRONTIER_KEY in keys, MINE_KEY in keys, CRITIC_KEY in keys,
-                   bool(vector), FRONTIER_PATH_KEY in keys)  # fmt: skip
+                   bool(vector), FRONTIER_PATH_KEY in keys, CONTACT_KEY in keys)  # fmt: skip
 
     # ------------------------------------------------------------------ plain JSON
     def to_json(self) -> dict[str, Any]:
@@ -185,11 +193,11 @@ class LearnerView:
     @classmethod
     def from_json(cls, value: Any, where: str = "view") -> LearnerView:
         """The view :meth:`to_json` wrote, checked strictly: exactly its keys (``frontier_path``
-        may be missing: views written before it existed), integers and bools of their ranges; a
-        one-line ``ValueError`` naming ``where`` otherwise."""
+        and ``contact`` may be missing: views written before they existed), integers and bools of
+        their ranges; a one-line ``ValueError`` naming ``where`` otherwise."""
         names = [f.name for f in dataclasses.fields(cls)]
-        if isinstance(value, dict) and "frontier_path" not in value:
-            value = {**value, "frontier_path": False}
+        if isinstance(value, dict):
+            value = {**dict.fromkeys(LATER_FIELDS, False), **value}
         if not isinstance(value, dict) or set(value) != {"format", *names}:
             raise ValueError(
                 f"{where} = {shorten(value)}: expected a mapping of exactly {['format', *names]}"
@@ -225,6 +233,7 @@ class LearnerView:
             obs_frontier=self.frontier,
             obs_mine_frontier=self.mine_frontier,
             obs_frontier_path=self.frontier_path,
+            obs_contact=self.contact,
         )
 
     def observation_space(self, scenario: Scenario) -> spaces.Dict:
@@ -302,6 +311,11 @@ class LearnerView:
                 "the model reads the frontier_path key: the env must observe it "
                 "(obs_frontier_path=True; LearnerView.env_scenario sets it)"
             )
+        if self.contact and not source.obs_contact:
+            raise ValueError(
+                "the model reads the contact key: the env must observe it "
+                "(obs_contact=True; LearnerView.env_scenario sets it)"
+            )
 
     def transform(self, batch: Mapping[str, np.ndarray], source: Scenario | None = None) -> dict:
         """A batch ``{key: (K, ...)}`` of ``source``'s env (None: one at 1 m without the
@@ -335,6 +349,11 @@ class LearnerView:
                 raise ValueError("this model reads the 'frontier_path' key, which only the env "
                                  "computes: build the env with obs_frontier_path=True")  # fmt: skip
             out[FRONTIER_PATH_KEY] = batch[FRONTIER_PATH_KEY]
+        if self.contact:
+            if CONTACT_KEY not in batch:
+                raise ValueError("this model reads the 'contact' key, which only the env "
+                                 "knows: build the env with obs_contact=True")  # fmt: skip
+            out[CONTACT_KEY] = batch[CONTACT_KEY]
         out[LOCAL_KEY] = block_max(batch[LOCAL_KEY], self.local_cell // lc)
         out[GLOBAL_KEY] = block_max(batch[GLOBAL_KEY], self.global_cell // gc)
         return out

@@ -121,6 +121,14 @@ class World:
         """Steps since the reset."""
         return int(self._counts[1])
 
+    @property
+    def blocked(self) -> np.ndarray:
+        """(N,) bool, read-only: whose last move a wall, an obstacle or the map's edge cut short
+        (False after a reset)."""
+        view = self._blocked.view()
+        view.flags.writeable = False
+        return view
+
     # ------------------------------------------------------------------ lifecycle
     def begin_episode(self, rng: np.random.Generator, clear: bool = True) -> None:
         """A reset up to the first sensing: the draws from ``rng`` and the cleared state.
