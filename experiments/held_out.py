@@ -12,8 +12,14 @@ standard error, a level never reached counted as the episode's length (episodes 
 ``--step-limit``). The goal: on every family coverage@200 and T90 within 2 SE of the best or
 better; on at least two, T90 better by more than 2 SE.
 
+``--start`` also runs a second checkpoint, the policy PPO started from (a run's
+``dagger_model.zip``), and compares the learned policy with it the same way: what RL added to
+imitation (issue 25, item 3: T90 better by more than 2 SE on at least two families).
+
     python -m experiments.held_out runs/<run>/model.zip             # 40 seeds, every family
     python -m experiments.held_out runs/<run>/model.zip --seeds 4 --families office-5
+    python -m experiments.held_out runs/<run>/last_model.zip --start runs/<run>/dagger_model.zip \
+        --no-scripted                                               # what PPO added
 """
 
 from __future__ import annotations
@@ -48,7 +54,7 @@ CANDIDATES: tuple[tuple[str, str, dict], ...] = (
     ("boustrophedon planner", "boustrophedon", {}),
     ("lawnmower", "lawnmower", {}),
 )
-LEARNED = "learned"
+LEARNED, START = "learned", "start"
 METRICS = (("coverage_200", "coverage_at_200", 100.0), ("T90", "t90", 1.0))
 
 
@@ -56,7 +62,7 @@ def _one(job) -> dict:
     """One (family, policy) over the seeds: per seed (coverage@200 %, T90)."""
     family, label, spec, seeds, step_limit = job
     scenario = resolve_scenario(family, {"start_jitter": DEFAULT_START_JITTER, **FAMILIES[family]})
-    if label == LEARNED:
+    if label in (LEARNED, START):
         from agents.learning.policy import load_policy
 
         policy = load_policy(spec)  # one torch thread
@@ -74,11 +80,17 @@ def _one(job) -> dict:
 
 
 def run(model: str, n_seeds: int, families: Sequence[str], processes: int = 2,
-        step_limit: int = STEP_LIMIT, progress: bool = False) -> list[dict]:  # fmt: skip
+        step_limit: int = STEP_LIMIT, progress: bool = False, start: str | None = None,
+        scripted: bool = True) -> list[dict]:  # fmt: skip
+    """Every (family, policy) job: the learned policy, the ``start`` checkpoint if given, and
+    the scripted candidates if ``scripted``; one row each."""
     seeds = list(HELD_OUT_SEEDS[:n_seeds])
     jobs = [(f, LEARNED, model, seeds, step_limit) for f in families]
-    jobs += [(f, label, (name, params), seeds, step_limit) for f in families
-             for label, name, params in CANDIDATES]  # fmt: skip
+    if start is not None:
+        jobs += [(f, START, start, seeds, step_limit) for f in families]
+    if scripted:
+        jobs += [(f, label, (name, params), seeds, step_limit) for f in families
+                 for label, name, params in CANDIDATES]  # fmt: skip
     with multiprocessing.get_context("spawn").Pool(processes) as pool:
         rows = []
         for i, row in enumerate(pool.imap_unordered(_one, jobs), 1):
@@ -93,14 +105,16 @@ def _mean_se(v: np.ndarray) -> tuple[float, float]:
     return float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else math.nan
 
 
-def compare(rows: list[dict]) -> list[dict]:
-    """Per family: the best candidate (lowest mean T90, then highest coverage@200), the learned
-    policy's and its means, and learned − best, paired, mean ± SE, with the goal's verdicts."""
+def compare(rows: list[dict], against: str | None = None) -> list[dict]:
+    """Per family: the best candidate (lowest mean T90, then highest coverage@200; or the
+    policy named ``against``), the learned policy's and its means, and learned − it, paired,
+    mean ± SE, with the goal's verdicts."""
     out = []
     for family in dict.fromkeys(r["family"] for r in rows):
         mine = {r["policy"]: r for r in rows if r["family"] == family}
-        scripted = [r for p, r in mine.items() if p != LEARNED]
-        best = min(scripted, key=lambda r: (np.mean(r["T90"]), -np.mean(r["coverage_200"])))
+        scripted = [r for p, r in mine.items() if p not in (LEARNED, START)]
+        best = (mine[against] if against is not None else
+                min(scripted, key=lambda r: (np.mean(r["T90"]), -np.mean(r["coverage_200"]))))
         row = {"family": family, "best": best["policy"], "seeds": len(best["T90"])}
         for key, _, _ in METRICS:
             a, b = np.array(mine[LEARNED][key]), np.array(best[key])
@@ -114,11 +128,15 @@ def compare(rows: list[dict]) -> list[dict]:
     return out
 
 
-def table(rows: list[dict]) -> str:
+def table(rows: list[dict], against: str | None = None) -> str:
+    """The learned policy against the best scripted controller of each family (``against``:
+    against that policy instead, the best column then names it)."""
     lines = ["| family | best scripted | seeds | coverage@200 learned / best (%) | "
              "Δ coverage@200 (points) | T90 learned / best | Δ T90 (steps) | goal |",
              "|---|---|---:|---:|---:|---:|---:|---|"]  # fmt: skip
-    for r in compare(rows):
+    if against is not None:
+        lines[0] = lines[0].replace("best scripted", "against").replace(" / best", f" / {against}")
+    for r in compare(rows, against):
         verdict = ("T90 better by > 2 SE" if r["t90_better"] else
                    "within 2 SE" if r["within"] else "missed")  # fmt: skip
         lines.append(
@@ -132,7 +150,8 @@ def table(rows: list[dict]) -> str:
 
 def scripted_table(rows: list[dict]) -> str:
     """Every candidate and the learned policy per family: mean coverage@200 and T90."""
-    policies = [LEARNED] + [c[0] for c in CANDIDATES]
+    present = {r["policy"] for r in rows}
+    policies = [p for p in (LEARNED, START, *(c[0] for c in CANDIDATES)) if p in present]
     lines = ["| family | " + " | ".join(policies) + " |", "|---|" + "---:|" * len(policies)]
     for family in dict.fromkeys(r["family"] for r in rows):
         mine = {r["policy"]: r for r in rows if r["family"] == family}
@@ -154,26 +173,39 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help=f"steps per episode at most, 200 to 2000 (default: {STEP_LIMIT})")  # fmt: skip
     ap.add_argument("--out", help="also write the tables to this markdown file")
     ap.add_argument("--progress", action="store_true", help="one line per finished job on stderr")
+    ap.add_argument("--start", help="also run this checkpoint (a run's dagger_model.zip, what PPO "
+                    "started from) and compare the model with it")  # fmt: skip
+    ap.add_argument("--no-scripted", action="store_true",
+                    help="skip the scripted controllers (with --start: only model − start)")
     args = ap.parse_args(argv)
+    if args.no_scripted and args.start is None:
+        ap.error("--no-scripted leaves nothing to compare with: give --start as well")
     if not 2 <= args.seeds <= len(HELD_OUT_SEEDS):
         ap.error(f"--seeds {args.seeds}: expected 2 to {len(HELD_OUT_SEEDS)}")
     if not 1 <= args.processes <= 64:
         ap.error(f"--processes {args.processes}: expected 1 to 64")
     if not 200 <= args.step_limit <= 2000:  # coverage@200 needs 200 steps
         ap.error(f"--step-limit {args.step_limit}: expected 200 to 2000")
-    try:  # the checkpoint is untrusted input: checked (and refused in one line) before any work
-        from agents.learning.policy import load_policy
+    from agents.learning.policy import load_policy
 
-        load_policy(args.model)
-    except (ValueError, TypeError, OSError) as exc:
-        ap.error(f"model {args.model!r}: {exc}")
+    for what, path in (("model", args.model), ("--start", args.start)):
+        if path is None:
+            continue
+        try:  # a checkpoint is untrusted input: checked (refused in one line) before any work
+            load_policy(path)
+        except (ValueError, TypeError, OSError) as exc:
+            ap.error(f"{what} {path!r}: {exc}")
     if args.out is not None and Path(args.out).is_dir():
         ap.error(f"--out {args.out!r} is a directory: expected a file path")
     rows = run(args.model, args.seeds, args.families, args.processes, args.step_limit,
-               args.progress)  # fmt: skip
+               args.progress, args.start, not args.no_scripted)  # fmt: skip
     text = (f"Held-out evaluation of {args.model} on {machine()}: {args.seeds} seeds per family, "
-            f"episodes cut at {args.step_limit} steps.\n\n{table(rows)}\n"
-            f"coverage@200 / T90 (means) of every policy:\n\n{scripted_table(rows)}")  # fmt: skip
+            f"episodes cut at {args.step_limit} steps.\n\n")
+    if not args.no_scripted:
+        text += f"{table(rows)}\n"
+    if args.start is not None:
+        text += f"Against {START} = {args.start}:\n\n{table(rows, START)}\n"
+    text += f"coverage@200 / T90 (means) of every policy:\n\n{scripted_table(rows)}"
     print(text)
     if args.out is not None:
         Path(args.out).write_text(text, encoding="utf-8")

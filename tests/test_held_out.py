@@ -58,3 +58,48 @@ def test_a_learned_policy_runs_on_every_family_asked(tmp_path, one_torch_thread)
     for family in ("office-5",):
         line = next(x for x in text.splitlines() if x.startswith(f"| {family} | "))
         assert line.split(" | ")[1] in names
+
+
+def test_against_the_start_compares_with_that_policy_not_the_best():
+    rows = [
+        _row("a", "learned", [95.0, 96.0, 95.0], [100.0, 104.0, 101.0]),
+        _row("a", "start", [95.0, 95.0, 94.0], [120.0, 123.0, 122.0]),
+        _row("a", "fast", [99.0, 99.0, 99.0], [90.0, 91.0, 92.0]),
+    ]
+    (best,) = held_out.compare(rows)
+    (start,) = held_out.compare(rows, held_out.START)
+    assert best["best"] == "fast" and start["best"] == "start"  # the start is never "scripted"
+    assert start["T90_diff"] == pytest.approx(-20.0) and start["t90_better"]
+    text = held_out.table(rows, held_out.START)
+    assert "| family | against |" in text and "learned / start" in text and "| a | start |" in text
+
+
+def test_the_start_checkpoint_and_no_scripted(tmp_path, capsys, one_torch_thread):
+    from agents.envs.vec_env import make_vec_env
+    from agents.learning.checkpoint import save_checkpoint
+    from agents.learning.ppo import make_ppo
+    from agents.learning.training import TrainConfig
+    from mrcov_env.presets import get_scenario
+
+    scenario = get_scenario("thesis-multi5")
+    view = TrainConfig(scenario="thesis-multi5").view(scenario)
+    venv = view.wrap(make_vec_env(view.env_scenario(scenario), 1, 0, critic=True), scenario)
+    path = tmp_path / "model.zip"
+    save_checkpoint(make_ppo(venv, 0, view=view, n_steps=16, batch_size=16), path)
+    venv.close()
+    with pytest.raises(SystemExit) as exc:
+        held_out.main([str(path), "--no-scripted"])
+    assert exc.value.code == 2 and "give --start" in capsys.readouterr().err
+    bad = tmp_path / "start.zip"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(SystemExit) as exc:
+        held_out.main([str(path), "--start", str(bad)])
+    assert exc.value.code == 2 and "--start" in capsys.readouterr().err
+    out = tmp_path / "gain.md"
+    assert held_out.main([str(path), "--start", str(path), "--no-scripted", "--seeds", "2",
+                          "--families", "thesis-multi5", "--step-limit", "200",
+                          "--processes", "1", "--out", str(out)]) == 0  # fmt: skip
+    text = out.read_text()
+    line = next(x for x in text.splitlines() if x.startswith("| thesis-multi5 | start |"))
+    assert "+0.0 ± 0.0" in line and "within 2 SE" in line  # the same policy: no difference
+    assert not any(c[0] in text for c in held_out.CANDIDATES)

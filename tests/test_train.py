@@ -30,8 +30,8 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
             "--baselines", "random", "lawnmower", "--out", str(out), "--no-progress"]  # fmt: skip
     assert train.main(argv) == 0
     closing = capsys.readouterr().out.strip().splitlines()[-1]
-    names = ("model.zip", "last_model.zip", "results.md", "results.csv", "paired.csv",
-             "learning_curve.csv", "learning_curve.png", "report.json")  # fmt: skip
+    names = ("model.zip", "last_model.zip", "dagger_model.zip", "results.md", "results.csv",
+             "paired.csv", "learning_curve.csv", "learning_curve.png", "report.json")  # fmt: skip
     for name in names:
         assert (out / name).stat().st_size > 0, name
         assert str(out / name) in closing  # the closing line lists every file written
@@ -66,6 +66,14 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
 
     model = load_policy(str(out / "model.zip")).model
     assert "frontier" in model.observation_space.spaces
+    # the policy DAgger made, which PPO started from: 1024 steps are inside the critic's warm-up,
+    # in which the actor does not move
+    from agents.learning.ppo import actor_parameters
+
+    start, last = (load_policy(str(out / f)).model.policy for f in ("dagger_model.zip",
+                                                                    "last_model.zip"))
+    pairs = zip(actor_parameters(start), actor_parameters(last), strict=True)
+    assert all(a.equal(b) for a, b in pairs)
     # the learner's view, saved whole: the envs gave 8 x 8 crops (16 m at 2 m) and the 8 x 8
     # map, with the frontier key, and the policy acted with direction vectors
     view = LearnerView(2, 1, frontier=True, critic=True, heading_vector=True)

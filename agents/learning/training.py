@@ -94,8 +94,9 @@ LIMITS: dict[str, tuple[int, int] | tuple[float, float]] = {
 MAX_IMITATION_COEF = 1e6
 MAX_EXP_NAME = 100  # characters; the run folder's name holds it
 # What a run writes into its folder: a folder holding any of them is a previous run's.
-RUN_FILES = ("model.zip", "last_model.zip", "results.md", "results.csv", "paired.csv",
-             "learning_curve.csv", "learning_curve.png", "report.json", "tb/")  # fmt: skip
+RUN_FILES = ("model.zip", "last_model.zip", "dagger_model.zip", "results.md", "results.csv",
+             "paired.csv", "learning_curve.csv", "learning_curve.png", "report.json",
+             "tb/")  # fmt: skip
 
 
 def _field(default, help_text: str, **meta):
@@ -803,7 +804,7 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
     report: dict[str, Any] = {"config": dataclasses.asdict(config),
                               "mine_features": view.mine_frontier,
                               "view": view.to_json()}  # fmt: skip
-    files = list(RUN_FILES)
+    files = [f for f in RUN_FILES if f != "dagger_model.zip"]  # added once DAgger has run
 
     taught = [(p, s, n) for p, s, n in zip(parts, seen, config.dagger_counts(parts), strict=True)
               if p.teacher]  # fmt: skip
@@ -828,6 +829,8 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
                               turn_rate=turn_rate, seed=config.seed,
                               progress=progress)  # fmt: skip
         bar.close()
+        save_checkpoint(model, out / "dagger_model.zip")  # what PPO starts from
+        files.insert(2, "dagger_model.zip")
         report["dagger"] = {"teacher": labels[0] if len(labels) == 1 else labels,
                             "rounds": [dataclasses.asdict(r) for r in rounds]}  # fmt: skip
         if config.imitation_coef > 0:
