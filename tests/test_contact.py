@@ -40,7 +40,8 @@ def test_parallel_env_gives_the_key_and_the_world_is_unchanged():
         assert set(obs[1]["robot_0"]) == set(envs[1].observation_space("robot_0").spaces)
         for a in obs[0]:
             assert all(np.array_equal(obs[0][a][k], obs[1][a][k]) for k in obs[0][a])
-        blocked = envs[1].unwrapped.world._world.blocked
+        blocked = envs[1].unwrapped.world.blocked  # what a scripted controller reads: a copy
+        assert np.array_equal(blocked, envs[1].unwrapped.world._world.blocked)
         assert [obs[1][a]["contact"][0] for a in obs[1]] == blocked.astype(np.float32).tolist()
     with pytest.raises(ValueError, match="obs_contact = True is invalid with obs_mode='flat'"):
         s.replace(obs_contact=True, obs_mode="flat")

@@ -122,6 +122,11 @@ class WorldView:
         """(N,) steps each robot has spent closer than collision_distance to another."""
         return self._world.collisions.copy()
 
+    @property
+    def blocked(self) -> np.ndarray:
+        """(N,) bool: whose last move a wall, an obstacle or the map's edge cut short."""
+        return self._world.blocked.copy()
+
     def voronoi_labels(self) -> np.ndarray:
         """(width, height) int32: index of the nearest robot per cell, ties to the lowest index."""
         w = self._world
