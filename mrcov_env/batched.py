@@ -56,14 +56,17 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from numba import config as numba_config
 from numba import njit, prange
 
 from mrcov_env.actions import ActionCodec
 from mrcov_env.core import WorldView
 from mrcov_env.core.batch import WorldBatch, account, move_and_sense
 from mrcov_env.core.jit import parallel_and_serial
+from mrcov_env.core.paths import path_scratch, scratch_row
 from mrcov_env.observations import (
     _NO_FEATURES,
+    _NO_SCRATCH,
     CHANNELS,
     CONTACT_KEY,
     STATE_FIELDS,
@@ -154,6 +157,13 @@ class BatchedEnv:
         self._batch = WorldBatch(
             s, k, pad=s.obs_local_size // 2, global_size=s.obs_global_size, parallel=parallel
         )
+        # the frontier_path floods' work arrays, kept between steps: one row per thread that may
+        # run them (only a map with walls or obstacles needs them; core.paths.path_scratch)
+        self._path_scratch = _NO_SCRATCH
+        if s.obs_frontier_path and (s.map_file or s.map_generator or s.obstacles):
+            rows = numba_config.NUMBA_NUM_THREADS if parallel else 1
+            cells = self._batch.arrays["planes"][0, 0].size
+            self._path_scratch = path_scratch(cells, n, rows)
         size, g = observed_sizes(s)  # the images' sides at the scenario's cells
         self._buffers = [
             {
@@ -394,7 +404,8 @@ class BatchedEnv:
             n = self.n_robots
             for k in worlds:
                 rows = slice(k * n, (k + 1) * n)
-                for key, part in ObservationBuilder(self._batch.worlds[k]).parts().items():
+                builder = ObservationBuilder(self._batch.worlds[k], self._path_scratch)
+                for key, part in builder.parts().items():
                     buffers[key][rows] = part
             return
         observe = observe_worlds if self._batch.threads(len(worlds)) else observe_worlds_serial
@@ -426,6 +437,7 @@ class BatchedEnv:
             a["positions"], a["headings"], a["planes"], a["gplanes"], a["counts"],
             a["mine_finder"], self._n_free, s.max_steps, w.factor, s.obs_local_size,
             buffers["local"], buffers["global"], buffers["state"], frontier, mines, paths,
+            self._path_scratch,
         )  # fmt: skip
 
     def _encode(self, buffers: dict):
@@ -458,27 +470,33 @@ class BatchedEnv:
 def _step_and_observe_world(
     k, controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
     mine_finder, n_free, max_steps, factor, size, local, glob, state, frontier, mines, paths,
+    scratch,
 ):  # fmt: skip
     move_and_sense(k, controls, *sense_args)
     account(k, *account_args)
     observe_world(
         k, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
-        size, local, glob, state, frontier, mines, paths,
+        size, local, glob, state, frontier, mines, paths, scratch,
     )  # fmt: skip
 
 
 def _step_and_observe_impl(
     controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
     mine_finder, n_free, max_steps, factor, size, local, glob, state, frontier, mines, paths,
+    scratch,
 ):  # fmt: skip
     """``WorldBatch.step`` and ``observe_worlds`` fused, world by world: each world is observed
-    while its planes are still in cache."""
-    for k in prange(controls.shape[0]):
-        _step_and_observe_world(
-            k, controls, sense_args, account_args, positions, headings, planes, gplanes, counts,
-            mine_finder, n_free, max_steps, factor, size, local, glob, state, frontier, mines,
-            paths,
-        )  # fmt: skip
+    while its planes are still in cache (in ``observe_worlds``' chunks, one ``scratch`` row
+    each)."""
+    chunks = scratch[0].shape[0]
+    for c in prange(chunks):
+        row = scratch_row(scratch, c)
+        for k in range(c, controls.shape[0], chunks):
+            _step_and_observe_world(
+                k, controls, sense_args, account_args, positions, headings, planes, gplanes,
+                counts, mine_finder, n_free, max_steps, factor, size, local, glob, state,
+                frontier, mines, paths, row,
+            )  # fmt: skip
 
 
 _step_and_observe, _step_and_observe_serial = parallel_and_serial(_step_and_observe_impl)

@@ -57,12 +57,13 @@ import math
 
 import numpy as np
 from gymnasium import spaces
+from numba import config as numba_config
 from numba import njit, prange
 
 from mrcov_env.core import World
 from mrcov_env.core import kernels as K
 from mrcov_env.core.jit import parallel_and_serial
-from mrcov_env.core.paths import frontier_paths
+from mrcov_env.core.paths import frontier_paths, path_scratch, scratch_row
 from mrcov_env.core.world import block_side
 
 # ---------------------------------------------------------------------- the observation contract
@@ -85,6 +86,8 @@ MINE_SPACE = spaces.Box(-1.0, 1.0, (5,), np.float32)
 MINE_REACH = 20.0  # m: a frontier cell this close to a found mine is "beside a find"
 _NO_FEATURES = (np.zeros((0, 8), np.float32), np.zeros((0, 5), np.float32),
                 np.zeros((0, 8), np.float32))  # fmt: skip
+# no frontier_path key, no floods: a row per thread still splits the worlds (_observe_worlds)
+_NO_SCRATCH = path_scratch(0, 0, numba_config.NUMBA_NUM_THREADS)
 
 
 def observed_sizes(scenario) -> tuple[int, int]:
@@ -730,11 +733,12 @@ def _mines_world(plane_k, x0, y0, size, lo, hi, state_r, width, height, mx, my, 
 @njit(nogil=True, inline="always")
 def observe_world(
     k, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
-    size, local, glob, state, frontier, mines, paths,
+    size, local, glob, state, frontier, mines, paths, scratch,
 ):  # fmt: skip
     """World k of a batch on its shared map: every robot's parts into rows ``k N .. k N + N - 1``
     of ``local``, ``glob``, ``state`` and, where they have rows (a (0, F) array: not observed),
-    ``frontier``, ``mines`` and ``paths`` (the frontier_path key), from ``core.batch``'s (K, ...) world arrays (a single world is
+    ``frontier``, ``mines`` and ``paths`` (the frontier_path key, its floods in ``scratch``, a
+    row of ``core.paths.path_scratch``), from ``core.batch``'s (K, ...) world arrays (a single world is
     K = 1); ``size`` is the crop's side in map cells, the images' cells follow from their sides.
     Inlined into its callers: as a called function it runs 1.5x slower."""
     n = positions.shape[1]
@@ -786,21 +790,26 @@ def observe_world(
                                 paths[r])  # fmt: skip
     if paths.shape[0] and not walls_free:
         frontier_paths(planes[k, K.OBSTACLE], planes[k, K.FRONTIER], pad, positions[k],
-                       np.arange(n), paths[rows])  # fmt: skip
+                       np.arange(n), paths[rows], scratch)  # fmt: skip
 
 
 def _observe_worlds(
     worlds, positions, headings, planes, gplanes, counts, mine_finder, n_free, max_steps, factor,
-    size, local, glob, state, frontier, mines, paths,
+    size, local, glob, state, frontier, mines, paths, scratch,
 ):  # fmt: skip
     """:func:`observe_world` for each world index in ``worlds`` (``observe_worlds`` on numba's
     threads; ``observe_worlds_serial`` in the calling thread, for a single env or a few worlds,
-    whose observation is too short to pay for waking the threads)."""
-    for j in prange(len(worlds)):
-        observe_world(
-            worlds[j], positions, headings, planes, gplanes, counts, mine_finder, n_free,
-            max_steps, factor, size, local, glob, state, frontier, mines, paths,
-        )  # fmt: skip
+    whose observation is too short to pay for waking the threads). The worlds go in as many
+    chunks as ``scratch`` (``core.paths.path_scratch``) has rows, chunk c the worlds c, c + C,
+    c + 2C ... with row c: the chunks run at once, each on its own row."""
+    chunks = scratch[0].shape[0]
+    for c in prange(chunks):
+        row = scratch_row(scratch, c)
+        for j in range(c, len(worlds), chunks):
+            observe_world(
+                worlds[j], positions, headings, planes, gplanes, counts, mine_finder, n_free,
+                max_steps, factor, size, local, glob, state, frontier, mines, paths, row,
+            )  # fmt: skip
 
 
 observe_worlds, observe_worlds_serial = parallel_and_serial(_observe_worlds)
@@ -813,7 +822,7 @@ class ObservationBuilder:
     """Builds every robot's observation from the world after a step, at the scenario's cells
     and with its frontier keys."""
 
-    def __init__(self, world: World):
+    def __init__(self, world: World, scratch: tuple[np.ndarray, ...] | None = None):
         s = world.scenario
         if world.pad != s.obs_local_size // 2:
             raise ValueError(f"world.pad = {world.pad} must be obs_local_size / 2")
@@ -823,6 +832,14 @@ class ObservationBuilder:
         self.global_size = world.global_size
         self.cells = (s.obs_local_cell, s.obs_global_cell)
         self.extra = extra_keys(s)
+        self.scratch = scratch  # the floods' work arrays (core.paths.path_scratch), or made here
+
+    def _scratch(self) -> tuple[np.ndarray, ...]:
+        if FRONTIER_PATH_KEY not in self.extra:
+            return _NO_SCRATCH
+        if self.scratch is None:
+            self.scratch = path_scratch(self.world.planes[0].size, self.n)
+        return self.scratch
 
     def build(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(local (N, C, S', S'), global (N, C, G', G'), state (N, F)) as fresh arrays."""
@@ -846,7 +863,7 @@ class ObservationBuilder:
             observe_worlds_serial(
                 _WORLD_0, w.positions[None], w.headings[None], w.planes[None], w.gplanes[None],
                 w._counts[None], w.mine_finder[None], w._n_free, w.scenario.max_steps, w.factor,
-                size, local, glob, state, frontier, mines, paths,
+                size, local, glob, state, frontier, mines, paths, self._scratch(),
             )  # fmt: skip
         else:  # each robot's own knowledge: its 1 m images, then the keys and the pooling
             local = np.empty((n, n_ch, size, size), np.uint8)
@@ -879,10 +896,10 @@ class ObservationBuilder:
         if w.n_free == w.width * w.height:
             out[:] = frontier if len(frontier) else frontier_features(local, glob, state, geom)
             return
-        k = w.knowledge
+        k, scratch = w.knowledge, self._scratch()
         for i in range(self.n):
             frontier_paths(w.planes[K.OBSTACLE], k.planes[i, K.FRONTIER], w.pad, k.positions[i],
-                           np.array([i]), out[i : i + 1])  # fmt: skip
+                           np.array([i]), out[i : i + 1], scratch_row(scratch, 0))  # fmt: skip
 
     def _build_known(self, local, glob, state) -> None:
         """Each robot from its own knowledge (``comm_range``), at 1 m."""

@@ -929,6 +929,10 @@ def _memory_parts(s: Scenario) -> tuple[int, dict[str, int], int, int, int]:
         run = max(run, 48 * cells)
     if s.obs_frontier_path:  # a world's floods to the frontier (mrcov_env.core.paths)
         run = max(run, _PATH_BYTES * padded)
+        if s.map_file or s.map_generator or s.obstacles:  # the env keeps a row per thread
+            from numba import config
+
+            shared += _PATH_BYTES * padded * config.NUMBA_NUM_THREADS
     if s.sensor == "sector":  # a step's chance detections, one chunk of (robot, mine) pairs
         box = min(m, math.ceil(math.pi * (s.vision_radius + 1.0) ** 2))  # mines in its disk
         pairs = min(n * box, max(_PAIR_CHUNK, box))

@@ -16,6 +16,11 @@ from mrcov_env.core import reference as R
 from mrcov_env.observations import FRONTIER_PATH_KEY
 
 
+def row(cells, n_robots):
+    """One row of the floods' work arrays, what one frontier_paths call takes."""
+    return P.scratch_row(P.path_scratch(cells, n_robots), 0)
+
+
 @pytest.mark.parametrize("seed", range(40))
 def test_the_floods_find_the_nearest_frontier_along_free_paths(seed):
     """Against the reference's per-robot Dijkstra: ANY's path length is the minimum over the free
@@ -41,7 +46,8 @@ def test_the_floods_find_the_nearest_frontier_along_free_paths(seed):
     k = len(robots)
     targets, ends = np.empty((k, 2), np.int64), np.empty((k, 2), np.int64)
     lengths, rests = np.empty((k, 2)), np.empty((k, 2))
-    P.key_cells(obstacle, fplane, pad, positions, robots, targets, lengths, ends, rests)
+    scratch = row(obstacle.size + int(rng.integers(3)), n)  # a larger one serves too
+    P.key_cells(obstacle, fplane, pad, positions, robots, targets, lengths, ends, rests, scratch)
     starts = [tuple(min(int(v), s - 1) for v, s in zip(p, (w, h), strict=True)) for p in positions]
     ref = np.stack([R.grid_distances(blocked, s) for s in starts])  # (N, W, H)
     cand = frontier & ~blocked
@@ -84,7 +90,8 @@ def test_the_key_goes_round_a_wall_where_the_frontier_key_goes_through_it():
     fplane[pad + 20, pad + 5] = 255  # a frontier cell behind the wall
     positions = np.array([[10.5, 5.5]])
     out = np.zeros((1, 8), np.float32)
-    P.frontier_paths(obstacle, fplane, pad, positions, np.array([0]), out)
+    P.frontier_paths(obstacle, fplane, pad, positions, np.array([0]), out,
+                     row(obstacle.size, 1))  # fmt: skip
     ux, uy, d, ok = out[0, :4]
     assert ok == 1 and out[0, 7] == 1
     assert uy > 0.6 and ux > 0  # up, towards the door, not straight at the wall (ux = 1)
@@ -93,15 +100,26 @@ def test_the_key_goes_round_a_wall_where_the_frontier_key_goes_through_it():
     np.testing.assert_array_equal(out[0, :4], out[0, 4:])  # the one frontier cell is its own
 
 
+def test_a_scratch_smaller_than_the_map_is_refused():
+    obstacle = padded(np.zeros((10, 10), bool), 1)
+    fplane = np.zeros_like(obstacle)
+    fplane[5, 5] = 255
+    out = np.zeros((1, 8), np.float32)
+    with pytest.raises(ValueError, match="path scratch is smaller"):
+        P.frontier_paths(obstacle, fplane, 1, np.array([[1.5, 1.5]]), np.array([0]), out,
+                         row(obstacle.size - 1, 1))  # fmt: skip
+
+
 def test_no_frontier_gives_zeros_and_an_own_cell_without_one_only_the_other():
     obstacle = padded(np.zeros((10, 10), bool), 1)
     fplane = np.zeros_like(obstacle)
     out = np.ones((2, 8), np.float32)
     positions = np.array([[1.5, 1.5], [8.5, 8.5]])
-    P.frontier_paths(obstacle, fplane, 1, positions, np.arange(2), out)
+    scratch = row(obstacle.size, 2)
+    P.frontier_paths(obstacle, fplane, 1, positions, np.arange(2), out, scratch)
     assert not out.any()
     fplane[1 + 9, 1 + 9] = 255  # robot 1's cell only
-    P.frontier_paths(obstacle, fplane, 1, positions, np.arange(2), out)
+    P.frontier_paths(obstacle, fplane, 1, positions, np.arange(2), out, scratch)
     assert not out[0, :4].any() and out[0, 7] == 1 and out[1, 3] == 1 and out[1, 7] == 1
 
 
@@ -109,12 +127,13 @@ def _rows(env, k, n):
     return slice(k * n, (k + 1) * n)
 
 
+@pytest.mark.parametrize("parallel", [True, False], ids=["threads", "serial"])
 @pytest.mark.parametrize("name", ["rooms-5", "obstacles-5"])
-def test_the_env_key_is_the_kernel_on_the_world(name):
+def test_the_env_key_is_the_kernel_on_the_world(name, parallel):
     """BatchedEnv's frontier_path rows are frontier_paths on each world's planes, after steps, at
-    the crop cells training reads."""
+    the crop cells training reads: on numba's threads (a scratch row each) and in the caller's."""
     env = mrcov_env.batched_env(name, 2, obs_frontier_path=True, obs_local_cell=4,
-                                obs_global_cell=2, max_steps=50)  # fmt: skip
+                                obs_global_cell=2, max_steps=50, parallel=parallel)  # fmt: skip
     obs, _ = env.reset(seed=3)
     rng = np.random.default_rng(0)
     for _ in range(12):
@@ -124,7 +143,8 @@ def test_the_env_key_is_the_kernel_on_the_world(name):
     for k in range(2):
         out = np.empty((n, 8), np.float32)
         P.frontier_paths(a["planes"][k, K.OBSTACLE], a["planes"][k, K.FRONTIER],
-                         env.scenario.obs_local_size // 2, a["positions"][k], np.arange(n), out)
+                         env.scenario.obs_local_size // 2, a["positions"][k], np.arange(n), out,
+                         row(a["planes"][k, K.OBSTACLE].size, n))  # fmt: skip
         np.testing.assert_array_equal(obs[FRONTIER_PATH_KEY][_rows(env, k, n)], out)
     assert obs[FRONTIER_PATH_KEY][:, 3].any() and obs[FRONTIER_PATH_KEY][:, 7].all()  # early on
 
@@ -171,7 +191,8 @@ def test_under_limited_communication_each_robot_uses_its_own_knowledge():
     for i, agent in enumerate(env.possible_agents):
         out = np.empty((1, 8), np.float32)
         P.frontier_paths(world.planes[K.OBSTACLE], know.planes[i, K.FRONTIER], world.pad,
-                         know.positions[i], np.array([i]), out)  # fmt: skip
+                         know.positions[i], np.array([i]), out,
+                         row(world.planes[K.OBSTACLE].size, len(know.positions[i])))  # fmt: skip
         np.testing.assert_array_equal(obs[agent][FRONTIER_PATH_KEY], out[0])
     shared = mrcov_env.parallel_env("office-5", **kw)
     wide = mrcov_env.parallel_env("office-5", comm_range=1e4, **kw)

@@ -59,6 +59,9 @@ def test_the_estimate_counts_the_frontier_path_floods():
     big = Scenario(width=3000, height=3000, n_mines=0)
     grown = memory_estimate(big.replace(obs_frontier_path=True)) - memory_estimate(big)
     assert grown > 100 * 3000 * 3000 // 2
+    walls = big.replace(obstacles=((10.0, 10.0, 5.0),))  # the env keeps their work arrays too
+    kept = memory_estimate(walls.replace(obs_frontier_path=True)) - memory_estimate(walls)
+    assert kept > grown + 100 * 3000 * 3000
 
 
 def test_presets_and_large_valid_scenarios_fit():

@@ -28,8 +28,10 @@ controllers' waypoint). The length is the leg's plus the rest of the grid path.
 ``core.reference.grid_distances`` computes the distances from their definition;
 tests/test_frontier_paths.py compares them on random maps.
 
-Memory: a world's floods take at most ``PATH_BYTES`` a padded cell (``Scenario``'s memory
-estimate counts them). A map without blocked cells needs no search: the straight line is the
+Memory: a world's floods take at most ``PATH_BYTES`` a padded cell, in work arrays that the env
+keeps between steps (:func:`path_scratch`, one row per chunk of worlds that numba's threads run
+at once: allocated each call, their pages went back to the system and came back zeroed, up to a
+third of the key's time on a 300 x 300 map); ``Scenario``'s memory estimate counts them. A map without blocked cells needs no search: the straight line is the
 shortest path, and the env gives the ``frontier`` key's values there (``mrcov_env.observations``).
 """
 
@@ -47,6 +49,28 @@ SQRT2 = math.sqrt(2.0)
 # the bucket queue's entries (at most 9 a cell: the sources, then one per improvement)
 PATH_BYTES = 4 + 1 + 8 + 4 + 4 + 8 + 8 + 9 * (4 + 4)
 OWN, ANY = 0, 1  # the two targets' rows
+
+
+def path_scratch(cells: int, n_robots: int, rows: int = 1) -> tuple[np.ndarray, ...]:
+    """The floods' work arrays for padded maps of ``cells`` cells and ``n_robots`` robots, with
+    ``rows`` rows (:func:`scratch_row`), one for each chunk of worlds run at the same time: mark,
+    start flags, distances, labels, parents, the bucket queue's entries (next, cell), the path and
+    its distances."""
+    entries = 9 * cells + n_robots  # every entry ever pushed: the sources, then <= 8 a cell
+    return (np.zeros((rows, cells), np.int32), np.zeros((rows, cells), np.bool_),
+            np.empty((rows, cells)), np.empty((rows, cells), np.int32),
+            np.empty((rows, cells), np.int32), np.empty((rows, entries), np.int32),
+            np.empty((rows, entries), np.int32), np.empty((rows, cells), np.int64),
+            np.empty((rows, cells)))  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always")
+def scratch_row(scratch, t):
+    """Row ``t`` of :func:`path_scratch`'s arrays: what one call of :func:`frontier_paths`
+    takes. (Not the thread's own row by ``numba.get_thread_id``: a cached function that calls it
+    crashes the next process that loads it, numba 0.68.)"""
+    return (scratch[0][t], scratch[1][t], scratch[2][t], scratch[3][t], scratch[4][t],
+            scratch[5][t], scratch[6][t], scratch[7][t], scratch[8][t])  # fmt: skip
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -205,12 +229,12 @@ def _target(obstacle, pad, p, path, along, m, memo, j, t, targets, lengths, ends
 
 
 @njit(cache=True, nogil=True)
-def key_cells(obstacle, frontier, pad, positions, robots, targets, lengths, ends, rests):
+def key_cells(obstacle, frontier, pad, positions, robots, targets, lengths, ends, rests, scratch):
     """Both floods of the module docstring for the robots at ``positions`` (N, 2), and for
     each robot ``robots[j]`` and target t (OWN, ANY): ``targets[j, t]`` (a padded flat cell;
     -1: none), ``lengths[j, t]`` (the grid path length from the robot's cell), ``ends[j, t]``
     (where the first leg ends, :func:`first_leg`) and ``rests[j, t]`` (the grid path length from
-    there to the target)."""
+    there to the target). ``scratch``: a row of :func:`path_scratch` for this map and team."""
     wp, hp = obstacle.shape
     width, height = wp - 2 * pad, hp - 2 * pad
     n = positions.shape[0]
@@ -224,17 +248,12 @@ def key_cells(obstacle, frontier, pad, positions, robots, targets, lengths, ends
             total += frontier[x, y] != 0 and obstacle[x, y] == 0
     if total == 0:
         return
-    size = wp * hp
-    mark = np.zeros(size, np.int32)
-    is_start = np.zeros(size, np.bool_)
-    d = np.empty(size)
-    label = np.empty(size, np.int32)
-    parent = np.empty(size, np.int32)
-    nxt = np.empty(9 * size + n, np.int32)  # every entry ever pushed: sources, then <= 8 a cell
-    node = np.empty(9 * size + n, np.int32)
+    mark, is_start, d, label, parent, nxt, node, path, along = scratch
+    if mark.shape[0] < wp * hp or nxt.shape[0] < 9 * wp * hp + n:
+        raise ValueError("the path scratch is smaller than the map and team (path_scratch)")
+    mark[:] = 0
+    is_start[:] = False
     head = np.empty(3, np.int64)
-    path = np.empty(size, np.int64)
-    along = np.empty(size)
     memo = np.empty((MEMO, 4), np.int64)
     starts = np.empty(n, np.int64)
     for i in range(n):
@@ -311,18 +330,19 @@ def key_cells(obstacle, frontier, pad, positions, robots, targets, lengths, ends
 
 
 @njit(cache=True, nogil=True)
-def frontier_paths(obstacle, frontier, pad, positions, robots, out):
+def frontier_paths(obstacle, frontier, pad, positions, robots, out, scratch):
     """The ``frontier_path`` key (float32 rows (8,): OWN's four values, then ANY's, as
     :func:`_write`) of each robot in ``robots`` into ``out[j]``, on the padded ``obstacle`` and
     ``frontier`` planes (map cell (ix, iy) at [ix + pad, iy + pad]; the padding must be blocked)
-    with the robots at ``positions`` (N, 2), which also decide the own cells."""
+    with the robots at ``positions`` (N, 2), which also decide the own cells; ``scratch``: a row
+    of :func:`path_scratch` for this map and team (:func:`scratch_row`)."""
     wp, hp = obstacle.shape
     k = robots.shape[0]
     targets = np.empty((k, 2), np.int64)
     ends = np.empty((k, 2), np.int64)
     lengths = np.empty((k, 2))
     rests = np.empty((k, 2))
-    key_cells(obstacle, frontier, pad, positions, robots, targets, lengths, ends, rests)
+    key_cells(obstacle, frontier, pad, positions, robots, targets, lengths, ends, rests, scratch)
     diag = math.hypot(wp - 2 * pad, hp - 2 * pad)
     for j in range(k):
         i = robots[j]
