@@ -31,8 +31,9 @@ tests/test_frontier_paths.py compares them on random maps.
 Memory: a world's floods take at most ``PATH_BYTES`` a padded cell, in work arrays that the env
 keeps between steps (:func:`path_scratch`, one row per chunk of worlds that numba's threads run
 at once: allocated each call, their pages went back to the system and came back zeroed, up to a
-third of the key's time on a 300 x 300 map); ``Scenario``'s memory estimate counts them. A map without blocked cells needs no search: the straight line is the
-shortest path, and the env gives the ``frontier`` key's values there (``mrcov_env.observations``).
+third of the key's time on a 300 x 300 map); ``Scenario``'s memory estimate counts them. A map
+without blocked cells needs no search: the straight line is the shortest path, and the env gives
+the ``frontier`` key's values there (``mrcov_env.observations``).
 """
 
 from __future__ import annotations
