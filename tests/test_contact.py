@@ -3,9 +3,11 @@
 
 import numpy as np
 import pytest
+from gymnasium.spaces import Box
 
 import mrcov_env
 from mrcov_env.batched import BatchedEnv
+from mrcov_env.observations import CONTACT_SPACE
 
 SMALL = dict(width=60, height=50, n_robots=3, n_mines=10, obs_local_size=16, obs_global_size=8,
              max_steps=40)  # fmt: skip
@@ -33,6 +35,8 @@ def test_parallel_env_gives_the_key_and_the_world_is_unchanged():
     s = mrcov_env.get_scenario("rooms-5", **SMALL)
     envs = [mrcov_env.parallel_env(s, obs_contact=on) for on in (False, True)]
     obs = [env.reset(seed=1)[0] for env in envs]
+    assert envs[1].observation_space("robot_0")["contact"] == CONTACT_SPACE
+    assert CONTACT_SPACE == Box(0.0, 1.0, (1,), np.float32)
     rng = np.random.default_rng(1)
     for _ in range(s.max_steps):
         actions = {a: rng.uniform(-1, 1, (1,)).astype(np.float32) for a in envs[0].agents}

@@ -139,51 +139,29 @@ def test_sources_the_view_cannot_read_are_named():
     assert isinstance(LearnerView().observation_space(s), spaces.Dict)
 
 
-def test_the_frontier_path_key_comes_from_the_env_only():
-    """A view that reads frontier_path: the env built at it gives the key; a source without it
-    is refused naming the field, and a batch without it naming the key; a view written before
-    the key existed (no ``frontier_path`` in its JSON) reads as without it."""
-    s = mrcov_env.get_scenario("thesis-multi5", **SMALL)
-    view = LearnerView(2, 1, frontier=True, frontier_path=True)
-    assert view.env_scenario(s).obs_frontier_path
-    assert "frontier_path" in view.observation_space(s).spaces
-    assert LearnerView.from_json(view.to_json()) == view
-    old = {k: v for k, v in LearnerView(2, 1, frontier=True).to_json().items()
-           if k != "frontier_path"}  # fmt: skip
-    assert LearnerView.from_json(old) == LearnerView(2, 1, frontier=True)
-    with pytest.raises(ValueError, match=r"view\['frontier_path'\] = 1: expected a bool"):
-        LearnerView.from_json({**view.to_json(), "frontier_path": 1})  # a checkpoint's JSON
-    with pytest.raises(ValueError, match="obs_frontier_path=True"):
-        view.check_source(s)
-    batch = BatchedEnv(s.replace(obs_frontier=True), 1).reset(seed=0)[0]
-    with pytest.raises(ValueError, match="'frontier_path' key"):
-        view.transform(batch, s)
-    given = BatchedEnv(view.env_scenario(s), 1).reset(seed=0)[0]
-    assert view.transform(given, view.env_scenario(s))["frontier_path"] is given["frontier_path"]
-    assert LearnerView.of(view.observation_space(s), spaces.Box(-1, 1, (1,)), s) == view
-
-
-def test_the_contact_key_comes_from_the_env_only():
-    """As frontier_path: the env built at the view gives it, a source or a batch without it is
-    refused naming it, a view written before it existed reads as without it, a non-bool is
+@pytest.mark.parametrize("key", ["frontier_path", "contact"])
+def test_the_keys_only_the_env_computes_come_from_the_env(key):
+    """A view that reads frontier_path or contact: the env built at it gives the key; a source
+    without it is refused naming the field, and a batch without it naming the key; a view
+    written before the keys existed (neither in its JSON) reads as without them; a non-bool is
     refused naming the field."""
     s = mrcov_env.get_scenario("rooms-5", **SMALL)
-    view = LearnerView(2, 1, frontier=True, contact=True)
-    assert view.env_scenario(s).obs_contact
-    assert view.observation_space(s)["contact"] == spaces.Box(0.0, 1.0, (1,), np.float32)
+    view = LearnerView(2, 1, frontier=True, **{key: True})
+    assert getattr(view.env_scenario(s), f"obs_{key}")
+    assert key in view.observation_space(s).spaces
     assert LearnerView.from_json(view.to_json()) == view
     old = {k: v for k, v in LearnerView(2, 1, frontier=True).to_json().items()
            if k not in ("contact", "frontier_path")}  # fmt: skip
     assert LearnerView.from_json(old) == LearnerView(2, 1, frontier=True)
-    with pytest.raises(ValueError, match=r"view\['contact'\] = 'yes': expected a bool"):
-        LearnerView.from_json({**view.to_json(), "contact": "yes"})
-    with pytest.raises(ValueError, match="obs_contact=True"):
+    with pytest.raises(ValueError, match=rf"view\['{key}'\] = 1: expected a bool"):
+        LearnerView.from_json({**view.to_json(), key: 1})  # a checkpoint's JSON
+    with pytest.raises(ValueError, match=f"obs_{key}=True"):
         view.check_source(s.replace(obs_frontier=True))
     batch = BatchedEnv(s.replace(obs_frontier=True), 1).reset(seed=0)[0]
-    with pytest.raises(ValueError, match="'contact' key"):
+    with pytest.raises(ValueError, match=f"'{key}' key"):
         view.transform(batch, s)
     given = BatchedEnv(view.env_scenario(s), 1).reset(seed=0)[0]
-    assert view.transform(given, view.env_scenario(s))["contact"] is given["contact"]
+    assert view.transform(given, view.env_scenario(s))[key] is given[key]
     assert LearnerView.of(view.observation_space(s), spaces.Box(-1, 1, (1,)), s) == view
 
 
