@@ -488,10 +488,10 @@ def _step_and_observe_impl(
     """``WorldBatch.step`` and ``observe_worlds`` fused, world by world: each world is observed
     while its planes are still in cache (in ``observe_worlds``' chunks, one ``scratch`` row
     each)."""
-    chunks = scratch[0].shape[0]
+    chunks, worlds = scratch[0].shape[0], controls.shape[0]
     for c in prange(chunks):
         row = scratch_row(scratch, c)
-        for k in range(c, controls.shape[0], chunks):
+        for k in range(c * worlds // chunks, (c + 1) * worlds // chunks):
             _step_and_observe_world(
                 k, controls, sense_args, account_args, positions, headings, planes, gplanes,
                 counts, mine_finder, n_free, max_steps, factor, size, local, glob, state,

@@ -800,12 +800,12 @@ def _observe_worlds(
     """:func:`observe_world` for each world index in ``worlds`` (``observe_worlds`` on numba's
     threads; ``observe_worlds_serial`` in the calling thread, for a single env or a few worlds,
     whose observation is too short to pay for waking the threads). The worlds go in as many
-    chunks as ``scratch`` (``core.paths.path_scratch``) has rows, chunk c the worlds c, c + C,
-    c + 2C ... with row c: the chunks run at once, each on its own row."""
-    chunks = scratch[0].shape[0]
+    chunks as ``scratch`` (``core.paths.path_scratch``) has rows, contiguous as numba's own
+    split of a prange, chunk c with row c: the chunks run at once, each on its own row."""
+    chunks, k = scratch[0].shape[0], len(worlds)
     for c in prange(chunks):
         row = scratch_row(scratch, c)
-        for j in range(c, len(worlds), chunks):
+        for j in range(c * k // chunks, (c + 1) * k // chunks):
             observe_world(
                 worlds[j], positions, headings, planes, gplanes, counts, mine_finder, n_free,
                 max_steps, factor, size, local, glob, state, frontier, mines, paths, row,
