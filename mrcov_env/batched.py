@@ -160,7 +160,7 @@ class BatchedEnv:
         # the frontier_path floods' work arrays, kept between steps: one row per thread that may
         # run them (only a map with walls or obstacles needs them; core.paths.path_scratch)
         self._path_scratch = _NO_SCRATCH
-        if s.obs_frontier_path and (s.map_file or s.map_generator or s.obstacles):
+        if s.obs_frontier_path and s.has_blocked_cells:
             rows = numba_config.NUMBA_NUM_THREADS if parallel else 1
             cells = self._batch.arrays["planes"][0, 0].size
             self._path_scratch = path_scratch(cells, n, rows)

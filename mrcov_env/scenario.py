@@ -593,6 +593,12 @@ class Scenario:
     # ------------------------------------------------------------------ derived geometry
 
     @property
+    def has_blocked_cells(self) -> bool:
+        """Whether a world can hold blocked cells (a map file, a generated map or discs): where
+        the frontier_path floods run and the straight line is not the shortest path."""
+        return bool(self.map_file or self.map_generator or self.obstacles)
+
+    @property
     def gain_centre(self) -> tuple[float, float]:
         """Centre of the static information gain: ``gain_mu``, or the map centre when None."""
         if self.gain_mu is not None:
@@ -929,7 +935,7 @@ def _memory_parts(s: Scenario) -> tuple[int, dict[str, int], int, int, int]:
         run = max(run, 48 * cells)
     if s.obs_frontier_path:  # a world's floods to the frontier (mrcov_env.core.paths)
         run = max(run, _PATH_BYTES * padded)
-        if s.map_file or s.map_generator or s.obstacles:  # the env keeps a row per thread
+        if s.has_blocked_cells:  # the env keeps a row per thread
             from numba import config
 
             shared += _PATH_BYTES * padded * config.NUMBA_NUM_THREADS

@@ -469,8 +469,7 @@ class TrainConfig:
         whether a training world (of ``parts``, default :meth:`parts`) has walls or obstacles."""
         if self.path_features is not None:
             return bool(self.path_features)
-        return any(p.scenario.map_file or p.scenario.map_generator or p.scenario.obstacles
-                   for p in (self.parts() if parts is None else parts))  # fmt: skip
+        return any(p.scenario.has_blocked_cells for p in (self.parts() if parts is None else parts))
 
     def reads_contact(self, parts: list[TrainingPart] | None = None) -> bool:
         """Whether the policy gets the ``contact`` key: ``contact_features``, or by default
