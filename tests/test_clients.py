@@ -8,6 +8,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env as gymnasium_check_env
 
 import mrcov_env
 from mrcov_env.wrappers import centralised
@@ -197,12 +198,50 @@ def test_centralised_env_is_the_parallel_env_stacked():
 
 def _assert_stacked(genv, gobs, pobs, robots):
     assert genv.observation_space.contains(gobs)
+    assert set(gobs) == set(pobs[robots[0]])  # no key of the robots' observation dropped
     for i, a in enumerate(robots):
         np.testing.assert_array_equal(gobs["local"][7 * i : 7 * i + 7], pobs[a]["local"])
         np.testing.assert_array_equal(gobs["state"][7 * i : 7 * i + 7], pobs[a]["state"])
+        for key in set(gobs) - {"local", "global", "state"}:  # the 1-D keys, F values a robot
+            f = pobs[a][key].size
+            np.testing.assert_array_equal(gobs[key][f * i : f * (i + 1)], pobs[a][key])
         np.testing.assert_array_equal(gobs["global"][:5], pobs[a]["global"][:5])
         np.testing.assert_array_equal(gobs["global"][5 + 2 * i : 7 + 2 * i], pobs[a]["global"][5:])
     assert len(genv.global_channels) == gobs["global"].shape[0]
+
+
+@pytest.mark.parametrize(
+    "world",
+    [
+        dict(obs_frontier=True, obs_contact=True, obs_frontier_path=True),
+        dict(map_generator="rooms", width=60, height=40, line_of_sight=True, obs_frontier=True,
+             obs_frontier_path=True, obs_contact=True),
+    ],
+    ids=["open", "floor plan"],
+)
+def test_the_centralised_envs_stack_the_1d_keys(world):
+    """The frontier, frontier_path and contact keys of every robot, in robot order, in the
+    single and the vector centralised env alike (Gymnasium's checker on the single one)."""
+    kw = dict(n_robots=3, **TINY, **world)
+    genv = CentralisedCoverageEnv(**kw)
+    penv = mrcov_env.parallel_env("thesis-multi5", **kw)
+    venv = gym.make_vec(ENV_ID, num_envs=1, vectorization_mode="vector_entry_point", **kw)
+    assert {"frontier", "frontier_path", "contact"} <= set(genv.observation_space.spaces)
+    assert genv.observation_space["contact"].shape == (3,)
+    gobs, _ = genv.reset(seed=5)
+    pobs, _ = penv.reset(seed=5)
+    vobs, _ = venv.reset(seed=5)
+    rng = np.random.default_rng(1)
+    robots = penv.possible_agents
+    for _ in range(12):
+        _assert_stacked(genv, gobs, pobs, robots)
+        assert all(np.array_equal(vobs[key][0], gobs[key]) for key in gobs)
+        action = rng.uniform(-1, 1, 3).astype(np.float32)
+        gobs, *_ = genv.step(action)
+        pobs, *_ = penv.step({a: action[i : i + 1] for i, a in enumerate(robots)})
+        vobs, *_ = venv.step(action[None])
+    venv.close()
+    gymnasium_check_env(CentralisedCoverageEnv(**kw), skip_render_check=True)
 
 
 def test_seeding_matches_the_parallel_env_and_np_random_is_the_worlds():

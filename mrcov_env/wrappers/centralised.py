@@ -25,6 +25,8 @@ Spaces, for N robots, per-robot action size A (1 on the unicycle, 2 with ``speed
     obstacles, mines found) once, then for each robot its ``robots`` plane (itself 128, the others
     255) and its ``own_cell`` plane. :attr:`CentralisedCoverageEnv.global_channels` names them.
   - ``state``: float32 ``(7 N,)``: robot i's state vector in ``7 i ... 7 i + 6``.
+  - the scenario's 1-D keys (``frontier``, ``mine_frontier``, ``frontier_path``, ``contact``,
+    where it observes them): float32 ``(F N,)``, robot i's F values in ``F i ... F i + F - 1``.
 
   SB3's default ``CombinedExtractor`` runs its CNN on 3-D uint8 boxes: it needs images of at
   least 36 x 36 (``obs_local_size``, ``obs_global_size`` >= 36, as by default) with fewer
@@ -60,6 +62,7 @@ from mrcov_env.observations import (
     ROBOTS,
     STATE_LOW,
     ObservationEncoder,
+    extra_keys,
     observed_sizes,
 )
 
@@ -105,11 +108,16 @@ class CentralisedCoverageEnv(gym.Env):
         self.global_channels = tuple(CHANNELS[:ROBOTS]) + tuple(
             f"{name}[{i}]" for i in range(n) for name in CHANNELS[ROBOTS:]
         )
+        extra = {  # every robot's values of each 1-D key, in robot order
+            key: spaces.Box(np.tile(box.low, n), np.tile(box.high, n), dtype=box.dtype)
+            for key, box in extra_keys(s).items()
+        }
         self._encoder = ObservationEncoder(
             s.obs_mode,
             spaces.Box(0, 255, (n * n_ch, size, size), np.uint8),
             spaces.Box(0, 255, (len(self.global_channels), g, g), np.uint8),
             np.tile(STATE_LOW, n),
+            extra,
         )
         self.observation_space = self._encoder.space
 
@@ -199,7 +207,7 @@ def joint_observations(rows: dict, n_robots: int, encoder: ObservationEncoder):
     """Each world's joint observation from the per-robot rows ``{key: (K N, ...)}`` of the dict
     observation (world-major, as the engine lays them out), as ``encoder``'s mode gives it:
     every robot's crop stacked, the shared whole-map planes once then each robot's own, every
-    robot's state in robot order. Fresh arrays, ``(K, ...)``."""
+    robot's state and 1-D keys in robot order. Fresh arrays, ``(K, ...)``."""
     n, local = n_robots, rows["local"]
     k = len(local) // n
     local = local.reshape(k, n * local.shape[1], *local.shape[2:]).copy()
@@ -208,7 +216,8 @@ def joint_observations(rows: dict, n_robots: int, encoder: ObservationEncoder):
         [glob[:, 0, :ROBOTS], glob[:, :, ROBOTS:].reshape(k, -1, *glob.shape[3:])], axis=1
     )
     state = rows["state"].reshape(k, -1).copy()
-    return encoder.encode(local, glob, state)
+    extra = {key: rows[key].reshape(k, -1).copy() for key in encoder.extra}
+    return encoder.encode(local, glob, state, **extra)
 
 
 def team_infos(coverage, mines_found, distance, collisions) -> dict[str, np.ndarray]:
