@@ -148,6 +148,11 @@ def test_train_on_a_mixture_end_to_end(tmp_path, capsys):
                                            "lawnmower"]  # fmt: skip
     assert all(r["labels"] > 0 for r in report["dagger"]["rounds"])
     assert report["curve"][0]["timesteps"] == 0
+    for point in report["curve"]:  # each part's curve, its episodes those the mean is over
+        parts = point["parts"]
+        assert list(parts) == labels and [p["episodes"] for p in parts.values()] == [2, 1]
+        t90 = [p["T90"] for p in parts.values()]
+        assert point["T90"] == pytest.approx((2 * t90[0] + t90[1]) / 3)
     again = tmp_path / "again"  # same seed, same run: every table byte for byte
     assert train.main([*argv[:-2], str(again), "--no-progress"]) == 0
     for name in ("results.csv", "paired.csv", "learning_curve.csv"):

@@ -622,24 +622,36 @@ class _TimedVecEnv(VecEnvWrapper):
 def _curve_point(model, config: TrainConfig, seen: list[tuple[TrainingPart, Scenario]],
                  timesteps: int) -> dict[str, Any]:  # fmt: skip
     """The learned policy on the curve's own seeds (``curve_episodes`` dealt to the parts,
-    each part's scenario at the view): mean and standard error of each metric over them all."""
+    each part's scenario at the view): mean and standard error of each metric over them all,
+    and in ``parts`` each part's own (what a mixture's mean hides: one part can fall while
+    another rises)."""
     counts = config.curve_counts([part for part, _ in seen])
-    res, first = [], CURVE_SEED_BASE
+    res, first, parts = [], CURVE_SEED_BASE, {}
     for (part, scenario), n in zip(seen, counts, strict=True):
-        res += evaluate(LearnedPolicy(model), scenario, range(first, first + n),
-                        policy_name=LEARNED, scenario_name=part.label)  # fmt: skip
+        part_res = evaluate(LearnedPolicy(model), scenario, range(first, first + n),
+                            policy_name=LEARNED, scenario_name=part.label)  # fmt: skip
+        parts[part.label] = {"episodes": n, **_curve_metrics(part_res)}
+        res += part_res
         first += n
-    point: dict[str, Any] = {"timesteps": timesteps}
+    point: dict[str, Any] = {"timesteps": timesteps, **_curve_metrics(res)}
+    if len(parts) > 1:
+        point["parts"] = parts
+    return point
+
+
+def _curve_metrics(res: list) -> dict[str, float | None]:
+    """Mean and standard error of each curve metric over the episodes ``res``; as in the paired
+    table, a level never reached counts as the episode's length."""
+    out: dict[str, float | None] = {}
     for key, attr in (("coverage_200", "coverage_at_200"), ("T90", "t90"),
                       ("mines_100", "mines_at_100")):  # fmt: skip
-        # as in the paired table: a level never reached counts as the episode's length
         vals = [paired_value(r, attr) for r in res]
         vals = np.array([v for v in vals if v is not None], float)
-        point[key] = float(vals.mean()) if len(vals) else None
-        point[f"{key}_se"] = (
+        out[key] = float(vals.mean()) if len(vals) else None
+        out[f"{key}_se"] = (
             float(vals.std(ddof=1) / math.sqrt(len(vals))) if len(vals) > 1 else None
         )
-    return point
+    return out
 
 
 def selection_key(point: dict[str, Any], metric: str = "T90") -> tuple[float, float]:
@@ -682,7 +694,7 @@ class _Curve(BaseCallback):
         self.seconds += time.perf_counter() - t
         if self.logger is not None:
             for key, value in point.items():
-                if key != "timesteps" and value is not None:
+                if key not in ("timesteps", "parts") and value is not None:
                     self.logger.record(f"eval/{key}", value)
         if self.bar is not None:
             cov = point["coverage_200"]
@@ -922,7 +934,7 @@ def _write_curve(points: list[dict], levels: dict[str, float], out: Path) -> boo
     """learning_curve.csv and .png: coverage after 200 steps (mean ± standard error over the
     curve's episodes) vs timesteps, with each scripted controller's level drawn in. Returns
     whether the figure was drawn (matplotlib is the optional plot extra)."""
-    keys = list(points[0])
+    keys = [key for key in points[0] if key != "parts"]  # each part's: report.json's curve
     lines = [",".join(keys)] + [",".join("" if p[k] is None else f"{p[k]:.6g}" for k in keys)
                                 for p in points]  # fmt: skip
     (out / "learning_curve.csv").write_text("\n".join(lines) + "\n")
