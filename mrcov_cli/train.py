@@ -60,8 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
             metavar = {"scenario": "NAME_OR_TOML", "teacher": "NAME", "out": "DIR"}[f.name]
             p.add_argument(*flags, default=f.default, dest=f.name, metavar=metavar,
                            help=help_text)  # fmt: skip
-        else:
-            p.add_argument(*flags, type=hints[f.name], default=f.default, dest=f.name,
+        else:  # an optional count (n_envs) is given as an int on the command line
+            kind = int if hints[f.name] == int | None else hints[f.name]
+            p.add_argument(*flags, type=kind, default=f.default, dest=f.name,
                            choices=f.metadata.get("choices"), help=help_text)  # fmt: skip
     return p
 

@@ -159,6 +159,18 @@ def test_train_on_a_mixture_end_to_end(tmp_path, capsys):
         assert (again / name).read_bytes() == (out / name).read_bytes(), name
 
 
+def test_the_copies_are_the_mixtures_worlds_unless_n_envs_says_otherwise(tmp_path, capsys):
+    path = _mixture(tmp_path / "mix.toml", [_part("thesis-multi5", 3), _part("obstacles-5", 1)])
+    assert [p.worlds for p in TrainConfig(scenario=str(path)).parts()] == [3, 1]
+    assert [p.worlds for p in TrainConfig(scenario=str(path), n_envs=8).parts()] == [6, 2]
+    default = sum(p["worlds"] for p in DEFAULT_MIXTURE)
+    assert TrainConfig().copies == default == sum(p.worlds for p in TrainConfig().parts())
+    assert TrainConfig(scenario="thesis-multi5").copies == 16  # one scenario
+    with pytest.raises(SystemExit):
+        train.main(["--scenario", str(path), "--n-envs", "1"])
+    assert "n_envs = 1 is too few for the mixture's 2 parts" in capsys.readouterr().err
+
+
 def test_crop_cell_sets_the_cells_of_the_crop_the_policy_reads():
     from mrcov_env.presets import get_scenario
 

@@ -129,7 +129,7 @@ def test_the_two_command_lines_share_the_seed_range():
     assert training.TrainConfig(scenario="thesis-multi5", seed=2**32 - 2, n_envs=2,
                                 dagger_rounds=1).validate()  # fmt: skip
     # the env copies' seeds keep clear of the held-out evaluation seeds, right up to their edges
-    n = training.TrainConfig().n_envs
+    n = training.TrainConfig().copies
     assert training.TrainConfig(seed=2**31 - n).validate()
     assert training.TrainConfig(seed=2**31 + 10_000).validate()
 

@@ -72,6 +72,7 @@ FINETUNE_TARGET_KL = 0.02
 MAX_TIMESTEPS = 10**10
 ROLLOUT_WORLD_STEPS = 512  # a PPO rollout: world steps over all copies (TrainConfig.ppo_steps)
 MAX_N_ENVS = 1024  # env copies (and worker processes); their memory is checked besides
+SINGLE_COPIES = 16  # env copies of a run on one scenario (TrainConfig.copies)
 LIMITS: dict[str, tuple[int, int] | tuple[float, float]] = {
     "dagger_rounds": (0, 1000),
     "dagger_episodes": (1, EVAL_SEED_BASE - DAGGER_SEED_BASE),
@@ -168,10 +169,11 @@ class TrainConfig:
         "seed + dagger_rounds; the copies' seeds keep clear of the held-out evaluation seeds "
         "[2**31, 2**31 + 10000)",
     )
-    n_envs: int = _field(
-        16,
-        "env copies (a mixture's dealt to its parts in proportion to their worlds, at least one "
-        "each); each robot of each copy is one PPO slot. A rollout is 512 world steps split "
+    n_envs: int | None = _field(
+        None,
+        "env copies (default: a mixture's worlds summed, the default mixture's 16; 16 for one "
+        "scenario; a mixture's copies are dealt to its parts in proportion to their worlds, at "
+        "least one each); each robot of each copy is one PPO slot. A rollout is 512 world steps split "
         "over the copies, 64 to 256 steps each (TrainConfig.ppo_steps; 16 copies: 64 steps, "
         "16 x 64 x 5 robots = 5,120 samples on thesis-multi5). The copies step together, in one "
         "batched call, so more of them take fewer network calls per sample. A run whose worlds "
@@ -267,12 +269,21 @@ class TrainConfig:
         return scenario_label(self.scenario)
 
     @property
+    def copies(self) -> int:
+        """The env copies: ``n_envs``, or by default a mixture's worlds summed (each part then
+        gets its own ``worlds``) and :data:`SINGLE_COPIES` for one scenario."""
+        if self.n_envs is not None:
+            return self.n_envs
+        spec = self.mixture()
+        return SINGLE_COPIES if spec is None else sum(p["worlds"] for p in spec)
+
+    @property
     def ppo_steps(self) -> int:
         """PPO's ``n_steps`` (steps per slot a rollout): 512 world steps split over the
         ``n_envs`` copies, at least 64 and at most 256 (1 or 2 copies: 256, as before issue 25;
         8 copies: 64, the same 2,560-sample rollouts of 5 robots in a quarter of the network
         calls; 16, the default: 64, rollouts of 5,120)."""
-        return min(256, max(64, ROLLOUT_WORLD_STEPS // self.n_envs))
+        return min(256, max(64, ROLLOUT_WORLD_STEPS // self.copies))
 
     def view(self, scenario: Scenario, parts: list[TrainingPart] | None = None) -> LearnerView:
         """What the learned policy reads on ``scenario`` (``agents.observation.view.LearnerView.fit``): the
@@ -296,7 +307,7 @@ class TrainConfig:
         a round, default ``dagger_episodes``: every round's steps x robots observations, twice
         while they are concatenated). The worlds are ``check_memory``'s; ``parts`` as
         :meth:`view`'s."""
-        worlds = self.n_envs if worlds is None else worlds
+        worlds = self.copies if worlds is None else worlds
         episodes = self.dagger_episodes if episodes is None else episodes
         teacher = bool(self.teacher_spec()) if teacher is None else teacher
         if scenario.obs_mode != "dict":
@@ -327,12 +338,12 @@ class TrainConfig:
                 if len(parts) == 1:
                     raise
                 raise ValueError(f"{self.scenario_name} part {part.label} ({part.worlds} of "
-                                 f"n_envs = {self.n_envs} worlds): {exc}") from None  # fmt: skip
+                                 f"n_envs = {self.copies} worlds): {exc}") from None  # fmt: skip
             need += self.memory_estimate(part.scenario, part.worlds, n, bool(part.teacher), parts)
         worlds = sum(world_memory(p.scenario, p.worlds) for p in parts)
         if len(parts) > 1 and worlds > MAX_BATCH_BYTES:  # one batch's bound, over them all
             raise ValueError(
-                f"n_envs = {self.n_envs} is invalid for {self.scenario_name}: its parts' worlds "
+                f"n_envs = {self.copies} is invalid for {self.scenario_name}: its parts' worlds "
                 f"need about {worlds / 2**30:.1f} GiB, more than MAX_BATCH_BYTES = "
                 f"{MAX_BATCH_BYTES / 2**30:.1f} GiB: lower --n-envs"
             )
@@ -341,7 +352,7 @@ class TrainConfig:
         if have is not None and need > have:
             raise ValueError(
                 f"the run would need about {need / 2**30:.1f} GiB for PPO's rollout buffer "
-                f"(n_envs = {self.n_envs} worlds, {slots} robots) and DAgger's labels "
+                f"(n_envs = {self.copies} worlds, {slots} robots) and DAgger's labels "
                 f"(dagger_rounds + 1 = {self.dagger_rounds + 1} rounds x {self.dagger_episodes} "
                 f"episodes), more than this machine's {have / 2**30:.1f} GiB: lower --n-envs, "
                 "--dagger-episodes, --dagger-rounds or --dagger-max-steps"
@@ -353,21 +364,21 @@ class TrainConfig:
             raise ValueError(
                 f"seed = {shorten(seed)} is invalid: expected an integer in [0, 2**32 - 1]"
             )
-        top = seed + max(self.n_envs - 1, self.dagger_rounds)
+        top = seed + max(self.copies - 1, self.dagger_rounds)
         if top > MAX_SEED:
             raise ValueError(
                 f"seed = {seed} is invalid: the run also seeds with seed + k up to {top} (env "
                 f"copies k < n_envs, DAgger's refits k <= dagger_rounds), above 2**32 - 1 "
                 f"(numpy's seed range): expected seed <= {MAX_SEED - (top - seed)}"
             )
-        last = seed + self.n_envs - 1  # the env copies reset with seed .. seed + n_envs - 1
+        last = seed + self.copies - 1  # the env copies reset with seed .. seed + n_envs - 1
         held = HELD_OUT_SEEDS
         if seed < held.stop and last >= held.start:
             raise ValueError(
                 f"seed = {seed} is invalid: the env copies reset with seeds {seed}..{last}, which "
                 f"meet the held-out evaluation seeds [2**31, 2**31 + {len(held)}) "
                 "(mrcov_env.presets.HELD_OUT_SEEDS: maps no training run may see): expected "
-                f"seed <= {held.start - self.n_envs} or seed >= {held.stop}"
+                f"seed <= {held.start - self.copies} or seed >= {held.stop}"
             )
         episodes = (self.dagger_rounds + 1) * self.dagger_episodes
         if episodes > EVAL_SEED_BASE - DAGGER_SEED_BASE:
@@ -414,9 +425,9 @@ class TrainConfig:
         ``n_envs`` copies; a mixture's parts with the copies dealt by ``allot``), each with its
         label and teacher."""
         if not self.is_mixture():
-            return [TrainingPart(self.label(), self.resolve(), self.n_envs, self.teacher_spec())]
+            return [TrainingPart(self.label(), self.resolve(), self.copies, self.teacher_spec())]
         spec = self.mixture()
-        worlds = allot(self.n_envs, [p["worlds"] for p in spec], "n_envs")
+        worlds = allot(self.copies, [p["worlds"] for p in spec], "n_envs")
         out = []
         for i, (p, k) in enumerate(zip(spec, worlds, strict=True)):
             settings = {"start_jitter": self.start_jitter, **p.get("set", {}), **self.overrides}
@@ -504,8 +515,11 @@ class TrainConfig:
         for name in ("anneal_lr", "heading_vector", "frontier_features", "overwrite", "progress"):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"{name} must be True or False, got {shorten(getattr(self, name))}")
+        if self.n_envs is not None and not _is_int(self.n_envs):  # before copies reads it
+            raise ValueError(f"n_envs = {shorten(self.n_envs)} is invalid: expected an integer "
+                             f"in [1, {MAX_N_ENVS:_}] or None (the default)")  # fmt: skip
         for name, (lo, hi) in LIMITS.items():
-            value = getattr(self, name)
+            value = self.copies if name == "n_envs" else getattr(self, name)
             if isinstance(lo, int):
                 if not (_is_int(value) and lo <= value <= hi):
                     raise ValueError(
@@ -780,7 +794,7 @@ def _training_env(config: TrainConfig, view: LearnerView, parts: list[TrainingPa
     (seeds ``seed, seed + 1, ...`` over all the worlds, the critic's key for the largest team)."""
     kwargs = dict(critic=view.critic, max_episode_steps=config.train_max_steps)
     if len(parts) == 1:
-        venv = make_vec_env(seen[0], config.n_envs, config.seed, n_workers=config.n_workers,
+        venv = make_vec_env(seen[0], config.copies, config.seed, n_workers=config.n_workers,
                             **kwargs)  # fmt: skip
     else:
         venv = make_mixture_vec_env([(s, p.worlds, None) for p, s in zip(parts, seen, strict=True)],
@@ -812,7 +826,7 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
     venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
     model = make_ppo(venv, config.seed, view=view, n_steps=config.ppo_steps,
                      tensorboard_log=str(out / "tb"))  # fmt: skip
-    report: dict[str, Any] = {"config": dataclasses.asdict(config),
+    report: dict[str, Any] = {"config": {**dataclasses.asdict(config), "n_envs": config.copies},
                               "mine_features": view.mine_frontier,
                               "view": view.to_json()}  # fmt: skip
     files = [f for f in RUN_FILES if f != "dagger_model.zip"]  # added once DAgger has run
@@ -871,7 +885,7 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
     venv.close()
 
     # Throughput: slots are robots; an env step moves every robot of one copy.
-    n_robots = venv.num_envs / config.n_envs  # a mixture's: the mean team
+    n_robots = venv.num_envs / config.copies  # a mixture's: the mean team
     report["throughput"] = {
         "samples_per_s": model.num_timesteps / learn_seconds,
         "env_steps_per_s": model.num_timesteps / n_robots / learn_seconds,

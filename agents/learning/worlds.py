@@ -9,7 +9,7 @@ mixture file is a TOML file of ``[[part]]`` tables::
 
     [[part]]
     scenario = "thesis-multi5"   # a preset name (or a scenario file, as --scenario takes it)
-    worlds = 4                   # share of the env copies (--n-envs splits in proportion)
+    worlds = 4                   # env copies (--n-envs, if given, splits in proportion)
     set = { n_robots = 8 }       # Scenario overrides of this part (optional)
     teacher = "discoverage"      # DAgger's teacher here (optional; --teacher overrides it)
     teacher_param = { idle_mode = "global" }
@@ -35,7 +35,7 @@ __all__ = ["DEFAULT_MIXTURE", "MIXTURES", "TrainingPart", "allot", "is_mixture",
 MAX_PARTS = 64
 PART_KEYS = ("scenario", "worlds", "set", "teacher", "teacher_param")
 MAP_SET = {"line_of_sight": True, "max_steps": 600}  # episodes cut where every controller is done
-# train.py's default worlds: 16 copies at --n-envs 16. thesis-multi5 keeps a quarter of them, so
+# train.py's default worlds: 16 copies. thesis-multi5 keeps a quarter of them, so
 # its row stays comparable with the single-scenario runs before it; office-5, field-5 and cave-5
 # are left out of training, to be evaluated as maps the policy never saw.
 DEFAULT_MIXTURE: tuple[dict[str, Any], ...] = (
