@@ -4,6 +4,7 @@ import csv
 import json
 import re
 
+import numpy as np
 import pytest
 
 from agents.learning.training import selection_key
@@ -61,6 +62,13 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
     curve = (out / "learning_curve.csv").read_text().splitlines()
     assert curve[0].startswith("timesteps,coverage_200,coverage_200_se")
     assert len(curve) == 4  # after DAgger, after the first update, the end
+    assert curve[0].endswith(",vs_start_T90,vs_start_T90_se")
+    # within the critic's warm-up the actor does not move: PPO's points equal its start, paired
+    zero = {"coverage_200": None, "coverage_200_se": None, "T90": 0.0, "T90_se": 0.0}
+    assert "vs_start" not in report["curve"][0]
+    assert all(p["vs_start"] == zero for p in report["curve"][1:])
+    assert "minus its start, the post-DAgger policy, paired over the curve's 2 episodes: T90 " \
+        "+0.0 ± 0.0 steps." in (out / "results.md").read_text()  # 15-step episodes: no @200
     from agents.learning.policy import load_policy
     from agents.observation.view import LearnerView
 
@@ -257,6 +265,17 @@ def test_heading_vector_round_trip_and_wrapper_drive_the_same_world():
         seen, *_ = twin.step({f"robot_{i}": turns[i] for i in range(2)})
         assert np.array_equal(obs["local"], np.stack([seen[a]["local"] for a in twin.agents]))
     wrapped.close()
+
+
+def test_a_curve_point_is_paired_with_the_start_episode_by_episode():
+    from agents.learning.training import paired_with_start
+
+    start = {"coverage_200": np.array([0.9, 0.8, 0.7]), "T90": np.array([150.0, 160.0, 600.0])}
+    later = {"coverage_200": np.array([0.95, 0.8, 0.75]), "T90": np.array([140.0, 150.0, 300.0])}
+    vs = paired_with_start(later, start)
+    assert vs["T90"] == pytest.approx(-320 / 3) and vs["coverage_200"] == pytest.approx(0.1 / 3)
+    diffs = np.array([-10.0, -10.0, -300.0])  # the SE of the differences, not of the levels
+    assert vs["T90_se"] == pytest.approx(diffs.std(ddof=1) / np.sqrt(3))
 
 
 def test_curve_points_are_ranked_by_t90_then_coverage():

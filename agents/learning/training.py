@@ -633,34 +633,50 @@ class _TimedVecEnv(VecEnvWrapper):
         return out
 
 
+CURVE_METRICS = (("coverage_200", "coverage_at_200"), ("T90", "t90"), ("mines_100", "mines_at_100"))
+
+
 def _curve_point(model, config: TrainConfig, seen: list[tuple[TrainingPart, Scenario]],
-                 timesteps: int) -> dict[str, Any]:  # fmt: skip
+                 timesteps: int) -> tuple[dict[str, Any], dict[str, np.ndarray]]:  # fmt: skip
     """The learned policy on the curve's own seeds (``curve_episodes`` dealt to the parts,
     each part's scenario at the view): mean and standard error of each metric over them all,
     and in ``parts`` each part's own (what a mixture's mean hides: one part can fall while
-    another rises)."""
+    another rises); and each metric's per-episode values (NaN: none), in seed order."""
     counts = config.curve_counts([part for part, _ in seen])
     res, first, parts = [], CURVE_SEED_BASE, {}
     for (part, scenario), n in zip(seen, counts, strict=True):
         part_res = evaluate(LearnedPolicy(model), scenario, range(first, first + n),
                             policy_name=LEARNED, scenario_name=part.label)  # fmt: skip
-        parts[part.label] = {"episodes": n, **_curve_metrics(part_res)}
+        parts[part.label] = {"episodes": n, **_mean_and_se(_episode_values(part_res))}
         res += part_res
         first += n
-    point: dict[str, Any] = {"timesteps": timesteps, **_curve_metrics(res)}
+    values = _episode_values(res)
+    point: dict[str, Any] = {"timesteps": timesteps, **_mean_and_se(values)}
     if len(parts) > 1:
         point["parts"] = parts
-    return point
+    return point, values
 
 
-def _curve_metrics(res: list) -> dict[str, float | None]:
-    """Mean and standard error of each curve metric over the episodes ``res``; as in the paired
-    table, a level never reached counts as the episode's length."""
+def _episode_values(res: list) -> dict[str, np.ndarray]:
+    """Each curve metric per episode; as in the paired table, a level never reached counts as
+    the episode's length (NaN where the metric has no value, mines_100 without mines)."""
+    return {key: np.array([np.nan if v is None else v for v in
+                           (paired_value(r, attr) for r in res)], float)
+            for key, attr in CURVE_METRICS}  # fmt: skip
+
+
+def paired_with_start(values: dict[str, np.ndarray], start: dict[str, np.ndarray]
+                      ) -> dict[str, float | None]:  # fmt: skip
+    """A curve point's coverage_200 and T90 minus the start's, episode by episode (the same
+    seeds), mean and standard error: what PPO added to the post-DAgger policy."""
+    return _mean_and_se({key: values[key] - start[key] for key in ("coverage_200", "T90")})
+
+
+def _mean_and_se(values: dict[str, np.ndarray]) -> dict[str, float | None]:
+    """Mean and standard error of each metric over its episodes with a value."""
     out: dict[str, float | None] = {}
-    for key, attr in (("coverage_200", "coverage_at_200"), ("T90", "t90"),
-                      ("mines_100", "mines_at_100")):  # fmt: skip
-        vals = [paired_value(r, attr) for r in res]
-        vals = np.array([v for v in vals if v is not None], float)
+    for key, vals in values.items():
+        vals = vals[~np.isnan(vals)]
         out[key] = float(vals.mean()) if len(vals) else None
         out[f"{key}_se"] = (
             float(vals.std(ddof=1) / math.sqrt(len(vals))) if len(vals) > 1 else None
@@ -703,20 +719,25 @@ class _Curve(BaseCallback):
 
     def evaluate_now(self, timesteps: int) -> None:
         t = time.perf_counter()
-        point = _curve_point(self.model, self.config, self.seen, timesteps)
-        self.add(point)
+        self.add(*_curve_point(self.model, self.config, self.seen, timesteps))
+        point = self.points[-1]
         self.seconds += time.perf_counter() - t
         if self.logger is not None:
             for key, value in point.items():
-                if key not in ("timesteps", "parts") and value is not None:
+                if key not in ("timesteps", "parts", "vs_start") and value is not None:
                     self.logger.record(f"eval/{key}", value)
         if self.bar is not None:
             cov = point["coverage_200"]
             self.bar.set_postfix_str(f"curve: coverage@200 {100 * (cov or 0):.1f} %")
 
-    def add(self, point: dict[str, Any]) -> None:
-        """Record a point; save the policy if it is the best so far (:func:`selection_key`; the
-        first of equals)."""
+    def add(self, point: dict[str, Any], values: dict[str, np.ndarray]) -> None:
+        """Record a point (after the first, with ``vs_start``: its paired differences from the
+        first, the post-DAgger policy, on the same episodes); save the policy if it is the best
+        so far (:func:`selection_key`; the first of equals)."""
+        if not self.points:
+            self._start = values
+        else:
+            point["vs_start"] = paired_with_start(values, self._start)
         self.points.append(point)
         metric = self.config.select_by
         if self.best is None or selection_key(point, metric) < selection_key(self.best, metric):
@@ -867,11 +888,11 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
 
     say("learning curve: the imitated policy before PPO")
     on_view = list(zip(parts, seen, strict=True))  # at the view: the worlds are the parts'
-    start = _curve_point(model, config, on_view, 0)
+    start, start_values = _curve_point(model, config, on_view, 0)
     bar = tqdm(total=config.total_timesteps, unit="step", desc="PPO", disable=not config.progress)
     curve = _Curve(config, on_view, bar, out / "model.zip")
     curve.model = model  # SB3 sets it again in learn(); add() saves through it
-    curve.add(start)
+    curve.add(start, start_values)
     callbacks = [TeamMetricsCallback(), curve]
     if taught and config.critic_warmup:
         callbacks.append(_CriticWarmup(config.critic_warmup))
@@ -924,7 +945,8 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
     (out / "results.md").write_text(
         f"# {config.scenario_name}: learned vs scripted ({config.eval_episodes} seeds)\n\n"
         f"`{LEARNED}`: the learning curve's best policy by {SELECTION_RULES[config.select_by]} "
-        f"on the curve's own seeds, at PPO step {chosen} (0: right after DAgger).\n\n{table}\n"
+        f"on the curve's own seeds, at PPO step {chosen} (0: right after DAgger).\n\n"
+        f"{_vs_start_line(curve.points[-1], config.curve_episodes)}{table}\n"
         f"## Paired differences (mean ± standard error over the same seeds)\n\n{paired_table}"
     )
     to_csv(rows, out / "results.csv")
@@ -944,6 +966,19 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
             "files": [str(out / f) for f in files], **report}  # fmt: skip
 
 
+def _vs_start_line(last: dict[str, Any], episodes: int) -> str:
+    """What PPO added: its last policy minus its start on the curve's episodes, paired."""
+    vs = last.get("vs_start") or {}
+    parts = [f"{name} {scale * vs[key]:+.1f} ± {scale * vs[key + '_se']:.1f} {unit}"
+             for key, name, scale, unit in (("coverage_200", "coverage@200", 100, "points"),
+                                            ("T90", "T90", 1, "steps"))
+             if vs.get(key) is not None and vs.get(key + "_se") is not None]  # fmt: skip
+    if not parts:  # one curve episode, or episodes shorter than the metrics
+        return ""
+    return (f"PPO's last policy (step {last['timesteps']}) minus its start, the post-DAgger "
+            f"policy, paired over the curve's {episodes} episodes: {', '.join(parts)}.\n\n")
+
+
 def _write_curve(points: list[dict], levels: dict[str, float], out: Path) -> bool:
     """learning_curve.csv and .png: coverage after 200 steps (mean ± standard error over the
     curve's episodes) vs timesteps, with each scripted controller's level drawn in. Returns
@@ -951,6 +986,12 @@ def _write_curve(points: list[dict], levels: dict[str, float], out: Path) -> boo
     keys = [key for key in points[0] if key != "parts"]  # each part's: report.json's curve
     lines = [",".join(keys)] + [",".join("" if p[k] is None else f"{p[k]:.6g}" for k in keys)
                                 for p in points]  # fmt: skip
+    vs = [p.get("vs_start", {}) for p in points]  # PPO's points against the post-DAgger one
+    for key in ("coverage_200", "T90"):
+        for col in (key, f"{key}_se"):
+            lines[0] += f",vs_start_{col}"
+            for i, v in enumerate(vs, 1):
+                lines[i] += "," + ("" if v.get(col) is None else f"{v[col]:.6g}")
     (out / "learning_curve.csv").write_text("\n".join(lines) + "\n")
     try:
         from matplotlib.figure import Figure
