@@ -7,8 +7,8 @@
     python train.py --scenario my_mixture.toml  # [[part]] tables: agents/learning/worlds.py
 
 By default one policy trains on a mixture of worlds (agents.learning.worlds.DEFAULT_MIXTURE):
-teams of 3, 5 and 10 robots on the open field, obstacles, a 75 m radio, and generated floor plans
-and caves seen with line of sight, each part with its own teacher. The pipeline: DAgger from a
+teams of 3, 5 and 10 robots on the open field, obstacles, a 75 m radio, and generated floor plans,
+caves and fields seen with line of sight, each part with its own teacher. The pipeline: DAgger from a
 scripted teacher (demonstrations, then rounds in which the learner
 drives more and more while the teacher labels every state it visits), then PPO with a centralised
 critic and an imitation term that fades out, then one table of the learned policy against the

@@ -26,15 +26,16 @@ def _part(scenario: str, worlds: int, extra: str = "", **settings) -> str:
     return f'[[part]]\nscenario = "{scenario}"\nworlds = {worlds}\nset = {{ {table} }}\n{extra}'
 
 
-@pytest.mark.parametrize("total", [7, 8, 16, 17, 33, 100])
+@pytest.mark.parametrize("total", [8, 9, 16, 18, 33, 100])
 def test_allot_deals_in_proportion_and_at_least_one_each(total):
     weights = [w["worlds"] for w in DEFAULT_MIXTURE]
     counts = allot(total, weights, "n_envs")
     assert sum(counts) == total and min(counts) >= 1
-    share = [total * w / sum(weights) for w in weights]
-    assert all(abs(c - s) < 1.5 for c, s in zip(counts, share, strict=True))
-    assert allot(16, weights, "n_envs") == weights  # the default: the parts' own worlds
-    with pytest.raises(ValueError, match="n_envs = 3 is too few for the mixture's 7 parts"):
+    # one each, then the rest in proportion (largest remainders): within 1 of the exact share
+    spare = [(total - len(weights)) * w / sum(weights) for w in weights]
+    assert all(abs(c - 1 - s) < 1 for c, s in zip(counts, spare, strict=True))
+    assert allot(sum(weights), weights, "n_envs") == weights  # the default: the parts' own worlds
+    with pytest.raises(ValueError, match="n_envs = 3 is too few for the mixture's 8 parts"):
         allot(3, weights, "n_envs")
 
 
@@ -114,7 +115,7 @@ def test_parts_that_one_policy_cannot_read_together_are_refused(tmp_path, capsys
     for option in ("--curve-episodes", "--dagger-episodes"):  # each part needs one
         with pytest.raises(SystemExit):
             train.main(["--curve-episodes", "20", option, "3"])
-        assert f"{option[2:].replace('-', '_')} = 3 is too few for the mixture's 7 parts" in (
+        assert f"{option[2:].replace('-', '_')} = 3 is too few for the mixture's 8 parts" in (
             capsys.readouterr().err)
     train.TrainConfig(teacher="none", dagger_episodes=1).validate()  # no DAgger: not dealt
 

@@ -114,7 +114,8 @@ class TrainConfig:
     scenario: str | os.PathLike | Scenario = _field(
         "mixture",
         "what to train on: 'mixture' (agents.learning.worlds.DEFAULT_MIXTURE: teams of 3-10, "
-        "obstacles, limited communication, generated floor plans and caves with line of sight), "
+        "obstacles, limited communication, generated floor plans, caves and fields with line of "
+        "sight), "
         "a mixture file (.toml of [[part]] tables, agents/learning/worlds.py), a preset name "
         "(mrcov_env.SCENARIOS) or a .toml scenario file (or a Scenario), resolved by "
         "mrcov_env.presets.resolve_source; the final table has a row group per scenario",
@@ -171,7 +172,7 @@ class TrainConfig:
     )
     n_envs: int | None = _field(
         None,
-        "env copies (default: a mixture's worlds summed, the default mixture's 16; 16 for one "
+        "env copies (default: a mixture's worlds summed, the default mixture's 18; 16 for one "
         "scenario; a mixture's copies are dealt to its parts in proportion to their worlds, at "
         "least one each); each robot of each copy is one PPO slot. A rollout is 512 world steps split "
         "over the copies, 64 to 256 steps each (TrainConfig.ppo_steps; 16 copies: 64 steps, "

@@ -3,8 +3,8 @@
 A mixture is a list of parts, each a scenario (a preset and its overrides), its share of the env
 copies and, optionally, its own teacher. ``train.py``'s default, :data:`DEFAULT_MIXTURE`
 (``--scenario mixture``), spans what issue 25 asks one policy to handle: teams of 3 to 10 robots,
-the open field, obstacles, limited communication, and generated floor plans and caves with
-line-of-sight sensing, every world drawn per episode from its own seed (``map_generator``). A
+the open field, obstacles, limited communication, and generated floor plans, caves and fields
+with line-of-sight sensing, every world drawn per episode from its own seed (``map_generator``). A
 mixture file is a TOML file of ``[[part]]`` tables::
 
     [[part]]
@@ -35,9 +35,10 @@ __all__ = ["DEFAULT_MIXTURE", "MIXTURES", "TrainingPart", "allot", "is_mixture",
 MAX_PARTS = 64
 PART_KEYS = ("scenario", "worlds", "set", "teacher", "teacher_param")
 MAP_SET = {"line_of_sight": True, "max_steps": 600}  # episodes cut where every controller is done
-# train.py's default worlds: 16 copies. thesis-multi5 keeps a quarter of them, so
-# its row stays comparable with the single-scenario runs before it; office-5, field-5 and cave-5
-# are left out of training, to be evaluated as maps the policy never saw.
+# train.py's default worlds: 18 copies, one generated map of each kind (rooms, caves, fields)
+# among them; thesis-multi5 keeps 4, so its row stays comparable with the single-scenario runs
+# before it; office-5, field-5 and cave-5 are left out of training, to be evaluated as maps the
+# policy never saw.
 DEFAULT_MIXTURE: tuple[dict[str, Any], ...] = (
     {"scenario": "thesis-multi5", "worlds": 4},
     {"scenario": "thesis-multi5", "worlds": 2, "set": {"n_robots": 3}},
@@ -46,6 +47,7 @@ DEFAULT_MIXTURE: tuple[dict[str, Any], ...] = (
     {"scenario": "comm-5", "worlds": 2},
     {"scenario": "rooms-5", "worlds": 2, "set": MAP_SET},
     {"scenario": "caves-5", "worlds": 2, "set": MAP_SET},
+    {"scenario": "fields-5", "worlds": 2, "set": MAP_SET},
 )
 MIXTURES: dict[str, tuple[dict[str, Any], ...]] = {"mixture": DEFAULT_MIXTURE}
 
