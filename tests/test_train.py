@@ -1,8 +1,10 @@
 """train.py end to end on a tiny map: BC, PPO, the learning curve and the final table."""
 
 import csv
+import importlib.util
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -68,7 +70,16 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
     assert "vs_start" not in report["curve"][0]
     assert all(p["vs_start"] == zero for p in report["curve"][1:])
     assert "minus its start, the post-DAgger policy, paired over the curve's 2 episodes: T90 " \
-        "+0.0 ± 0.0 steps." in (out / "results.md").read_text()  # 15-step episodes: no @200
+        "+0.0 ± 0.0 steps." in (out / "results.md").read_text()  # 30-step episodes: no @200
+    # the same on more curve episodes, from the run folder (benchmarks/ppo_vs_start.py)
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "ppo_vs_start.py"
+    spec = importlib.util.spec_from_file_location("ppo_vs_start", script)
+    ppo_vs_start = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ppo_vs_start)
+    assert ppo_vs_start.main([str(out), "--episodes", "3"]) == 0
+    row = capsys.readouterr().out.splitlines()[2]
+    assert row.startswith("| run | 3 | – → – |") and row.endswith(
+        "| – | +0.00 ± 0.00 | missed (within 2 SE) |")
     from agents.learning.policy import load_policy
     from agents.observation.view import LearnerView
 

@@ -637,7 +637,7 @@ class _TimedVecEnv(VecEnvWrapper):
 CURVE_METRICS = (("coverage_200", "coverage_at_200"), ("T90", "t90"), ("mines_100", "mines_at_100"))
 
 
-def _curve_point(model, config: TrainConfig, seen: list[tuple[TrainingPart, Scenario]],
+def curve_point(model, config: TrainConfig, seen: list[tuple[TrainingPart, Scenario]],
                  timesteps: int) -> tuple[dict[str, Any], dict[str, np.ndarray]]:  # fmt: skip
     """The learned policy on the curve's own seeds (``curve_episodes`` dealt to the parts,
     each part's scenario at the view): mean and standard error of each metric over them all,
@@ -720,7 +720,7 @@ class _Curve(BaseCallback):
 
     def evaluate_now(self, timesteps: int) -> None:
         t = time.perf_counter()
-        self.add(*_curve_point(self.model, self.config, self.seen, timesteps))
+        self.add(*curve_point(self.model, self.config, self.seen, timesteps))
         point = self.points[-1]
         self.seconds += time.perf_counter() - t
         if self.logger is not None:
@@ -889,7 +889,7 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
 
     say("learning curve: the imitated policy before PPO")
     on_view = list(zip(parts, seen, strict=True))  # at the view: the worlds are the parts'
-    start, start_values = _curve_point(model, config, on_view, 0)
+    start, start_values = curve_point(model, config, on_view, 0)
     bar = tqdm(total=config.total_timesteps, unit="step", desc="PPO", disable=not config.progress)
     curve = _Curve(config, on_view, bar, out / "model.zip")
     curve.model = model  # SB3 sets it again in learn(); add() saves through it
