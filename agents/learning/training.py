@@ -715,6 +715,7 @@ class _Curve(BaseCallback):
         self.best_path = best_path
         self.best: dict[str, Any] | None = None  # the curve point of the policy saved there
         self.points: list[dict[str, Any]] = []
+        self._start: dict[str, np.ndarray] = {}  # the first point's per-episode values
         self.seconds = 0.0  # spent evaluating, excluded from the training throughput
         self._next = config.eval_every
 
