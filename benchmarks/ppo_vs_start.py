@@ -23,6 +23,9 @@ import torch as th
 
 from agents.learning.checkpoint import load_checkpoint
 from agents.learning.training import TrainConfig, curve_point, paired_with_start
+from mrcov_env.untrusted import read_regular
+
+MAX_REPORT_BYTES = 64 << 20  # a run's report.json: its curve and tables, far below this
 
 FIELDS = {"scenario", "n_envs", "seed", "teacher", "teacher_param", "frontier_features",
           "mine_features", "path_features", "contact_features", "heading_vector", "crop_cell",
@@ -30,8 +33,9 @@ FIELDS = {"scenario", "n_envs", "seed", "teacher", "teacher_param", "frontier_fe
 
 
 def run_config(run: Path, episodes: int) -> TrainConfig:
-    """The run's TrainConfig (what decides its parts and view), with ``episodes`` curve episodes."""
-    saved = json.loads((run / "report.json").read_text())["config"]
+    """The run's TrainConfig (what decides its parts and view), with ``episodes`` curve episodes;
+    the report is size-checked before it is read, the options are checked by ``validate``."""
+    saved = json.loads(read_regular(run / "report.json", "run report", MAX_REPORT_BYTES))["config"]
     return TrainConfig(**{k: v for k, v in saved.items() if k in FIELDS}, curve_episodes=episodes)
 
 
