@@ -278,6 +278,18 @@ def test_heading_vector_round_trip_and_wrapper_drive_the_same_world():
     wrapped.close()
 
 
+def test_ppo_vs_start_refuses_a_huge_report_before_reading_it(tmp_path):
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "ppo_vs_start.py"
+    spec = importlib.util.spec_from_file_location("ppo_vs_start", script)
+    ppo_vs_start = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ppo_vs_start)
+    with open(tmp_path / "report.json", "wb") as fh:  # sparse: a declared size, nothing to read
+        fh.truncate(ppo_vs_start.MAX_REPORT_BYTES + 1)
+    with pytest.raises(ValueError, match=r"run report .*report.json. is 67,108,865 bytes, "
+                                         r"expected at most 67,108,864"):  # fmt: skip
+        ppo_vs_start.run_config(tmp_path, 40)
+
+
 def test_a_curve_point_is_paired_with_the_start_episode_by_episode():
     from agents.learning.training import paired_with_start
 
