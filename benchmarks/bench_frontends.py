@@ -4,7 +4,8 @@ configuration, side by side with one ``parallel_env`` (default observation) and 
 
 ``train.py``'s configuration: thesis-multi5 (``TrainConfig(scenario="thesis-multi5")``) seen through its
 ``LearnerView`` (the crop in 4 m cells, the map pooled 2x, the frontier key, the critic's key,
-direction-vector actions), ``parallel=False`` kernels as SB3 gets them. Every system is stepped
+direction-vector actions), the worlds on numba's threads (``parallel=True``) as ``train.py``'s PPO
+steps them, and in the calling thread (``make_vec_env``'s default). Every system is stepped
 with uniform random actions drawn before the clock starts, resets included (episodes of
 ``--episode-steps``), the best of ``--repeats`` timed windows of ``--seconds``; agent-steps/s =
 robots x steps / second. Interleaved, so that the machine's load drifts over all of them alike.
@@ -40,8 +41,9 @@ def parallel_env_rate(scenario, seconds: float, episode_steps: int, seed: int) -
     return steps * len(env.possible_agents) / (time.perf_counter() - start)
 
 
-def vec_env_rate(view, scenario, k: int, seconds: float, episode_steps: int, seed: int) -> float:
-    venv = view.make_vec_env(scenario, k, seed, max_episode_steps=episode_steps)
+def vec_env_rate(view, scenario, k: int, seconds: float, episode_steps: int, seed: int,
+                 parallel: bool) -> float:  # fmt: skip
+    venv = view.make_vec_env(scenario, k, seed, max_episode_steps=episode_steps, parallel=parallel)
     rng = np.random.default_rng(seed)
     shape = venv.action_space.shape
     actions = rng.uniform(-1, 1, (64, venv.num_envs, *shape)).astype(np.float32)
@@ -96,10 +98,11 @@ def main(argv=None) -> None:
         "parallel_env, default observation": lambda t: parallel_env_rate(scenario, t, steps, seed),
         "parallel_env at the learner's view": lambda t: parallel_env_rate(seen, t, steps, seed),
     }
-    for k in args.ks:
-        systems[f"make_vec_env K={k}, train.py's configuration"] = lambda t, k=k: vec_env_rate(
-            view, scenario, k, t, steps, seed
-        )
+    for parallel, how in ((False, "serial kernels"), (True, "numba's threads (train.py)")):
+        for k in args.ks:
+            systems[f"make_vec_env K={k}, train.py's view, {how}"] = (
+                lambda t, k=k, p=parallel: vec_env_rate(view, scenario, k, t, steps, seed, p)
+            )
     for fn in systems.values():  # every kernel compiled before the clock starts
         fn(0.2)
     best = dict.fromkeys(systems, 0.0)

@@ -10,10 +10,11 @@ the history against mrcov 0.1, the network options and a learned policy's evalua
 TrainConfig's envs (in-process copies x 5 robots, at the learner's view, the centralised critic's
 key, VecNormalize'd rewards), :func:`agents.learning.ppo.make_ppo` with ``TrainConfig.ppo_steps``,
 the imitation term on (DisCoverage's labels), the fine-tuning settings (``training._fine_tuning``:
-its learning rate, no entropy bonus), one torch thread -- for two setups built in the same
+its learning rate, no entropy bonus), one torch thread -- for three setups built in the same
 process: the default before issue 25 (:data:`BEFORE_25`: 2 copies x 256 steps, 3 epochs of
 512-sample minibatches, SB3's rollout loop with the critic at every step, SB3's minibatches,
-torch's adaptive / average pooling kernels) and today's defaults. Every update runs all its
+torch's adaptive / average pooling kernels, serial env kernels), today's defaults with the env's
+kernels in the calling thread, and today's defaults (the env's worlds on numba's threads). Every update runs all its
 epochs: the fine-tuning's target-KL stop never fired in train.py (approximate KL at most 0.005 an
 update; 0.03 stops one), while this benchmark's actor, imitated for no step, would trip it at
 random (``--target-kl``: keep it). Each setup learns one rollout and update to warm up; then they
@@ -62,7 +63,7 @@ ISSUE_8 = {
 # train.py's PPO before issue 25: 2 env copies, make_ppo's defaults of then, SB3's rollout loop
 # (the critic at every step), torch's pooling kernels
 BEFORE_25 = {"n_envs": 2, "ppo": ISSUE_8, "batched_values": False, "fused_minibatches": False,
-             "torch_pooling": True}  # fmt: skip
+             "torch_pooling": True, "parallel": False}  # fmt: skip
 
 
 def network_options(seconds: float) -> list[tuple[str, float, int]]:
@@ -205,7 +206,8 @@ def train_setup(setup: dict, seed: int = 0, target_kl: bool = True):
     """A model and its VecEnv as ``agents.learning.training.train`` builds them for PPO (the
     TrainConfig's defaults but ``setup``'s), the imitation term on with DisCoverage's labels, the
     fine-tuning settings applied. ``setup``: ``n_envs``, ``ppo`` (``make_ppo`` overrides),
-    ``batched_values`` and ``torch_pooling``."""
+    ``batched_values``, ``torch_pooling`` and ``parallel`` (the env's worlds on numba's threads, as
+    train.py steps them)."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     from agents.envs.vec_env import make_vec_env
@@ -215,14 +217,14 @@ def train_setup(setup: dict, seed: int = 0, target_kl: bool = True):
     from baselines import make_policy
     from mrcov_env.actions import turn_to_vector
 
-    config = TrainConfig(scenario="thesis-multi5", n_envs=setup.get("n_envs", TrainConfig.n_envs),
-                         progress=False)  # fmt: skip
+    config = TrainConfig(scenario="thesis-multi5", n_envs=setup.get("n_envs"), progress=False)
     [part] = config.validate()
     scenario = part.scenario
     view = config.view(scenario)
     seen = view.env_scenario(scenario)
-    venv = view.wrap(make_vec_env(seen, config.n_envs, seed, critic=view.critic,
-                                  max_episode_steps=config.train_max_steps), scenario)  # fmt: skip
+    venv = view.wrap(make_vec_env(seen, config.copies, seed, critic=view.critic,
+                                  max_episode_steps=config.train_max_steps,
+                                  parallel=setup.get("parallel", True)), scenario)  # fmt: skip
     venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99)
     ppo = {"n_steps": config.ppo_steps, **copy.deepcopy(setup.get("ppo", {}))}
     model = make_ppo(venv, seed, view=view, **ppo)
@@ -341,14 +343,16 @@ def issue_25_steps() -> dict[str, dict]:
         "+ minibatches read in place, shared state planes once, the imitation batch in the "
         "actor's pass, the buffer's arrays kept (the same values)": fused,
         "+ 16 copies x 64 steps (5,120-sample rollouts, 30 steps an update)": copies,
-        "today's defaults (+ 1 epoch of 256-sample minibatches)": {},
+        "+ 1 epoch of 256-sample minibatches": {"parallel": False},
+        "today's defaults (+ the env's worlds on numba's threads)": {},
     }  # fmt: skip
 
 
 def print_ppo(windows: int, window: int, breakdown: bool, target_kl: bool) -> None:
     steps = issue_25_steps()
     names = list(steps)
-    setups = steps if breakdown else {names[0]: steps[names[0]], names[-1]: steps[names[-1]]}
+    shown = names if breakdown else (names[0], names[-2], names[-1])
+    setups = {name: steps[name] for name in shown}
     print("## PPO samples/s on thesis-multi5, train.py's PPO phase, side by side\n")
     print(f"{machine()}; torch {th.__version__}; before: {load()}")
     rows = ppo_side_by_side(setups, windows, window, target_kl)

@@ -25,6 +25,7 @@ from agents.envs.vec_env import EnvFactory, MultiAgentVecEnv, make_vec_env
 from agents.learning.callbacks import TeamMetricsCallback
 from agents.learning.ppo import make_ppo
 from mrcov_env.batched import BatchedEnv
+from mrcov_env.core.batch import PARALLEL_WORLDS
 from mrcov_env.wrappers.centralised import ENV_ID, CentralisedCoverageEnv
 from mrcov_env.wrappers.vector import CoverageVectorEnv
 
@@ -90,10 +91,21 @@ def same_infos(got, want):
 
 @pytest.mark.parametrize("case", list(SB3_CASES))
 def test_sb3_batched_equals_multi_agent_vec_env(case):
+    check_against_copies(*SB3_CASES[case], n_envs=3)
+
+
+@pytest.mark.parametrize("case", ["truncation", "speed-critic-time-limit"])
+def test_sb3_batched_on_numbas_threads_equals_multi_agent_vec_env(case):
+    """train.py's PPO steps its worlds on numba's threads (``parallel=True``): the same numbers."""
     scenario, overrides, kw = SB3_CASES[case]
-    n_envs, seed = 3, 5
+    check_against_copies(scenario, overrides, dict(kw, parallel=True), n_envs=PARALLEL_WORLDS)
+
+
+def check_against_copies(scenario, overrides, kw, n_envs):
+    seed = 5
     batched = make_vec_env(scenario, n_envs, seed, overrides, **kw)
     assert isinstance(batched, BatchedVecEnv)
+    assert batched._slots.env._batch.threads(n_envs) == kw.get("parallel", False)
     factory = EnvFactory(scenario, overrides, critic=kw.get("critic", False))
     # not an EnvFactory: copies of parallel_env stepped one by one (EnvCopies), the reference
     ref = MultiAgentVecEnv(
@@ -186,6 +198,10 @@ def test_make_vec_env_batches_in_process_and_shards_over_workers():
         venv = make_vec_env("thesis-multi5", 1, 0, SMALL, **kw)
         assert isinstance(venv, MultiAgentVecEnv)
         venv.close()
+        with pytest.raises(ValueError, match="parallel=True threads the in-process batch"):
+            make_vec_env("thesis-multi5", 1, 0, SMALL, parallel=True, **kw)
+    with pytest.raises(ValueError, match="parallel = 1: expected True or False"):
+        make_vec_env("thesis-multi5", 1, 0, SMALL, parallel=1)
 
 
 @pytest.mark.parametrize("scenario", ["thesis-multi5", "comm-5"])

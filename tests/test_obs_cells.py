@@ -3,6 +3,8 @@
 ``obs_mine_frontier``): bit-identical to pooling the 1 m observation with ``agents.observation.obs_pool`` and
 searching it with ``agents.observation.frontier_features``, on many random worlds."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -12,8 +14,11 @@ from mrcov_env import Scenario
 from mrcov_env.batched import BatchedEnv
 from mrcov_env.core import kernels as K
 from mrcov_env.observations import (
+    FRONTIER,
     FRONTIER_KEY,
     MINE_KEY,
+    _frontier_world,
+    _write_frontier,
     frontier_geometry,
     observed_sizes,
     scenario_encoder,
@@ -198,3 +203,75 @@ def test_parallel_env_at_coarse_cells_passes_the_pettingzoo_api_test():
     assert space["local"].shape == (7, 4, 4) and space["global"].shape == (7, 4, 4)
     assert space[FRONTIER_KEY].shape == (8,) and space[MINE_KEY].shape == (5,)
     parallel_api_test(env, num_cycles=30)
+
+
+def scanned_frontier(plane, gplanes, labels, i, x0, y0, size, lo, hi, state, width, height,
+                     block):  # fmt: skip
+    """The env's frontier key written plainly: every cell of the crop, then (where the crop has
+    no own-cell frontier) of the map, in increasing (a, b), a strictly nearer cell replacing."""
+    px, py = float(state[0]) * width, float(state[1]) * height
+    cx0 = min(max(math.floor(px), 0.0), width - 1.0) - size // 2
+    cy0 = min(max(math.floor(py), 0.0), height - 1.0) - size // 2
+    crop, on_map = np.full((2, 3), np.inf), np.full((2, 3), np.inf)
+    for a in range(size):
+        for b in range(size):
+            if plane[FRONTIER, x0 + a, y0 + b]:
+                dx, dy = cx0 + (a + 0.5) * 1.0 - px, cy0 + (b + 0.5) * 1.0 - py
+                for t, ok in ((0, lo[a] <= b <= hi[a]), (1, True)):
+                    if ok and dx * dx + dy * dy < crop[t, 0]:
+                        crop[t] = dx * dx + dy * dy, dx, dy
+    if crop[0, 0] == np.inf:
+        g = gplanes.shape[1]
+        for a in range(g):
+            for b in range(g):
+                if gplanes[FRONTIER, a, b]:
+                    dx, dy = 0.0 + (a + 0.5) * block - px, 0.0 + (b + 0.5) * block - py
+                    for t, ok in ((0, labels[a, b] == i), (1, True)):
+                        if ok and dx * dx + dy * dy < on_map[t, 0]:
+                            on_map[t] = dx * dx + dy * dy, dx, dy
+    out = np.zeros(8, np.float32)
+    _write_frontier(crop, on_map, math.hypot(width, height), out)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_env_frontier_search_finds_what_a_plain_scan_of_every_cell_finds(seed):
+    """``_frontier_world`` (the env's ``frontier`` key, from the world's planes, the own cell's
+    intervals and the map's labels) against the plain scan, on random planes, sparse to dense,
+    with robots on cell corners and centres (equal distances on both sides), random own-cell
+    intervals (some empty) and labels."""
+    rng = np.random.default_rng(seed)
+    ties = 0
+    for _ in range(60):
+        width, height = (int(v) for v in rng.integers(6, 50, 2))
+        size = 2 * int(rng.integers(2, 14))
+        pad = size // 2
+        density = float(rng.choice([0.005, 0.05, 0.3, 0.9]))
+        plane = np.zeros((5, width + 2 * pad, height + 2 * pad), np.uint8)
+        plane[FRONTIER, pad:-pad, pad:-pad] = (rng.random((width, height)) < density) * 255
+        g = int(rng.integers(3, 12))
+        gplanes = np.zeros((5, g, g), np.uint8)
+        gplanes[FRONTIER] = (rng.random((g, g)) < density) * 255
+        n = int(rng.integers(1, 6))
+        labels = rng.integers(0, n, (g, g)).astype(np.int32)
+        i = int(rng.integers(0, n))
+        block = float(math.ceil(max(width, height) / g))
+        pos = rng.uniform(0, (width, height)) * np.array([1.0, 1.0])
+        kind = rng.integers(0, 3)  # anywhere, on a cell corner, on a cell centre
+        if kind:
+            pos = np.floor(pos) + (0.5 if kind == 2 else 0.0)
+        state = np.zeros(7, np.float32)
+        state[:2] = pos / (width, height)
+        px, py = float(state[0]) * width, float(state[1]) * height
+        x0 = int(min(max(math.floor(px), 0), width - 1)) - size // 2 + pad
+        y0 = int(min(max(math.floor(py), 0), height - 1)) - size // 2 + pad
+        lo = rng.integers(0, size, size)
+        hi = np.minimum(lo + rng.integers(-3, size, size), size - 1)
+        got = np.zeros(8, np.float32)
+        _frontier_world(plane, gplanes, labels, i, x0, y0, size, lo, hi, state, float(width),
+                        float(height), block, got)  # fmt: skip
+        want = scanned_frontier(plane, gplanes, labels, i, x0, y0, size, lo, hi, state,
+                                float(width), float(height), block)  # fmt: skip
+        assert np.array_equal(got, want), (seed, width, height, size, pos)
+        ties += int(kind > 0 and want[3] == 1)
+    assert ties > 0

@@ -156,6 +156,10 @@ def test_bad_options_exit_with_a_message(capsys):
 
     with pytest.raises(ValueError, match="select_by = 'mines' is invalid.*mines_100"):
         TrainConfig(select_by="mines").validate()
+    TrainConfig(imitation_anneal=2.0).validate()  # PPO ends with half the imitation weight
+    for anneal in (0.0, 101.0):
+        with pytest.raises(ValueError, match=rf"imitation_anneal = {anneal} is invalid"):
+            TrainConfig(imitation_anneal=anneal).validate()
 
 
 def test_a_directory_named_like_a_scenario_file_is_named_as_such(tmp_path, capsys):
@@ -204,6 +208,24 @@ def test_config_from_python_resolves_to_one_scenario():
         TrainConfig(overrides={"n_robots": "3"}).validate()
     with pytest.raises(TypeError, match="scenario must be"):
         TrainConfig(scenario=3).validate()
+
+
+@pytest.mark.parametrize("workers", [0, 1])
+def test_ppo_steps_its_in_process_worlds_on_numbas_threads(workers):
+    from agents.learning.training import TrainConfig, _training_env
+
+    small = dict(kv.split("=") for kv in TINY)
+    config = TrainConfig(scenario="thesis-multi5", n_envs=4, n_workers=workers,
+                         overrides={k: int(v) for k, v in small.items()})  # fmt: skip
+    parts = config.validate()
+    view = config.view(parts[0].scenario, parts)
+    venv = _training_env(config, view, parts, [view.env_scenario(p.scenario) for p in parts])
+    inner = venv.venv if hasattr(venv, "venv") else venv  # under the heading-vector wrapper
+    if workers:  # each worker steps its shard in its own thread
+        assert inner._local is None
+    else:
+        assert inner._slots.env._batch.threads(4)
+    venv.close()
 
 
 def test_run_folders_are_fresh_and_never_silently_overwritten(tmp_path, capsys):

@@ -42,9 +42,12 @@ class BatchedVecEnv(VecEnv):
     :param critic_robots: lay that key out for a team of this many (>= the team size), so that
         batches of different team sizes give one key (``agents.envs.mixture``).
     :param max_episode_steps: truncate episodes after this many steps, sooner than ``max_steps``.
-    :param parallel: step the worlds on numba's threads. Off by default: SB3 trains in this
-        process, and numba's OpenMP threads fight torch's for the cores (a short ``train.py`` run
-        took 71 s with them against 9 s without; BENCHMARKS.md §8).
+    :param parallel: step the worlds on numba's threads. Off by default: threads pay for worlds
+        of real size and cost for tiny ones (their start and join outweigh the work), and
+        numba's OpenMP threads spin after each call, so they compete with other threads of the
+        process (BENCHMARKS.md §8 once measured a short ``train.py`` run at 71 s with them against
+        9 s without). ``train.py`` turns them on: PPO on thesis-multi5 ran 1.18-1.19x the
+        samples/s of serial kernels with one or two torch threads (BENCHMARKS.md §9).
     """
 
     def __init__(

@@ -132,13 +132,15 @@ def make_mixture_vec_env(
     critic: bool = False,
     monitor: bool = True,
     max_episode_steps: int | None = None,
+    parallel: bool = False,
 ) -> MixtureVecEnv:
     """``(scenario, worlds, overrides)`` per part, each a ``BatchedVecEnv``; with ``critic`` the
-    critic's key is laid out for the largest team among them."""
+    critic's key is laid out for the largest team among them; ``parallel``: each part's worlds
+    on numba's threads (``BatchedVecEnv``'s)."""
     scenarios = [resolve_scenario(s, o) for s, _, o in parts]  # checked before any world exists
     largest = max(s.n_robots for s in scenarios) if critic else None
     batches = [BatchedVecEnv(s, k, monitor=monitor, critic=critic, critic_robots=largest,
-                             max_episode_steps=max_episode_steps)
+                             max_episode_steps=max_episode_steps, parallel=parallel)
                for s, (_, k, _) in zip(scenarios, parts, strict=True)]  # fmt: skip
     venv = MixtureVecEnv(batches)
     if seed is not None:

@@ -381,6 +381,7 @@ def make_vec_env(
     render_mode: str | None = None,
     critic: bool = False,
     max_episode_steps: int | None = None,
+    parallel: bool = False,
 ) -> VecEnv:
     """``n_envs`` copies of ``mrcov_env.parallel_env(scenario, **overrides)`` as one SB3 VecEnv.
 
@@ -392,15 +393,24 @@ def make_vec_env(
     ``MultiAgentVecEnv``, whose copies of ``parallel_env`` draw themselves. The same seeds give
     the same episodes, numbers and infos every way. ``critic=True`` adds the centralised
     critic's ``critic`` key to every observation (``agents.envs.critic_obs``); ``max_episode_steps``
-    truncates training episodes sooner than the env does.
+    truncates training episodes sooner than the env does. ``parallel=True`` steps the in-process
+    batch on numba's threads (``BatchedVecEnv``'s ``parallel``: for a process whose torch runs one
+    thread, as ``train.py``'s does); workers step their shards in their own thread.
     """
     from agents.envs.batched_vec_env import BatchedVecEnv
 
     if not isinstance(n_envs, int) or n_envs < 1:
         raise ValueError(f"n_envs = {n_envs!r}: expected an integer >= 1")
+    if not isinstance(parallel, bool):
+        raise ValueError(f"parallel = {parallel!r}: expected True or False")
+    if parallel and (n_workers or render_mode is not None):
+        raise ValueError(
+            f"parallel=True threads the in-process batch; with n_workers = {n_workers} and "
+            f"render_mode = {render_mode!r} there is none (expected n_workers = 0, no render_mode)"
+        )
     if n_workers == 0 and render_mode is None:
         venv = BatchedVecEnv(scenario, n_envs, overrides, monitor=monitor, critic=critic,
-                             max_episode_steps=max_episode_steps)  # fmt: skip
+                             max_episode_steps=max_episode_steps, parallel=parallel)  # fmt: skip
     else:
         factory = EnvFactory(scenario, overrides, render_mode, critic)
         venv = MultiAgentVecEnv(

@@ -79,7 +79,7 @@ LIMITS: dict[str, tuple[int, int] | tuple[float, float]] = {
     "dagger_epochs": (1, 10_000),
     "dagger_max_steps": (1, MAX_STEPS),
     "total_timesteps": (1, MAX_TIMESTEPS),
-    "imitation_anneal": (0.0, 1.0),
+    "imitation_anneal": (0.0, 100.0),
     "finetune_std": (0.0, 2.0),
     "finetune_lr": (0.0, 1.0),
     "critic_warmup": (0, MAX_TIMESTEPS),
@@ -146,7 +146,9 @@ class TrainConfig:
         "weight of the imitation term in PPO's loss at its start (0: none); a number in [0, 1e6]",
     )
     imitation_anneal: float = _field(
-        1.0, "fraction of the PPO timesteps over which the imitation weight falls to 0"
+        1.0,
+        "the imitation weight falls linearly to 0 over this many times the PPO timesteps (above 1: "
+        "PPO ends with part of it, 1 - 1 / anneal of the start's)",
     )
     finetune_std: float = _field(
         0.2, "PPO's action noise after imitation (std on each action component)"
@@ -814,8 +816,12 @@ def _label(spec: tuple[str, dict[str, Any]]) -> str:
 def _training_env(config: TrainConfig, view: LearnerView, parts: list[TrainingPart],
                   seen: list[Scenario]) -> Any:  # fmt: skip
     """The PPO VecEnv at the view: one scenario's copies, or a mixture's parts end to end
-    (seeds ``seed, seed + 1, ...`` over all the worlds, the critic's key for the largest team)."""
-    kwargs = dict(critic=view.critic, max_episode_steps=config.train_max_steps)
+    (seeds ``seed, seed + 1, ...`` over all the worlds, the critic's key for the largest team).
+    The in-process worlds step on numba's threads: the env's kernels and the network take turns,
+    and on thesis-multi5 PPO ran 1.19x the samples/s of serial kernels with one torch thread,
+    1.18x with two (BENCHMARKS.md §9)."""
+    parallel = config.n_workers == 0
+    kwargs = dict(critic=view.critic, max_episode_steps=config.train_max_steps, parallel=parallel)
     if len(parts) == 1:
         venv = make_vec_env(seen[0], config.copies, config.seed, n_workers=config.n_workers,
                             **kwargs)  # fmt: skip
