@@ -42,9 +42,7 @@ def run_config(run: Path, episodes: int) -> TrainConfig:
 def vs_start(run: Path, episodes: int) -> tuple[dict, dict, dict]:
     """(start's curve point, last's, last minus start paired) on ``episodes`` curve episodes."""
     config = run_config(run, episodes)
-    parts = config.validate()
-    view = config.view(parts[0].scenario, parts)
-    on_view = [(p, view.env_scenario(p.scenario)) for p in parts]
+    _, on_view = config.parts_at_view(config.validate())
     start, start_values = curve_point(load_checkpoint(run / "dagger_model.zip", device="cpu"),
                                       config, on_view, 0)  # fmt: skip
     last, last_values = curve_point(load_checkpoint(run / "last_model.zip", device="cpu"),

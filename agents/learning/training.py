@@ -301,6 +301,15 @@ class TrainConfig:
                                contact=self.reads_contact(parts),
                                pools={**DEFAULT_POOLS, "local": self.crop_cell})  # fmt: skip
 
+    def parts_at_view(self, parts: list[TrainingPart]
+                      ) -> tuple[LearnerView, list[tuple[TrainingPart, Scenario]]]:  # fmt: skip
+        """The run's view (:meth:`view` of its first part) and each part beside its scenario at
+        that view: the same worlds, observed at the resolution the learner reads, with its keys
+        (no pooling after them). The PPO envs, the curve and ``benchmarks/ppo_vs_start.py`` use
+        them."""
+        view = self.view(parts[0].scenario, parts)
+        return view, [(p, view.env_scenario(p.scenario)) for p in parts]
+
     def memory_estimate(self, scenario: Scenario, worlds: int | None = None,
                         episodes: int | None = None, teacher: bool | None = None,
                         parts: list[TrainingPart] | None = None) -> int:  # fmt: skip
@@ -847,10 +856,8 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
     out = new_folder_path(config.out) if config.out is not None else config.fresh_run_folder()
     out.mkdir(parents=True, exist_ok=config.out is not None)  # a fresh folder must be new
     say = print if config.progress else (lambda *a, **k: None)
-    # The learner's view: the envs build the observation at the resolution it reads, with its
-    # frontier keys (no pooling after them); the same worlds as the parts' scenarios.
-    view = config.view(parts[0].scenario, parts)
-    seen = [view.env_scenario(p.scenario) for p in parts]
+    view, on_view = config.parts_at_view(parts)
+    seen = [at_view for _, at_view in on_view]
     venv = _training_env(config, view, parts, seen)
     venv = _TimedVecEnv(VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99))
     model = make_ppo(venv, config.seed, view=view, n_steps=config.ppo_steps,
@@ -895,7 +902,6 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
     _learning_rate_schedule(model, config)
 
     say("learning curve: the imitated policy before PPO")
-    on_view = list(zip(parts, seen, strict=True))  # at the view: the worlds are the parts'
     start, start_values = curve_point(model, config, on_view, 0)
     bar = tqdm(total=config.total_timesteps, unit="step", desc="PPO", disable=not config.progress)
     curve = _Curve(config, on_view, bar, out / "model.zip")
