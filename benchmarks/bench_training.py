@@ -13,9 +13,9 @@ the imitation term on (DisCoverage's labels), the fine-tuning settings (``traini
 its learning rate, no entropy bonus), one torch thread -- for three setups built in the same
 process: the default before issue 25 (:data:`BEFORE_25`: 2 copies x 256 steps, 3 epochs of
 512-sample minibatches, SB3's rollout loop with the critic at every step, SB3's minibatches,
-torch's adaptive / average pooling kernels, serial env kernels), today's defaults with the env's
-kernels in the calling thread, and today's defaults (the env's worlds on numba's threads). Every update runs all its
-epochs: the fine-tuning's target-KL stop never fired in train.py (approximate KL at most 0.005 an
+torch's adaptive / average pooling kernels, serial env kernels), today's defaults with the
+env's kernels in the calling thread, and today's defaults (the env's worlds on numba's threads).
+Every update runs all its epochs: the fine-tuning's target-KL stop never fired in train.py (approximate KL at most 0.005 an
 update; 0.03 stops one), while this benchmark's actor, imitated for no step, would trip it at
 random (``--target-kl``: keep it). Each setup learns one rollout and update to warm up; then they
 learn ``--window`` samples each, in turn, ``--windows`` times (the machine's load moves:

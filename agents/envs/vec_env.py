@@ -394,8 +394,8 @@ def make_vec_env(
     the same episodes, numbers and infos every way. ``critic=True`` adds the centralised
     critic's ``critic`` key to every observation (``agents.envs.critic_obs``); ``max_episode_steps``
     truncates training episodes sooner than the env does. ``parallel=True`` steps the in-process
-    batch on numba's threads (``BatchedVecEnv``'s ``parallel``: for a process whose torch runs one
-    thread, as ``train.py``'s does); workers step their shards in their own thread.
+    batch on numba's threads (``BatchedVecEnv``'s ``parallel``; ``train.py``'s PPO does);
+    workers step their shards in their own thread.
     """
     from agents.envs.batched_vec_env import BatchedVecEnv
 
