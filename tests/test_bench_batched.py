@@ -1,19 +1,9 @@
 """benchmarks/bench_batched.py's --quick run, end to end with VMAS, so that the benchmark of
 BENCHMARKS.md's batched table cannot rot (about 5 s)."""
 
-import importlib
-import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def test_bench_batched_quick_run(tmp_path, capsys):
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        bench = importlib.import_module("bench_batched")
-    finally:
-        sys.path.pop(0)
+def test_bench_batched_quick_run(bench_script, tmp_path, capsys):
+    bench = bench_script("bench_batched")
     out = tmp_path / "batched.md"
     text = bench.main(["--quick", "--out", str(out)])
     assert out.read_text() == text and text in capsys.readouterr().out

@@ -1,26 +1,12 @@
 """benchmarks/bench_frontends.py and bench_training.py, run small, so that the scripts behind
 BENCHMARKS.md §5.4 and §9 cannot rot (about 15 s)."""
 
-import importlib
-import sys
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
 
-
-def bench(name: str):
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        return importlib.import_module(name)
-    finally:
-        sys.path.pop(0)
-
-
-def test_bench_frontends_tiny_run(tmp_path, capsys):
+def test_bench_frontends_tiny_run(bench_script, tmp_path, capsys):
     out = tmp_path / "frontends.md"
-    bench("bench_frontends").main(["--ks", "4", "--seconds", "0.05", "--repeats", "1",
+    bench_script("bench_frontends").main(["--ks", "4", "--seconds", "0.05", "--repeats", "1",
                                    "--out", str(out)])  # fmt: skip
     text = out.read_text()
     assert text.strip() in capsys.readouterr().out
@@ -31,8 +17,8 @@ def test_bench_frontends_tiny_run(tmp_path, capsys):
 
 
 @pytest.mark.usefixtures("one_torch_thread")
-def test_bench_training_builds_each_setup_as_described():
-    module = bench("bench_training")
+def test_bench_training_builds_each_setup_as_described(bench_script):
+    module = bench_script("bench_training")
     steps = module.issue_25_steps()
     names = list(steps)
     before, serial, today = (steps[names[i]] for i in (0, -2, -1))

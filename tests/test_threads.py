@@ -4,9 +4,7 @@ benchmarks that measure it (bench_threads.py, bench_env.py's peers) run."""
 from __future__ import annotations
 
 import importlib
-import sys
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +12,6 @@ from numba.core.registry import CPUDispatcher
 
 import mrcov_env
 
-ROOT = Path(__file__).resolve().parents[1]
 KERNEL_MODULES = ("mrcov_env.core.kernels", "mrcov_env.observations", "baselines.discoverage")
 
 
@@ -53,22 +50,14 @@ def test_envs_stepped_in_threads_match_sequential_runs():
     assert [got[s] for s in (0, 1, 2)] == expected
 
 
-def _bench(name: str):
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        return importlib.import_module(name)
-    finally:
-        sys.path.pop(0)
-
-
-def test_bench_threads_runs(capsys):
-    _bench("bench_threads").main(["--steps", "20", "--repeats", "1", "--profile"])
+def test_bench_threads_runs(bench_script, capsys):
+    bench_script("bench_threads").main(["--steps", "20", "--repeats", "1", "--profile"])
     out = capsys.readouterr().out
     assert "2 threads x 1 env" in out and "ratio" in out and "nogil kernels" in out
 
 
-def test_bench_env_finds_its_peers(capsys):
-    labels = [label for label, _, _ in _bench("bench_env").make_envs(5)]
+def test_bench_env_finds_its_peers(bench_script, capsys):
+    labels = [label for label, _, _ in bench_script("bench_env").make_envs(5)]
     assert labels == ["mrcov_v0 thesis-multi5", "mpe2 mpe/simple_spread-v4 N=5",
                       "pettingzoo sisl/pursuit-v6 (8 pursuers)"]  # fmt: skip
     assert capsys.readouterr().out == ""  # nothing skipped
