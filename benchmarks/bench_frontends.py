@@ -4,8 +4,8 @@ configuration, side by side with one ``parallel_env`` (default observation) and 
 
 ``train.py``'s configuration: thesis-multi5 (``TrainConfig(scenario="thesis-multi5")``) seen through its
 ``LearnerView`` (the crop in 4 m cells, the map pooled 2x, the frontier key, the critic's key,
-direction-vector actions), the worlds on numba's threads (``parallel=True``) as ``train.py``'s PPO
-steps them, and in the calling thread (``make_vec_env``'s default). Every system is stepped
+direction-vector actions), the worlds in the calling thread (``make_vec_env``'s and ``train.py``'s
+default) and on numba's threads (``parallel=True``, as ``train.py --env-threads`` steps them). Every system is stepped
 with uniform random actions drawn before the clock starts, resets included (episodes of
 ``--episode-steps``), the best of ``--repeats`` timed windows of ``--seconds``; agent-steps/s =
 robots x steps / second. Interleaved, so that the machine's load drifts over all of them alike.
@@ -98,7 +98,7 @@ def main(argv=None) -> None:
         "parallel_env, default observation": lambda t: parallel_env_rate(scenario, t, steps, seed),
         "parallel_env at the learner's view": lambda t: parallel_env_rate(seen, t, steps, seed),
     }
-    for parallel, how in ((False, "serial kernels"), (True, "numba's threads (train.py)")):
+    for parallel, how in ((False, "serial kernels"), (True, "numba's threads (--env-threads)")):
         for k in args.ks:
             systems[f"make_vec_env K={k}, train.py's view, {how}"] = (
                 lambda t, k=k, p=parallel: vec_env_rate(view, scenario, k, t, steps, seed, p)

@@ -4,6 +4,7 @@ the history against mrcov 0.1, the network options and a learned policy's evalua
     python benchmarks/bench_training.py                     # PPO, before issue 25 vs today, ~3 min
     python benchmarks/bench_training.py --breakdown         # + each change of issue 25 on its own
     python benchmarks/bench_training.py --windows 8 --window 5120
+    python benchmarks/bench_training.py --only threads & python benchmarks/bench_training.py --only threads
     python benchmarks/bench_training.py --parts all         # + the three parts below, ~8 minutes
 
 ``ppo`` (the default part): PPO samples/s of ``train.py``'s PPO phase on thesis-multi5 -- its
@@ -13,8 +14,9 @@ the imitation term on (DisCoverage's labels), the fine-tuning settings (``traini
 its learning rate, no entropy bonus), one torch thread -- for three setups built in the same
 process: the default before issue 25 (:data:`BEFORE_25`: 2 copies x 256 steps, 3 epochs of
 512-sample minibatches, SB3's rollout loop with the critic at every step, SB3's minibatches,
-torch's adaptive / average pooling kernels, serial env kernels), today's defaults with the
-env's kernels in the calling thread, and today's defaults (the env's worlds on numba's threads).
+torch's adaptive / average pooling kernels, serial env kernels), today's defaults (the
+env's kernels in the calling thread), and today's defaults with ``--env-threads`` (the env's worlds
+on numba's threads).
 Every update runs all its epochs: the fine-tuning's target-KL stop never fired in train.py (approximate KL at most 0.005 an
 update; 0.03 stops one), while this benchmark's actor, imitated for no step, would trip it at
 random (``--target-kl``: keep it). Each setup learns one rollout and update to warm up; then they
@@ -207,7 +209,7 @@ def train_setup(setup: dict, seed: int = 0, target_kl: bool = True):
     TrainConfig's defaults but ``setup``'s), the imitation term on with DisCoverage's labels, the
     fine-tuning settings applied. ``setup``: ``n_envs``, ``ppo`` (``make_ppo`` overrides),
     ``batched_values``, ``torch_pooling`` and ``parallel`` (the env's worlds on numba's threads, as
-    train.py steps them)."""
+    ``train.py --env-threads`` steps them)."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     from agents.envs.vec_env import make_vec_env
@@ -224,7 +226,7 @@ def train_setup(setup: dict, seed: int = 0, target_kl: bool = True):
     seen = view.env_scenario(scenario)
     venv = view.wrap(make_vec_env(seen, config.copies, seed, critic=view.critic,
                                   max_episode_steps=config.train_max_steps,
-                                  parallel=setup.get("parallel", True)), scenario)  # fmt: skip
+                                  parallel=setup.get("parallel", False)), scenario)  # fmt: skip
     venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.99)
     ppo = {"n_steps": config.ppo_steps, **copy.deepcopy(setup.get("ppo", {}))}
     model = make_ppo(venv, seed, view=view, **ppo)
@@ -330,7 +332,7 @@ def evaluation_speed(threads: int, episodes: int) -> float:
 
 def issue_25_steps() -> dict[str, dict]:
     """The setups of ``--breakdown``: before issue 25, then each of its changes on top of the one
-    before; the last is today's defaults."""
+    before; the next to last is today's defaults, the last adds ``--env-threads``."""
     kernels = {**BEFORE_25, "torch_pooling": False}
     batched = {**kernels, "batched_values": True}
     fused = {**batched, "fused_minibatches": True}
@@ -343,15 +345,21 @@ def issue_25_steps() -> dict[str, dict]:
         "+ minibatches read in place, shared state planes once, the imitation batch in the "
         "actor's pass, the buffer's arrays kept (the same values)": fused,
         "+ 16 copies x 64 steps (5,120-sample rollouts, 30 steps an update)": copies,
-        "+ 1 epoch of 256-sample minibatches": {"parallel": False},
-        "today's defaults (+ the env's worlds on numba's threads)": {},
+        "+ 1 epoch of 256-sample minibatches (today's defaults)": {},
+        "+ --env-threads (the env's worlds on numba's threads)": {"parallel": True},
     }  # fmt: skip
 
 
-def print_ppo(windows: int, window: int, breakdown: bool, target_kl: bool) -> None:
+ONLY = {"before": 0, "serial": -2, "threads": -1}  # --only: one default setup, by its index
+
+
+def print_ppo(windows: int, window: int, breakdown: bool, target_kl: bool,
+              only: str | None = None) -> None:  # fmt: skip
     steps = issue_25_steps()
     names = list(steps)
-    shown = names if breakdown else (names[0], names[-2], names[-1])
+    if only:  # one setup alone, e.g. two processes at once: how runs side by side share the cores
+        names = [names[ONLY[only]]]
+    shown = names if breakdown or only else (names[0], names[-2], names[-1])
     setups = {name: steps[name] for name in shown}
     print("## PPO samples/s on thesis-multi5, train.py's PPO phase, side by side\n")
     print(f"{machine()}; torch {th.__version__}; before: {load()}")
@@ -379,6 +387,10 @@ def main(argv=None) -> None:
     p.add_argument("--windows", type=int, default=8, help="timed windows per PPO setup")
     p.add_argument("--window", type=int, default=5120, help="PPO samples per timed window")
     p.add_argument("--breakdown", action="store_true", help="one PPO setup per change")
+    p.add_argument("--only", choices=list(ONLY),
+                   help="one PPO setup alone: before issue 25, today's defaults (serial env "
+                        "kernels) or today's with --env-threads; run two at once to see how "
+                        "runs side by side share the cores")  # fmt: skip
     p.add_argument("--target-kl", action="store_true",
                    help="keep the fine-tuning's target-KL stop (default: full updates)")  # fmt: skip
     p.add_argument("--timesteps", type=int, default=20_480, help="PPO samples per history setup")
@@ -388,7 +400,7 @@ def main(argv=None) -> None:
     parts = {"ppo", "networks", "history", "evaluation"} if "all" in args.parts else set(args.parts)
 
     if "ppo" in parts:
-        print_ppo(args.windows, args.window, args.breakdown, args.target_kl)
+        print_ppo(args.windows, args.window, args.breakdown, args.target_kl, args.only)
     if "networks" in parts:
         print("\n## Network options (forward + backward, batch 256, one torch thread)\n")
         print("| features extractor | samples/s | parameters |\n|---|---:|---:|")

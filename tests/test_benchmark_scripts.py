@@ -12,7 +12,7 @@ def test_bench_frontends_tiny_run(bench_script, tmp_path, capsys):
     assert text.strip() in capsys.readouterr().out
     for row in ("| parallel_env, default observation |",
                 "| make_vec_env K=4, train.py's view, serial kernels |",
-                "| make_vec_env K=4, train.py's view, numba's threads (train.py) |"):  # fmt: skip
+                "| make_vec_env K=4, train.py's view, numba's threads (--env-threads) |"):  # fmt: skip
         assert row in text
 
 
@@ -28,3 +28,21 @@ def test_bench_training_builds_each_setup_as_described(bench_script):
         batch = venv.venv.venv._slots.env._batch  # VecNormalize > heading vectors > BatchedVecEnv
         assert batch.threads(copies) == threads
         venv.close()
+
+
+def test_bench_training_only_runs_the_setup_named(bench_script, monkeypatch, capsys):
+    module = bench_script("bench_training")
+    names = list(module.issue_25_steps())
+    asked = []
+
+    def measured(setups, *args):
+        asked.append(list(setups))
+        return {name: dict.fromkeys(("best", "median", "cpu_best", "cpu_median", "paired",
+                                     "rollout", "steps_per_update"), 1.0) for name in setups}  # fmt: skip
+
+    monkeypatch.setattr(module, "ppo_side_by_side", measured)
+    for only in ("before", "serial", "threads"):
+        module.main(["--only", only])
+    module.main([])
+    assert asked == [[names[0]], [names[-2]], [names[-1]], [names[0], names[-2], names[-1]]]
+    assert "--env-threads" in names[-1] and "today's defaults" in names[-2]

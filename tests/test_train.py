@@ -210,22 +210,28 @@ def test_config_from_python_resolves_to_one_scenario():
         TrainConfig(scenario=3).validate()
 
 
-@pytest.mark.parametrize("workers", [0, 1])
-def test_ppo_steps_its_in_process_worlds_on_numbas_threads(workers):
+@pytest.mark.parametrize("threads", [False, True])
+def test_ppo_steps_its_in_process_worlds_on_numbas_threads_only_when_asked(threads):
     from agents.learning.training import TrainConfig, _training_env
 
     small = dict(kv.split("=") for kv in TINY)
-    config = TrainConfig(scenario="thesis-multi5", n_envs=4, n_workers=workers,
+    config = TrainConfig(scenario="thesis-multi5", n_envs=4, env_threads=threads,
                          overrides={k: int(v) for k, v in small.items()})  # fmt: skip
     parts = config.validate()
     view = config.view(parts[0].scenario, parts)
     venv = _training_env(config, view, parts, [view.env_scenario(p.scenario) for p in parts])
     inner = venv.venv if hasattr(venv, "venv") else venv  # under the heading-vector wrapper
-    if workers:  # each worker steps its shard in its own thread
-        assert inner._local is None
-    else:
-        assert inner._slots.env._batch.threads(4)
+    assert inner._slots.env._batch.threads(4) == threads
     venv.close()
+
+
+def test_env_threads_are_refused_with_worker_processes():
+    from agents.learning.training import TrainConfig
+
+    with pytest.raises(ValueError, match="env_threads = True is invalid with n_workers = 2"):
+        TrainConfig(scenario="thesis-multi5", env_threads=True, n_workers=2).validate()
+    with pytest.raises(TypeError, match="env_threads must be True or False, got 1"):
+        TrainConfig(scenario="thesis-multi5", env_threads=1).validate()
 
 
 def test_run_folders_are_fresh_and_never_silently_overwritten(tmp_path, capsys):

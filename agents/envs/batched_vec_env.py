@@ -46,8 +46,9 @@ class BatchedVecEnv(VecEnv):
         of real size and cost for tiny ones (their start and join outweigh the work), and
         numba's OpenMP threads spin after each call, so they compete with other threads of the
         process (BENCHMARKS.md §8 once measured a short ``train.py`` run at 71 s with them against
-        9 s without). ``train.py`` turns them on: PPO on thesis-multi5 ran 1.18-1.19x the
-        samples/s of serial kernels with one or two torch threads (BENCHMARKS.md §9).
+        9 s without), and with other processes: alone PPO on thesis-multi5 ran 1.2-1.35x the
+        samples/s of serial kernels, two such runs side by side 4x slower (BENCHMARKS.md §9;
+        ``train.py --env-threads``).
     """
 
     def __init__(

@@ -394,7 +394,7 @@ def make_vec_env(
     the same episodes, numbers and infos every way. ``critic=True`` adds the centralised
     critic's ``critic`` key to every observation (``agents.envs.critic_obs``); ``max_episode_steps``
     truncates training episodes sooner than the env does. ``parallel=True`` steps the in-process
-    batch on numba's threads (``BatchedVecEnv``'s ``parallel``; ``train.py``'s PPO does);
+    batch on numba's threads (``BatchedVecEnv``'s ``parallel``; ``train.py --env-threads``);
     workers step their shards in their own thread.
     """
     from agents.envs.batched_vec_env import BatchedVecEnv

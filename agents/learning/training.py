@@ -183,6 +183,12 @@ class TrainConfig:
         "and rollout buffer would not fit in this machine's memory is refused",
     )
     n_workers: int = _field(0, "worker processes for the env copies (0: in-process)")
+    env_threads: bool = _field(
+        False,
+        "step the in-process PPO worlds on numba's threads: 1.2-1.35x PPO's samples/s alone on 2 "
+        "cores, but 4x slower when another such run shares the cores (their OpenMP threads "
+        "spin-wait on each other's cores; BENCHMARKS.md §9); not with --n-workers",
+    )
     torch_threads: int = _field(
         1, "torch threads (1: the env and the network alternate, more threads only spin-wait)"
     )
@@ -524,7 +530,8 @@ class TrainConfig:
                 f"exp_name = {shorten(self.exp_name)} is invalid: expected a non-empty name of at "
                 f"most {MAX_EXP_NAME} characters without '/'"
             )
-        for name in ("anneal_lr", "heading_vector", "frontier_features", "overwrite", "progress"):
+        for name in ("anneal_lr", "env_threads", "heading_vector", "frontier_features",
+                     "overwrite", "progress"):  # fmt: skip
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"{name} must be True or False, got {shorten(getattr(self, name))}")
         if self.n_envs is not None and not _is_int(self.n_envs):  # before copies reads it
@@ -542,6 +549,9 @@ class TrainConfig:
                 raise ValueError(
                     f"{name} = {shorten(value)} is invalid: expected a number in ({lo:g}, {hi:g}]"
                 )
+        if self.env_threads and self.n_workers:
+            raise ValueError(f"env_threads = True is invalid with n_workers = {self.n_workers}: "
+                             "expected in-process worlds (n_workers = 0)")  # fmt: skip
         coef = self.imitation_coef
         if not (_is_real(coef) and 0 <= coef <= MAX_IMITATION_COEF):
             raise ValueError(
@@ -825,12 +835,10 @@ def _label(spec: tuple[str, dict[str, Any]]) -> str:
 def _training_env(config: TrainConfig, view: LearnerView, parts: list[TrainingPart],
                   seen: list[Scenario]) -> Any:  # fmt: skip
     """The PPO VecEnv at the view: one scenario's copies, or a mixture's parts end to end
-    (seeds ``seed, seed + 1, ...`` over all the worlds, the critic's key for the largest team).
-    The in-process worlds step on numba's threads: the env's kernels and the network take turns,
-    and on thesis-multi5 PPO ran 1.19x the samples/s of serial kernels with one torch thread,
-    1.18x with two (BENCHMARKS.md §9)."""
-    parallel = config.n_workers == 0
-    kwargs = dict(critic=view.critic, max_episode_steps=config.train_max_steps, parallel=parallel)
+    (seeds ``seed, seed + 1, ...`` over all the worlds, the critic's key for the largest team),
+    on numba's threads with ``env_threads``."""
+    kwargs = dict(critic=view.critic, max_episode_steps=config.train_max_steps,
+                  parallel=config.env_threads)  # fmt: skip
     if len(parts) == 1:
         venv = make_vec_env(seen[0], config.copies, config.seed, n_workers=config.n_workers,
                             **kwargs)  # fmt: skip
