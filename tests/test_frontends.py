@@ -96,7 +96,7 @@ def test_sb3_batched_equals_multi_agent_vec_env(case):
 
 @pytest.mark.parametrize("case", ["truncation", "speed-critic-time-limit"])
 def test_sb3_batched_on_numbas_threads_equals_multi_agent_vec_env(case):
-    """train.py's PPO steps its worlds on numba's threads (``parallel=True``): the same numbers."""
+    """``train.py --env-threads`` steps its worlds on numba's threads (``parallel=True``): the same numbers."""
     scenario, overrides, kw = SB3_CASES[case]
     check_against_copies(scenario, overrides, dict(kw, parallel=True), n_envs=PARALLEL_WORLDS)
 
