@@ -4,9 +4,9 @@ configuration, side by side with one ``parallel_env`` (default observation) and 
 
 ``train.py``'s configuration: thesis-multi5 (``TrainConfig(scenario="thesis-multi5")``) seen through its
 ``LearnerView`` (the crop in 4 m cells, the map pooled 2x, the frontier key, the critic's key,
-direction-vector actions), the worlds in the calling thread (``make_vec_env``'s and ``train.py``'s
-default) and on numba's threads (``parallel=True``, as ``train.py --env-threads`` steps them). Every system is stepped
-with uniform random actions drawn before the clock starts, resets included (episodes of
+direction-vector actions), the worlds in the calling thread (``make_vec_env``'s and
+``train.py``'s default) and on numba's threads (``parallel=True``, as ``train.py --env-threads``
+steps them). Every system is stepped with uniform random actions drawn before the clock starts, resets included (episodes of
 ``--episode-steps``), the best of ``--repeats`` timed windows of ``--seconds``; agent-steps/s =
 robots x steps / second. Interleaved, so that the machine's load drifts over all of them alike.
 
@@ -91,8 +91,7 @@ def main(argv=None) -> None:
     config = TrainConfig(scenario="thesis-multi5")
     [part] = config.validate()
     scenario = part.scenario
-    view = config.view(scenario)
-    seen = view.env_scenario(scenario)
+    view, [(_, seen)] = config.parts_at_view([part])
     steps, seed = args.episode_steps, args.seed
     systems = {
         "parallel_env, default observation": lambda t: parallel_env_rate(scenario, t, steps, seed),

@@ -14,11 +14,10 @@ the imitation term on (DisCoverage's labels), the fine-tuning settings (``traini
 its learning rate, no entropy bonus), one torch thread -- for three setups built in the same
 process: the default before issue 25 (:data:`BEFORE_25`: 2 copies x 256 steps, 3 epochs of
 512-sample minibatches, SB3's rollout loop with the critic at every step, SB3's minibatches,
-torch's adaptive / average pooling kernels, serial env kernels), today's defaults (the
-env's kernels in the calling thread), and today's defaults with ``--env-threads`` (the env's worlds
-on numba's threads).
-Every update runs all its epochs: the fine-tuning's target-KL stop never fired in train.py (approximate KL at most 0.005 an
-update; 0.03 stops one), while this benchmark's actor, imitated for no step, would trip it at
+torch's adaptive / average pooling kernels, serial env kernels), today's defaults (the env's
+kernels in the calling thread), and today's defaults with ``--env-threads`` (the env's worlds on
+numba's threads). Every update runs all its epochs: the fine-tuning's target-KL stop never fired
+in train.py (approximate KL at most 0.005 an update; 0.03 stops one), while this benchmark's actor, imitated for no step, would trip it at
 random (``--target-kl``: keep it). Each setup learns one rollout and update to warm up; then they
 learn ``--window`` samples each, in turn, ``--windows`` times (the machine's load moves:
 alternate windows see the same load). Printed per setup: the best and the median window's
@@ -65,7 +64,7 @@ ISSUE_8 = {
 # train.py's PPO before issue 25: 2 env copies, make_ppo's defaults of then, SB3's rollout loop
 # (the critic at every step), torch's pooling kernels
 BEFORE_25 = {"n_envs": 2, "ppo": ISSUE_8, "batched_values": False, "fused_minibatches": False,
-             "torch_pooling": True, "parallel": False}  # fmt: skip
+             "torch_pooling": True}  # fmt: skip
 
 
 def network_options(seconds: float) -> list[tuple[str, float, int]]:
@@ -222,8 +221,7 @@ def train_setup(setup: dict, seed: int = 0, target_kl: bool = True):
     config = TrainConfig(scenario="thesis-multi5", n_envs=setup.get("n_envs"), progress=False)
     [part] = config.validate()
     scenario = part.scenario
-    view = config.view(scenario)
-    seen = view.env_scenario(scenario)
+    view, [(_, seen)] = config.parts_at_view([part])
     venv = view.wrap(make_vec_env(seen, config.copies, seed, critic=view.critic,
                                   max_episode_steps=config.train_max_steps,
                                   parallel=setup.get("parallel", False)), scenario)  # fmt: skip
