@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import multiprocessing
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -34,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.sensing import machine
-from mrcov_env.evaluation import evaluate, paired_value
+from mrcov_env.evaluation import paired_value
 from mrcov_env.presets import DEFAULT_START_JITTER, HELD_OUT_SEEDS, resolve_scenario
 
 STEP_LIMIT = 600
@@ -58,46 +57,35 @@ LEARNED, START = "learned", "start"
 METRICS = (("coverage_200", "coverage_at_200", 100.0), ("T90", "t90", 1.0))
 
 
-def _one(job) -> dict:
-    """One (family, policy) over the seeds: per seed (coverage@200 %, T90)."""
-    family, label, spec, seeds, step_limit = job
-    scenario = resolve_scenario(family, {"start_jitter": DEFAULT_START_JITTER, **FAMILIES[family]})
-    if label in (LEARNED, START):
-        from agents.learning.policy import load_policy
-
-        policy = load_policy(spec)  # one torch thread
-        # at its view, as train.py's table runs it: the same worlds, observed as it reads them
-        scenario = policy.learner_view.env_scenario(scenario)
-    else:
-        from baselines import make_policy
-
-        policy = make_policy(spec[0], **spec[1])
-    results = evaluate(policy, scenario, seeds, policy_name=label, scenario_name=family,
-                       step_limit=step_limit)  # fmt: skip
-    values = {key: [float(paired_value(r, attr)) * scale for r in results]
-              for key, attr, scale in METRICS}  # fmt: skip
-    return {"family": family, "policy": label, **values}
-
-
 def run(model: str, n_seeds: int, families: Sequence[str], processes: int = 2,
         step_limit: int = STEP_LIMIT, progress: bool = False, start: str | None = None,
         scripted: bool = True) -> list[dict]:  # fmt: skip
     """Every (family, policy) job: the learned policy, the ``start`` checkpoint if given, and
-    the scripted candidates if ``scripted``; one row each."""
-    seeds = list(HELD_OUT_SEEDS[:n_seeds])
-    jobs = [(f, LEARNED, model, seeds, step_limit) for f in families]
-    if start is not None:
-        jobs += [(f, START, start, seeds, step_limit) for f in families]
+    the scripted candidates if ``scripted``; one row each, per seed (coverage@200 %, T90)."""
+    from agents.learning.evaluation_jobs import EvaluationJob, run_jobs
+
+    seeds = tuple(HELD_OUT_SEEDS[:n_seeds])
+    policies = [(LEARNED, model)] + ([(START, start)] if start is not None else [])
     if scripted:
-        jobs += [(f, label, (name, params), seeds, step_limit) for f in families
-                 for label, name, params in CANDIDATES]  # fmt: skip
-    with multiprocessing.get_context("spawn").Pool(processes) as pool:
-        rows = []
-        for i, row in enumerate(pool.imap_unordered(_one, jobs), 1):
-            rows.append(row)
-            if progress:
-                print(f"[{i}/{len(jobs)}] {row['family']} | {row['policy']}", file=sys.stderr,
-                      flush=True)  # fmt: skip
+        policies += [(label, (name, params)) for label, name, params in CANDIDATES]
+    jobs = [EvaluationJob(policy, resolve_scenario(f, {"start_jitter": DEFAULT_START_JITTER,
+                                                       **FAMILIES[f]}),
+                          seeds, label, f, step_limit=step_limit)
+            for label, policy in policies for f in families]  # fmt: skip
+
+    finished = []
+
+    def done(job) -> None:
+        finished.append(job)
+        if progress:
+            print(f"[{len(finished)}/{len(jobs)}] {job.scenario_name} | {job.policy_name}",
+                  file=sys.stderr, flush=True)  # fmt: skip
+
+    rows = []
+    for job, results in zip(jobs, run_jobs(jobs, processes, done), strict=True):
+        values = {key: [float(paired_value(r, attr)) * scale for r in results]
+                  for key, attr, scale in METRICS}  # fmt: skip
+        rows.append({"family": job.scenario_name, "policy": job.policy_name, **values})
     return rows
 
 

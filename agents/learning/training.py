@@ -26,8 +26,9 @@ from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 from agents.envs.mixture import make_mixture_vec_env
 from agents.envs.vec_env import make_vec_env
 from agents.learning.callbacks import TeamMetricsCallback
-from agents.learning.checkpoint import load_checkpoint, save_checkpoint
+from agents.learning.checkpoint import save_checkpoint
 from agents.learning.dagger import dagger, default_teacher
+from agents.learning.evaluation_jobs import EvaluationJob, run_jobs
 from agents.learning.policy import LearnedPolicy
 from agents.learning.ppo import actor_parameters, make_ppo
 from agents.learning.worlds import TrainingPart, allot, part_label, read_mixture
@@ -87,6 +88,7 @@ LIMITS: dict[str, tuple[int, int] | tuple[float, float]] = {
     "n_envs": (1, MAX_N_ENVS),
     "n_workers": (0, MAX_N_ENVS),
     "torch_threads": (1, 256),
+    "eval_processes": (1, 64),
     "crop_cell": (1, 64),
     "eval_episodes": (1, CURVE_SEED_BASE - EVAL_SEED_BASE),
     "eval_every": (1, MAX_TIMESTEPS),
@@ -234,6 +236,11 @@ class TrainConfig:
     )
     eval_episodes: int = _field(
         20, "seeds of the final learned-vs-scripted table (of each scenario of a mixture)"
+    )
+    eval_processes: int = _field(
+        2,
+        "worker processes of the final table (1: in this process); the same numbers on any "
+        "number, each (part, policy) its own seeded episodes",
     )
     eval_every: int = _field(50_000, "PPO timesteps between learning-curve points")
     select_by: str = _field(
@@ -938,28 +945,28 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
     }
     report["curve"] = curve.points
 
-    seeds = [EVAL_SEED_BASE + i for i in range(config.eval_episodes)]
+    seeds = tuple(EVAL_SEED_BASE + i for i in range(config.eval_episodes))
     chosen = curve.best["timesteps"]
-    learned = [(LEARNED, LearnedPolicy(load_checkpoint(out / "model.zip", device="cpu")))]
-    if chosen != model.num_timesteps:
-        learned.append((f"{LEARNED} (PPO last, step {model.num_timesteps})", LearnedPolicy(model)))
+    learned = [(LEARNED, str(out / "model.zip"))]
+    if chosen != model.num_timesteps:  # last_model.zip: the weights PPO ended with
+        learned.append((f"{LEARNED} (PPO last, step {model.num_timesteps})",
+                        str(out / "last_model.zip")))  # fmt: skip
     report["selected"] = curve.best
-    runs = []  # (part, its scenario for this policy, name, policy), every part on the same seeds
-    for part, at_view in on_view:
+    jobs = []  # every part's policies on the same seeds, in the table's order
+    for part in parts:
         policies = list(learned)
         if part.teacher:  # what imitation started from, on the same seeds: learned - teacher
-            policies.append((f"{_label(part.teacher)} (teacher)",
-                             baselines.make_policy(part.teacher[0], **part.teacher[1])))  # fmt: skip
-        policies += [(name, baselines.make_policy(name)) for name in config.baselines]
-        # the learned policies observe at their view, the scripted ones read the world: the same
-        # worlds and episodes as on the part's scenario itself
-        runs += [(part, at_view if isinstance(policy, LearnedPolicy) else part.scenario, name,
-                  policy) for name, policy in policies]  # fmt: skip
-    results = []
-    for part, where, name, policy in tqdm(runs, desc=f"final table ({len(seeds)} seeds)",
-                                          unit="policy", disable=not config.progress):  # fmt: skip
-        results += evaluate(policy, where, seeds, policy_name=name,
-                            scenario_name=part.label)  # fmt: skip
+            policies.append((f"{_label(part.teacher)} (teacher)", part.teacher))
+        policies += [(name, (name, {})) for name in config.baselines]
+        # a learned policy observes the part's worlds at its view, a scripted one reads them
+        jobs += [EvaluationJob(policy, part.scenario, seeds, name, part.label,
+                               torch_threads=config.torch_threads)
+                 for name, policy in policies]  # fmt: skip
+    bar = tqdm(total=len(jobs), desc=f"final table ({len(seeds)} seeds)", unit="policy",
+               disable=not config.progress)  # fmt: skip
+    results = [r for job in run_jobs(jobs, config.eval_processes, lambda _: bar.update(1))
+               for r in job]  # fmt: skip
+    bar.close()
     rows = summarise(results)
     paired = paired_differences(results, LEARNED)
     table = to_markdown(rows)
