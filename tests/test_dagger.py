@@ -92,6 +92,34 @@ def test_dagger_runs_every_task_each_round_on_seeds_of_its_own():
     venv.close()
 
 
+def test_dagger_on_worker_processes_gathers_the_same_data_and_fits_the_same_actor():
+    """Each round's tasks on two spawned workers, the learner handed over as a checkpoint and the
+    teachers by name: the labels, observations, episodes and the refit actor are those of one
+    process, bit for bit."""
+    three = dict(TINY, n_robots=3)
+    tasks = [(("discoverage", {"idle_mode": "global"}), "thesis-multi5", TINY, 2),
+             (("lawnmower", {}), "thesis-multi5", three, 1)]  # fmt: skip
+    runs = []
+    for processes in (1, 2):
+        venv = make_vec_env("thesis-multi5", 1, 0, TINY, critic=True)
+        model = make_ppo(venv, seed=0, n_steps=16, batch_size=16)
+        data, rounds = dagger(model, tasks, rounds=2, epochs=2, seed_base=100,
+                              processes=processes)  # fmt: skip
+        runs.append((data, [r.loss for r in rounds], model.policy.state_dict()))
+        venv.close()
+    (one, losses_one, weights_one), (two, losses_two, weights_two) = runs
+    assert one.episodes == two.episodes and [e["seed"] for e in one.episodes] == list(
+        range(100, 109))
+    assert np.array_equal(one.actions, two.actions) and np.array_equal(one.episode, two.episode)
+    for key, value in one.observations.items():
+        assert np.array_equal(value, two.observations[key]), key
+    assert losses_one == losses_two
+    assert all(weights_one[k].equal(weights_two[k]) for k in weights_one)
+    with pytest.raises(ValueError, match="spec"):  # a Policy object cannot go to a worker
+        dagger(model, [(Turn(0.3), "thesis-multi5", TINY, 1)] * 2, rounds=1, epochs=1,
+               seed_base=100, processes=2)  # fmt: skip
+
+
 def test_dagger_records_the_frontier_key_of_a_model_that_reads_it():
     from agents.observation.frontier_features import FRONTIER_KEY
     from agents.observation.view import LearnerView

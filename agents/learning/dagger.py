@@ -19,14 +19,19 @@ seed range of training and evaluation) by the measurement in BENCHMARKS.md §5.2
 from __future__ import annotations
 
 import dataclasses
+import tempfile
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch as th
 
+from agents.learning.checkpoint import save_checkpoint
 from agents.learning.imitation import Demonstrations, collect_labelled, pretrain_bc
 from agents.learning.policy import LearnedPolicy
+from agents.learning.workers import ControllerSpec, Workers, build_policy
 from mrcov_env.actions import turn_to_vector
 
 __all__ = [
@@ -98,6 +103,43 @@ class DaggerRound:
     seconds: float
 
 
+@dataclasses.dataclass(frozen=True)
+class _Rollouts:
+    """One task of one round as plain data, for a worker process: the learner as the round's
+    checkpoint, the teacher by name and parameters; the rest as :func:`_collect` takes it."""
+
+    learner: str
+    teacher: ControllerSpec
+    torch_threads: int
+    args: tuple
+
+
+def _collect(teacher, learner, scenario, overrides, seeds, beta, max_steps, rng_seed,
+             turn_rate) -> Demonstrations:  # fmt: skip
+    """One task's episodes of one round, labelled by ``teacher``."""
+    got = collect_labelled(
+        teacher,
+        scenario,
+        seeds,
+        overrides,
+        learner=learner,  # reset in every episode, so its view knows the env
+        beta=beta,
+        max_steps=max_steps,
+        rng_seed=rng_seed,
+        transform=learner.view,
+    )
+    if turn_rate is not None:  # the labels are env actions: heading changes
+        got = dataclasses.replace(
+            got, actions=turn_to_vector(got.actions, got.observations["state"], turn_rate)
+        )
+    return got
+
+
+def _collect_in_worker(job: _Rollouts) -> Demonstrations:
+    learner = build_policy(job.learner, job.torch_threads)
+    return _collect(build_policy(job.teacher), learner, *job.args)
+
+
 def dagger(
     model: Any,
     tasks: Sequence[tuple[Any, Any, dict | None, int]],
@@ -110,10 +152,12 @@ def dagger(
     seed: int = 0,
     final_lr: float | None = None,
     progress: Any = None,
+    processes: int = 1,
 ) -> tuple[Demonstrations, list[DaggerRound]]:
     """Round 0 (demonstrations) plus ``rounds`` DAgger rounds, each running every task
     ``(teacher, scenario, overrides, episodes)``: ``episodes`` episodes of ``scenario`` labelled by
-    ``teacher`` (a mixture of scenarios: one task each, refit on all of them together).
+    ``teacher`` (a ``Policy``, or a scripted controller's (name, parameters)) (a mixture of
+    scenarios: one task each, refit on all of them together).
 
     Round ``r`` runs seeds ``seed_base + r * E + i``, ``E`` the episodes of all tasks and ``i``
     counting on from one task to the next; ``max_steps`` cuts its episodes;
@@ -123,51 +167,57 @@ def dagger(
     at the view, ``LearnerView.env_scenario``, and they come from the env as they are; a plain
     scenario's are pooled, the same values). After each round the actor is refit for
     ``epochs`` epochs on everything gathered so far (the learning rate annealed to ``final_lr``
-    within each fit, if given). ``progress(round)`` is called after each
-    round. Returns the aggregated data and one :class:`DaggerRound` per round.
+    within each fit, if given). ``progress(round)`` is called after each round.
+    ``processes`` > 1: each round's tasks run on that many worker processes
+    (``agents.learning.workers``), the learner saved for them as a checkpoint; every teacher must
+    then be a (name, parameters) spec. The data are the same on any number.
+    Returns the aggregated data and one :class:`DaggerRound` per round.
     """
+    specs = [isinstance(task[0], tuple) for task in tasks]
+    if processes > 1 and not all(specs):
+        raise ValueError("dagger(processes > 1) needs every teacher as a (name, parameters) spec")
+    teachers = [build_policy(task[0]) if spec else task[0]
+                for task, spec in zip(tasks, specs, strict=True)]  # fmt: skip
     data: Demonstrations | None = None
     report: list[DaggerRound] = []
     learner = LearnedPolicy(model, deterministic=True)
     per_round = sum(task[3] for task in tasks)
-    for r, beta in enumerate(betas(rounds)):
-        t = time.perf_counter()
-        new: Demonstrations | None = None
-        first = seed_base + r * per_round
-        for j, (teacher, scenario, overrides, episodes) in enumerate(tasks):
-            seeds = list(range(first, first + episodes))
-            first += episodes
-            got = collect_labelled(
-                teacher,
-                scenario,
-                seeds,
-                overrides,
-                learner=learner,  # reset in every episode, so its view knows the env
-                beta=beta,
-                max_steps=max_steps,
-                rng_seed=seed_base + r + j * (rounds + 1),  # task 0: as with one task
-                transform=learner.view,
-            )
-            if turn_rate is not None:  # the labels are env actions: heading changes
-                got = dataclasses.replace(
-                    got,
-                    actions=turn_to_vector(got.actions, got.observations["state"], turn_rate),
+    with Workers(min(processes, len(tasks))) as workers, tempfile.TemporaryDirectory() as tmp:
+        for r, beta in enumerate(betas(rounds)):
+            t = time.perf_counter()
+            first = seed_base + r * per_round
+            args = []
+            for j, (_, scenario, overrides, episodes) in enumerate(tasks):
+                seeds = list(range(first, first + episodes))
+                first += episodes
+                rng_seed = seed_base + r + j * (rounds + 1)  # task 0: as with one task
+                args.append((scenario, overrides, seeds, beta, max_steps, rng_seed, turn_rate))
+            if workers.processes > 1:
+                path = str(Path(tmp) / "learner.zip")  # the learner of this round
+                save_checkpoint(model, path)
+                jobs = [_Rollouts(path, task[0], th.get_num_threads(), a)
+                        for task, a in zip(tasks, args, strict=True)]  # fmt: skip
+                parts = workers.map(_collect_in_worker, jobs)
+            else:
+                parts = [_collect(teacher, learner, *a)
+                         for teacher, a in zip(teachers, args, strict=True)]  # fmt: skip
+            new = parts[0]
+            for got in parts[1:]:
+                new = new + got
+            data = new if data is None else data + new
+            losses = pretrain_bc(model, data, epochs=epochs, seed=seed + r, final_lr=final_lr)
+            covs = [e["coverage_200"] for e in new.episodes if e["coverage_200"] is not None]
+            report.append(
+                DaggerRound(
+                    round=r,
+                    beta=beta,
+                    labels=len(new),
+                    total_labels=len(data),
+                    coverage_200=float(np.mean(covs)) if covs else None,
+                    loss=losses[-1],
+                    seconds=time.perf_counter() - t,
                 )
-            new = got if new is None else new + got
-        data = new if data is None else data + new
-        losses = pretrain_bc(model, data, epochs=epochs, seed=seed + r, final_lr=final_lr)
-        covs = [e["coverage_200"] for e in new.episodes if e["coverage_200"] is not None]
-        report.append(
-            DaggerRound(
-                round=r,
-                beta=beta,
-                labels=len(new),
-                total_labels=len(data),
-                coverage_200=float(np.mean(covs)) if covs else None,
-                loss=losses[-1],
-                seconds=time.perf_counter() - t,
             )
-        )
-        if progress is not None:
-            progress(report[-1])
+            if progress is not None:
+                progress(report[-1])
     return data, report

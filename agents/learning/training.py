@@ -28,9 +28,9 @@ from agents.envs.vec_env import make_vec_env
 from agents.learning.callbacks import TeamMetricsCallback
 from agents.learning.checkpoint import save_checkpoint
 from agents.learning.dagger import dagger, default_teacher
-from agents.learning.evaluation_jobs import EvaluationJob, run_jobs
 from agents.learning.policy import LearnedPolicy
 from agents.learning.ppo import actor_parameters, make_ppo
+from agents.learning.workers import EvaluationJob, run_jobs
 from agents.learning.worlds import TrainingPart, allot, part_label, read_mixture
 from agents.observation.view import DEFAULT_POOLS, LearnerView
 from mrcov_env.evaluation import (
@@ -88,7 +88,7 @@ LIMITS: dict[str, tuple[int, int] | tuple[float, float]] = {
     "n_envs": (1, MAX_N_ENVS),
     "n_workers": (0, MAX_N_ENVS),
     "torch_threads": (1, 256),
-    "eval_processes": (1, 64),
+    "processes": (1, 64),
     "crop_cell": (1, 64),
     "eval_episodes": (1, CURVE_SEED_BASE - EVAL_SEED_BASE),
     "eval_every": (1, MAX_TIMESTEPS),
@@ -237,10 +237,10 @@ class TrainConfig:
     eval_episodes: int = _field(
         20, "seeds of the final learned-vs-scripted table (of each scenario of a mixture)"
     )
-    eval_processes: int = _field(
+    processes: int = _field(
         2,
-        "worker processes of the final table (1: in this process); the same numbers on any "
-        "number, each (part, policy) its own seeded episodes",
+        "worker processes of DAgger's rollouts and of the final table (1: in this process); the "
+        "same numbers on any number: each (part, policy) is its own seeded episodes",
     )
     eval_every: int = _field(50_000, "PPO timesteps between learning-curve points")
     select_by: str = _field(
@@ -863,7 +863,6 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
     """
     from tqdm.auto import tqdm
 
-    import baselines
 
     if parts is None:
         parts = config.validate()
@@ -897,13 +896,12 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
             bar.update(1)
 
         turn_rate = parts[0].scenario.max_turn_rate if view.heading_vector else None
-        tasks = [(baselines.make_policy(p.teacher[0], **p.teacher[1]), s, None, n)
-                 for p, s, n in taught]  # fmt: skip
+        tasks = [(p.teacher, s, None, n) for p, s, n in taught]
         data, rounds = dagger(model, tasks, rounds=config.dagger_rounds,
                               epochs=config.dagger_epochs,
                               seed_base=DAGGER_SEED_BASE, max_steps=config.dagger_max_steps,
                               turn_rate=turn_rate, seed=config.seed,
-                              progress=progress)  # fmt: skip
+                              progress=progress, processes=config.processes)  # fmt: skip
         bar.close()
         save_checkpoint(model, out / "dagger_model.zip")  # what PPO starts from
         files.insert(2, "dagger_model.zip")
@@ -964,7 +962,7 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
                  for name, policy in policies]  # fmt: skip
     bar = tqdm(total=len(jobs), desc=f"final table ({len(seeds)} seeds)", unit="policy",
                disable=not config.progress)  # fmt: skip
-    results = [r for job in run_jobs(jobs, config.eval_processes, lambda _: bar.update(1))
+    results = [r for job in run_jobs(jobs, config.processes, lambda _: bar.update(1))
                for r in job]  # fmt: skip
     bar.close()
     rows = summarise(results)
