@@ -21,7 +21,6 @@ from pathlib import Path
 
 import torch as th
 
-from agents.learning.checkpoint import load_checkpoint
 from agents.learning.training import TrainConfig, curve_point, paired_with_start
 from mrcov_env.untrusted import read_regular
 
@@ -43,10 +42,8 @@ def vs_start(run: Path, episodes: int) -> tuple[dict, dict, dict]:
     """(start's curve point, last's, last minus start paired) on ``episodes`` curve episodes."""
     config = run_config(run, episodes)
     _, on_view = config.parts_at_view(config.validate())
-    start, start_values = curve_point(load_checkpoint(run / "dagger_model.zip", device="cpu"),
-                                      config, on_view, 0)  # fmt: skip
-    last, last_values = curve_point(load_checkpoint(run / "last_model.zip", device="cpu"),
-                                    config, on_view, 0)  # fmt: skip
+    start, start_values = curve_point(run / "dagger_model.zip", config, on_view, 0)
+    last, last_values = curve_point(run / "last_model.zip", config, on_view, 0)
     return start, last, paired_with_start(last_values, start_values)
 
 

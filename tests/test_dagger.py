@@ -14,6 +14,7 @@ from agents.learning.features import CriticExtractor, MrcovExtractor
 from agents.learning.imitation import collect_labelled
 from agents.learning.policy import LearnedPolicy
 from agents.learning.ppo import actor_mean, actor_parameters, make_ppo
+from agents.learning.workers import Workers
 
 SMALL = dict(width=60, height=60, n_robots=2, obs_local_size=16, obs_global_size=8, max_steps=50)
 TINY = dict(SMALL, n_mines=10, max_steps=8)
@@ -103,8 +104,13 @@ def test_dagger_on_worker_processes_gathers_the_same_data_and_fits_the_same_acto
     for processes in (1, 2):
         venv = make_vec_env("thesis-multi5", 1, 0, TINY, critic=True)
         model = make_ppo(venv, seed=0, n_steps=16, batch_size=16)
-        data, rounds = dagger(model, tasks, rounds=2, epochs=2, seed_base=100,
-                              processes=processes)  # fmt: skip
+        with Workers(processes) as workers:
+            data, rounds = dagger(model, tasks, rounds=2, epochs=2, seed_base=100,
+                                  workers=workers)  # fmt: skip
+            if processes == 2:  # a Policy object cannot go to a worker
+                with pytest.raises(ValueError, match="spec"):
+                    dagger(model, [(Turn(0.3), "thesis-multi5", TINY, 1)], rounds=1, epochs=1,
+                           seed_base=100, workers=workers)  # fmt: skip
         runs.append((data, [r.loss for r in rounds], model.policy.state_dict()))
         venv.close()
     (one, losses_one, weights_one), (two, losses_two, weights_two) = runs
@@ -115,9 +121,6 @@ def test_dagger_on_worker_processes_gathers_the_same_data_and_fits_the_same_acto
         assert np.array_equal(value, two.observations[key]), key
     assert losses_one == losses_two
     assert all(weights_one[k].equal(weights_two[k]) for k in weights_one)
-    with pytest.raises(ValueError, match="spec"):  # a Policy object cannot go to a worker
-        dagger(model, [(Turn(0.3), "thesis-multi5", TINY, 1)] * 2, rounds=1, epochs=1,
-               seed_base=100, processes=2)  # fmt: skip
 
 
 def test_dagger_records_the_frontier_key_of_a_model_that_reads_it():

@@ -152,7 +152,7 @@ def dagger(
     seed: int = 0,
     final_lr: float | None = None,
     progress: Any = None,
-    processes: int = 1,
+    workers: Workers | None = None,
 ) -> tuple[Demonstrations, list[DaggerRound]]:
     """Round 0 (demonstrations) plus ``rounds`` DAgger rounds, each running every task
     ``(teacher, scenario, overrides, episodes)``: ``episodes`` episodes of ``scenario`` labelled by
@@ -168,21 +168,23 @@ def dagger(
     scenario's are pooled, the same values). After each round the actor is refit for
     ``epochs`` epochs on everything gathered so far (the learning rate annealed to ``final_lr``
     within each fit, if given). ``progress(round)`` is called after each round.
-    ``processes`` > 1: each round's tasks run on that many worker processes
-    (``agents.learning.workers``), the learner saved for them as a checkpoint; every teacher must
-    then be a (name, parameters) spec. The data are the same on any number.
+    ``workers`` (``agents.learning.workers.Workers``; None: this process): each round's tasks
+    run on them, the learner saved for them as a checkpoint; with worker processes every teacher
+    must be a (name, parameters) spec. The data are the same on any number of processes.
     Returns the aggregated data and one :class:`DaggerRound` per round.
     """
+    workers = workers if workers is not None else Workers(1)
     specs = [isinstance(task[0], tuple) for task in tasks]
-    if processes > 1 and not all(specs):
-        raise ValueError("dagger(processes > 1) needs every teacher as a (name, parameters) spec")
+    if workers.processes > 1 and not all(specs):
+        raise ValueError("dagger on worker processes needs every teacher as a (name, parameters) "
+                         "spec")  # fmt: skip
     teachers = [build_policy(task[0]) if spec else task[0]
                 for task, spec in zip(tasks, specs, strict=True)]  # fmt: skip
     data: Demonstrations | None = None
     report: list[DaggerRound] = []
     learner = LearnedPolicy(model, deterministic=True)
     per_round = sum(task[3] for task in tasks)
-    with Workers(min(processes, len(tasks))) as workers, tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp:
         for r, beta in enumerate(betas(rounds)):
             t = time.perf_counter()
             first = seed_base + r * per_round

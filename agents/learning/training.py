@@ -14,6 +14,7 @@ import dataclasses
 import json
 import math
 import os
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -28,13 +29,11 @@ from agents.envs.vec_env import make_vec_env
 from agents.learning.callbacks import TeamMetricsCallback
 from agents.learning.checkpoint import save_checkpoint
 from agents.learning.dagger import dagger, default_teacher
-from agents.learning.policy import LearnedPolicy
 from agents.learning.ppo import actor_parameters, make_ppo
-from agents.learning.workers import EvaluationJob, run_jobs
+from agents.learning.workers import EvaluationJob, Workers, run_job
 from agents.learning.worlds import TrainingPart, allot, part_label, read_mixture
 from agents.observation.view import DEFAULT_POOLS, LearnerView
 from mrcov_env.evaluation import (
-    evaluate,
     paired_differences,
     paired_markdown,
     paired_value,
@@ -665,20 +664,25 @@ class _TimedVecEnv(VecEnvWrapper):
 CURVE_METRICS = (("coverage_200", "coverage_at_200"), ("T90", "t90"), ("mines_100", "mines_at_100"))
 
 
-def curve_point(model, config: TrainConfig, seen: list[tuple[TrainingPart, Scenario]],
-                 timesteps: int) -> tuple[dict[str, Any], dict[str, np.ndarray]]:  # fmt: skip
-    """The learned policy on the curve's own seeds (``curve_episodes`` dealt to the parts,
-    each part's scenario at the view): mean and standard error of each metric over them all,
-    and in ``parts`` each part's own (what a mixture's mean hides: one part can fall while
-    another rises); and each metric's per-episode values (NaN: none), in seed order."""
+def curve_point(checkpoint: str | Path, config: TrainConfig,
+                seen: list[tuple[TrainingPart, Scenario]], timesteps: int,
+                workers: Workers | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:  # fmt: skip
+    """The policy saved at ``checkpoint`` on the curve's own seeds (``curve_episodes`` dealt to
+    the parts, each part's scenario at the view), one job a part on ``workers`` (None: in this
+    process): mean and standard error of each metric over them all, and in ``parts`` each
+    part's own (what a mixture's mean hides: one part can fall while another rises); and each
+    metric's per-episode values (NaN: none), in seed order."""
     counts = config.curve_counts([part for part, _ in seen])
-    res, first, parts = [], CURVE_SEED_BASE, {}
+    jobs, first = [], CURVE_SEED_BASE
     for (part, scenario), n in zip(seen, counts, strict=True):
-        part_res = evaluate(LearnedPolicy(model), scenario, range(first, first + n),
-                            policy_name=LEARNED, scenario_name=part.label)  # fmt: skip
-        parts[part.label] = {"episodes": n, **_mean_and_se(_episode_values(part_res))}
-        res += part_res
+        jobs.append(EvaluationJob(str(checkpoint), scenario, tuple(range(first, first + n)),
+                                  LEARNED, part.label, torch_threads=th.get_num_threads()))
         first += n
+    res, parts = [], {}
+    for job, part_res in zip(jobs, (workers or Workers(1)).map(run_job, jobs), strict=True):
+        parts[job.scenario_name] = {"episodes": len(job.seeds),
+                                    **_mean_and_se(_episode_values(part_res))}  # fmt: skip
+        res += part_res
     values = _episode_values(res)
     point: dict[str, Any] = {"timesteps": timesteps, **_mean_and_se(values)}
     if len(parts) > 1:
@@ -735,10 +739,11 @@ class _Curve(BaseCallback):
     PPO progress bar (capped at its total)."""
 
     def __init__(self, config: TrainConfig, seen: list[tuple[TrainingPart, Scenario]], bar: Any,
-                 best_path: Path):  # fmt: skip
+                 best_path: Path, workers: Workers, snapshot: Path):  # fmt: skip
         super().__init__()
         self.config = config
         self.seen = seen
+        self.workers, self.snapshot = workers, snapshot  # the policy is saved there for them
         self.bar = bar
         self.best_path = best_path
         self.best: dict[str, Any] | None = None  # the curve point of the policy saved there
@@ -749,7 +754,8 @@ class _Curve(BaseCallback):
 
     def evaluate_now(self, timesteps: int) -> None:
         t = time.perf_counter()
-        self.add(*curve_point(self.model, self.config, self.seen, timesteps))
+        save_checkpoint(self.model, self.snapshot)
+        self.add(*curve_point(self.snapshot, self.config, self.seen, timesteps, self.workers))
         point = self.points[-1]
         self.seconds += time.perf_counter() - t
         if self.logger is not None:
@@ -860,12 +866,20 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
 
     ``parts``: ``config.validate()``'s value, when the caller has validated already (the CLI
     does, to exit with status 2 before anything runs); otherwise ``train`` validates here.
+    DAgger's rollouts, the learning curve and the final table run on ``config.processes``
+    worker processes (``agents.learning.workers``), started once for the run.
     """
-    from tqdm.auto import tqdm
-
-
     if parts is None:
         parts = config.validate()
+    with Workers(config.processes) as workers, tempfile.TemporaryDirectory() as scratch:
+        return _train(config, parts, workers, Path(scratch) / "policy.zip")
+
+
+def _train(config: TrainConfig, parts: list[TrainingPart], workers: Workers,
+           snapshot: Path) -> dict[str, Any]:  # fmt: skip
+    """:func:`train`'s work; ``snapshot``: where the policy is saved for the workers."""
+    from tqdm.auto import tqdm
+
     th.set_num_threads(config.torch_threads)
     out = new_folder_path(config.out) if config.out is not None else config.fresh_run_folder()
     out.mkdir(parents=True, exist_ok=config.out is not None)  # a fresh folder must be new
@@ -901,7 +915,7 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
                               epochs=config.dagger_epochs,
                               seed_base=DAGGER_SEED_BASE, max_steps=config.dagger_max_steps,
                               turn_rate=turn_rate, seed=config.seed,
-                              progress=progress, processes=config.processes)  # fmt: skip
+                              progress=progress, workers=workers)  # fmt: skip
         bar.close()
         save_checkpoint(model, out / "dagger_model.zip")  # what PPO starts from
         files.insert(2, "dagger_model.zip")
@@ -915,9 +929,10 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
     _learning_rate_schedule(model, config)
 
     say("learning curve: the imitated policy before PPO")
-    start, start_values = curve_point(model, config, on_view, 0)
+    save_checkpoint(model, snapshot)
+    start, start_values = curve_point(snapshot, config, on_view, 0, workers)
     bar = tqdm(total=config.total_timesteps, unit="step", desc="PPO", disable=not config.progress)
-    curve = _Curve(config, on_view, bar, out / "model.zip")
+    curve = _Curve(config, on_view, bar, out / "model.zip", workers, snapshot)
     curve.model = model  # SB3 sets it again in learn(); add() saves through it
     curve.add(start, start_values)
     callbacks = [TeamMetricsCallback(), curve]
@@ -962,7 +977,7 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
                  for name, policy in policies]  # fmt: skip
     bar = tqdm(total=len(jobs), desc=f"final table ({len(seeds)} seeds)", unit="policy",
                disable=not config.progress)  # fmt: skip
-    results = [r for job in run_jobs(jobs, config.processes, lambda _: bar.update(1))
+    results = [r for job in workers.map(run_job, jobs, lambda _: bar.update(1))
                for r in job]  # fmt: skip
     bar.close()
     rows = summarise(results)

@@ -1,5 +1,5 @@
-"""Jobs on spawned worker processes: train.py's DAgger rollouts and final table, and
-``experiments.held_out``.
+"""Jobs on spawned worker processes: train.py's DAgger rollouts, learning curve and final
+table, and ``experiments.held_out``.
 
 A job is plain data: its policies are named by a checkpoint's path or a scripted controller's
 name and parameters, and a spawned process rebuilds them. Each job's episodes are seeded and its
@@ -39,7 +39,7 @@ def build_policy(spec: str | ControllerSpec, torch_threads: int = 1) -> Any:
 
 class Workers:
     """``processes`` spawned worker processes, a context manager; 1: none, the jobs run in the
-    calling process.
+    calling process (entered or not).
 
     A spawned worker imports the caller's ``__main__`` script first: a script that starts workers
     (or calls ``train``) must do so under ``if __name__ == "__main__":``, as with any spawned
