@@ -61,21 +61,3 @@ def test_a_jobs_error_reaches_the_caller_from_a_worker():
     for processes in (1, 2):
         with pytest.raises(ValueError, match="no-such-controller"):
             run_jobs(jobs, processes)
-
-
-def test_the_costliest_jobs_go_first_and_the_results_keep_the_jobs_order():
-    from agents.learning.workers import Workers, episode_steps, evaluation_cost
-
-    scenario = get_scenario("thesis-multi5").replace(**TINY)
-    short = EvaluationJob(("random", {}), scenario, (1,), "random", "short", step_limit=3)
-    long = EvaluationJob(("random", {}), scenario, (1, 2), "random", "long")
-    assert evaluation_cost(short) == 3 * 2 and evaluation_cost(long) == 2 * 25 * 2
-    assert episode_steps("thesis-multi5", (1, 2)) == 0.0  # a preset's name: no estimate
-    ended = []
-    with Workers(1) as workers:  # in this process: the jobs' order
-        assert workers.map(len, ["ab", "c"], ended.append, cost=len) == [2, 1]
-    assert ended == ["ab", "c"]
-    jobs = [short, long, short]  # the long one runs first, its results stay second
-    alone, spread = run_jobs(jobs, 1), run_jobs(jobs, 2)
-    assert [[r.steps for r in job] for job in spread] == [[r.steps for r in job] for job in alone]
-    assert [r.scenario for job in spread for r in job] == ["short", "long", "long", "short"]

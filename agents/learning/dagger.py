@@ -31,7 +31,7 @@ import torch as th
 from agents.learning.checkpoint import save_checkpoint
 from agents.learning.imitation import Demonstrations, collect_labelled, pretrain_bc
 from agents.learning.policy import LearnedPolicy
-from agents.learning.workers import ControllerSpec, Workers, build_policy, episode_steps
+from agents.learning.workers import ControllerSpec, Workers, build_policy
 from mrcov_env.actions import turn_to_vector
 
 __all__ = [
@@ -135,11 +135,6 @@ def _collect(teacher, learner, scenario, overrides, seeds, beta, max_steps, rng_
     return got
 
 
-def _rollout_cost(job: _Rollouts) -> float:
-    scenario, _, seeds, _, max_steps, _, _ = job.args
-    return episode_steps(scenario, seeds, max_steps)
-
-
 def _collect_in_worker(job: _Rollouts) -> Demonstrations:
     learner = build_policy(job.learner, job.torch_threads)
     return _collect(build_policy(job.teacher), learner, *job.args)
@@ -204,7 +199,7 @@ def dagger(
                 save_checkpoint(model, path)
                 jobs = [_Rollouts(path, task[0], th.get_num_threads(), a)
                         for task, a in zip(tasks, args, strict=True)]  # fmt: skip
-                parts = workers.map(_collect_in_worker, jobs, cost=_rollout_cost)
+                parts = workers.map(_collect_in_worker, jobs)
             else:
                 parts = [_collect(teacher, learner, *a)
                          for teacher, a in zip(teachers, args, strict=True)]  # fmt: skip

@@ -30,7 +30,7 @@ from agents.learning.callbacks import TeamMetricsCallback
 from agents.learning.checkpoint import save_checkpoint
 from agents.learning.dagger import dagger, default_teacher
 from agents.learning.ppo import actor_parameters, make_ppo
-from agents.learning.workers import EvaluationJob, Workers, evaluation_cost, run_job
+from agents.learning.workers import EvaluationJob, Workers, run_job
 from agents.learning.worlds import TrainingPart, allot, part_label, read_mixture
 from agents.observation.view import DEFAULT_POOLS, LearnerView
 from mrcov_env.evaluation import (
@@ -678,9 +678,8 @@ def curve_point(checkpoint: str | Path, config: TrainConfig,
         jobs.append(EvaluationJob(str(checkpoint), scenario, tuple(range(first, first + n)),
                                   LEARNED, part.label, torch_threads=th.get_num_threads()))
         first += n
-    runner = workers if workers is not None else Workers(1)
     res, parts = [], {}
-    for job, part_res in zip(jobs, runner.map(run_job, jobs, cost=evaluation_cost), strict=True):
+    for job, part_res in zip(jobs, (workers or Workers(1)).map(run_job, jobs), strict=True):
         parts[job.scenario_name] = {"episodes": len(job.seeds),
                                     **_mean_and_se(_episode_values(part_res))}  # fmt: skip
         res += part_res
@@ -978,7 +977,7 @@ def _train(config: TrainConfig, parts: list[TrainingPart], workers: Workers,
                  for name, policy in policies]  # fmt: skip
     bar = tqdm(total=len(jobs), desc=f"final table ({len(seeds)} seeds)", unit="policy",
                disable=not config.progress)  # fmt: skip
-    results = [r for job in workers.map(run_job, jobs, lambda _: bar.update(1), evaluation_cost)
+    results = [r for job in workers.map(run_job, jobs, lambda _: bar.update(1))
                for r in job]  # fmt: skip
     bar.close()
     rows = summarise(results)

@@ -63,12 +63,9 @@ class Workers:
             self._pool = None
 
     def map(self, fn: Callable[[Any], Any], jobs: Sequence[Any],
-            done: Callable[[Any], None] | None = None,
-            cost: Callable[[Any], float] | None = None) -> list[Any]:  # fmt: skip
+            done: Callable[[Any], None] | None = None) -> list[Any]:  # fmt: skip
         """``[fn(job) for job in jobs]``, on the workers (``fn`` a module-level function);
-        ``done(job)`` is called as each job ends (a progress bar's update). ``cost(job)``, an
-        estimate of a job's time, hands out the costliest first, so that no worker is left
-        with a long job while the others wait (the results keep the jobs' order)."""
+        ``done(job)`` is called as each job ends (a progress bar's update)."""
         if self._pool is None:
             results = []
             for job in jobs:
@@ -76,25 +73,12 @@ class Workers:
                 if done is not None:
                     done(job)
             return results
-        order = sorted(range(len(jobs)), key=lambda i: -cost(jobs[i])) if cost else range(len(jobs))
-        futures = {self._pool.submit(fn, jobs[i]): i for i in order}
+        futures = {self._pool.submit(fn, job): job for job in jobs}
         for future in as_completed(futures):
             future.result()  # a job's error, raised as it ends
             if done is not None:
-                done(jobs[futures[future]])
-        results = [None] * len(jobs)
-        for future, i in futures.items():
-            results[i] = future.result()
-        return results
-
-
-def episode_steps(scenario: Any, seeds: Sequence[Any], step_limit: int | None = None) -> float:
-    """Robot-steps of ``seeds``' episodes at most: a job's cost for :meth:`Workers.map` (a
-    preset's name counts 0)."""
-    if not isinstance(scenario, Scenario):
-        return 0.0
-    steps = scenario.max_steps if step_limit is None else min(scenario.max_steps, step_limit)
-    return float(len(seeds) * steps * scenario.n_robots)
+                done(futures[future])
+        return [future.result() for future in futures]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -122,14 +106,9 @@ def run_job(job: EvaluationJob) -> list[EpisodeResult]:
                     scenario_name=job.scenario_name, step_limit=job.step_limit)  # fmt: skip
 
 
-def evaluation_cost(job: EvaluationJob) -> float:
-    """:func:`episode_steps` of an evaluation job."""
-    return episode_steps(job.scenario, job.seeds, job.step_limit)
-
-
 def run_jobs(jobs: Sequence[EvaluationJob], processes: int = 1,
              done: Callable[[EvaluationJob], None] | None = None,
              ) -> list[list[EpisodeResult]]:  # fmt: skip
     """Every job's episodes, in the jobs' order, on ``processes`` workers (:class:`Workers`)."""
     with Workers(min(processes, len(jobs))) as workers:
-        return workers.map(run_job, jobs, done, evaluation_cost)
+        return workers.map(run_job, jobs, done)
