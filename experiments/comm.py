@@ -15,7 +15,6 @@ the others' positions, read from the world's view before each decision.
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import shlex
 import sys
 from collections.abc import Sequence
@@ -26,6 +25,7 @@ import numpy as np
 from baselines import make_policy
 from experiments.report import replace_section
 from mrcov_env.evaluation import evaluate, format_mean_sd, summarise
+from mrcov_env.evaluation.processes import Workers
 from mrcov_env.presets import DEFAULT_START_JITTER
 
 HEADING = "## Limited communication: per-robot maps merged within radio range"
@@ -103,8 +103,8 @@ def run(seeds: Sequence[int], processes: int = 2) -> list[dict]:
         for r in RADIOS
         if not (c[1] and r[1] is None)
     ]  # fmt: skip (rendezvous = global when shared)
-    with multiprocessing.get_context("spawn").Pool(processes) as pool:
-        return pool.map(_one, jobs)
+    with Workers(processes) as workers:
+        return workers.map(_one, jobs)
 
 
 def table(rows: list[dict]) -> str:

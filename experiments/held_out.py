@@ -62,7 +62,7 @@ def run(model: str, n_seeds: int, families: Sequence[str], processes: int = 2,
         scripted: bool = True) -> list[dict]:  # fmt: skip
     """Every (family, policy) job: the learned policy, the ``start`` checkpoint if given, and
     the scripted candidates if ``scripted``; one row each, per seed (coverage@200 %, T90)."""
-    from agents.learning.workers import EvaluationJob, run_jobs
+    from agents.learning.jobs import EvaluationJob, run_jobs
 
     seeds = tuple(HELD_OUT_SEEDS[:n_seeds])
     policies = [(LEARNED, model)] + ([(START, start)] if start is not None else [])

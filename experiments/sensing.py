@@ -24,7 +24,6 @@ seeds) that isolate each mechanic: ``shared, LOS`` − ``shared`` and ``75 m mul
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import shlex
 import sys
 from collections.abc import Sequence
@@ -35,6 +34,7 @@ import numpy as np
 from baselines import make_policy
 from experiments.report import replace_section
 from mrcov_env.evaluation import evaluate, format_mean_sd
+from mrcov_env.evaluation.processes import Workers
 from mrcov_env.presets import DEFAULT_START_JITTER, HELD_OUT_SEEDS
 
 STEP_LIMIT = 600
@@ -138,14 +138,17 @@ def run(n_seeds: int, families=FAMILIES, processes: int = 2, progress: bool = Fa
     """Every family x condition x controller over ``n_seeds`` seeds."""
     jobs = [(f, c, k, seeds_for(f, n_seeds), step_limit) for f in families for c in CONDITIONS
             for k in CONTROLLERS]  # fmt: skip
-    with multiprocessing.get_context("spawn").Pool(processes) as pool:
-        rows = []
-        for i, row in enumerate(pool.imap(_one, jobs), 1):
-            rows.append(row)
-            if progress:
-                print(f"[{i}/{len(jobs)}] {row['family']} | {row['condition']} | "
-                      f"{row['controller']}", file=sys.stderr, flush=True)  # fmt: skip
-        return rows
+    finished = []
+
+    def done(job) -> None:
+        finished.append(job)
+        if progress:
+            family, (condition, _), (controller, _, _), _, _ = job
+            print(f"[{len(finished)}/{len(jobs)}] {family} | {condition} | {controller}",
+                  file=sys.stderr, flush=True)  # fmt: skip
+
+    with Workers(processes) as workers:
+        return workers.map(_one, jobs, done)
 
 
 def _cell(v: np.ndarray, decimals: int) -> str:

@@ -14,7 +14,7 @@ from agents.learning.features import CriticExtractor, MrcovExtractor
 from agents.learning.imitation import collect_labelled
 from agents.learning.policy import LearnedPolicy
 from agents.learning.ppo import actor_mean, actor_parameters, make_ppo
-from agents.learning.workers import Workers
+from mrcov_env.evaluation.processes import Workers
 
 SMALL = dict(width=60, height=60, n_robots=2, obs_local_size=16, obs_global_size=8, max_steps=50)
 TINY = dict(SMALL, n_mines=10, max_steps=8)

@@ -30,9 +30,10 @@ import torch as th
 
 from agents.learning.checkpoint import save_checkpoint
 from agents.learning.imitation import Demonstrations, collect_labelled, pretrain_bc
+from agents.learning.jobs import ControllerSpec, build_policy
 from agents.learning.policy import LearnedPolicy
-from agents.learning.workers import ControllerSpec, Workers, build_policy
 from mrcov_env.actions import turn_to_vector
+from mrcov_env.evaluation.processes import Workers
 
 __all__ = [
     "DEFAULT_TEACHER",
@@ -168,7 +169,7 @@ def dagger(
     scenario's are pooled, the same values). After each round the actor is refit for
     ``epochs`` epochs on everything gathered so far (the learning rate annealed to ``final_lr``
     within each fit, if given). ``progress(round)`` is called after each round.
-    ``workers`` (``agents.learning.workers.Workers``; None: this process): each round's tasks
+    ``workers`` (``mrcov_env.evaluation.processes.Workers``; None: this process): each round's tasks
     run on them, the learner saved for them as a checkpoint; with worker processes every teacher
     must be a (name, parameters) spec. The data are the same on any number of processes.
     Returns the aggregated data and one :class:`DaggerRound` per round.

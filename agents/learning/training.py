@@ -29,8 +29,8 @@ from agents.envs.vec_env import make_vec_env
 from agents.learning.callbacks import TeamMetricsCallback
 from agents.learning.checkpoint import save_checkpoint
 from agents.learning.dagger import dagger, default_teacher
+from agents.learning.jobs import EvaluationJob, run_job
 from agents.learning.ppo import actor_parameters, make_ppo
-from agents.learning.workers import EvaluationJob, Workers, run_job
 from agents.learning.worlds import TrainingPart, allot, part_label, read_mixture
 from agents.observation.view import DEFAULT_POOLS, LearnerView
 from mrcov_env.evaluation import (
@@ -41,6 +41,7 @@ from mrcov_env.evaluation import (
     to_csv,
     to_markdown,
 )
+from mrcov_env.evaluation.processes import Workers
 from mrcov_env.presets import (
     DEFAULT_START_JITTER,
     HELD_OUT_SEEDS,
@@ -867,7 +868,7 @@ def train(config: TrainConfig, parts: list[TrainingPart] | None = None) -> dict[
     ``parts``: ``config.validate()``'s value, when the caller has validated already (the CLI
     does, to exit with status 2 before anything runs); otherwise ``train`` validates here.
     DAgger's rollouts, the learning curve and the final table run on ``config.processes``
-    worker processes (``agents.learning.workers``), started once for the run.
+    worker processes (``mrcov_env.evaluation.processes``), started once for the run.
     """
     if parts is None:
         parts = config.validate()

@@ -5,7 +5,8 @@ controllers and learned agents share), :mod:`~mrcov_env.evaluation.rollout` (:fu
 the one episode loop), :mod:`~mrcov_env.evaluation.metrics` (:class:`EpisodeResult`,
 :func:`summarise`, :func:`paired_differences`), :mod:`~mrcov_env.evaluation.tables` (markdown and
 CSV) and :mod:`~mrcov_env.evaluation.plots` (figures and videos; imported on its own, it loads
-matplotlib only when it draws). The public names of the first four are here.
+matplotlib only when it draws) and :mod:`~mrcov_env.evaluation.processes` (``Workers``:
+episodes as jobs on spawned worker processes). The public names of the first four are here.
 
 Example::
 

@@ -1,10 +1,10 @@
-"""agents.learning.workers.py: jobs run on worker processes give the episodes one
-process gives, in the jobs' order, a learned policy at its own view."""
+"""agents/learning/jobs.py on mrcov_env.evaluation.processes.Workers: jobs run on worker processes
+give the episodes one process gives, in the jobs' order, a learned policy at its own view."""
 
 import numpy as np
 import pytest
 
-from agents.learning.workers import EvaluationJob, run_job, run_jobs
+from agents.learning.jobs import EvaluationJob, run_job, run_jobs
 from mrcov_env.presets import get_scenario
 
 TINY = {"width": 40, "height": 40, "n_robots": 2, "n_mines": 5, "obs_local_size": 16,
