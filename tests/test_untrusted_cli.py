@@ -184,9 +184,25 @@ def test_train_refuses_a_billion_env_copies_and_runs_too_big_for_memory(cwd, cap
     _refused(capsys, train.main, ["--n-envs", "64"], "GiB for PPO's rollout buffer")
     _refused(capsys, train.main, ["--dagger-episodes", "400"], "DAgger's labels")
     _nothing_made(cwd)
-    config = training.TrainConfig(scenario="thesis-multi5", n_envs=4, teacher="none")
+    config = training.TrainConfig(scenario="thesis-multi5", n_envs=4, teacher="none",
+                                  processes=1)  # fmt: skip
     [part] = config.validate()
     assert config.memory_estimate(part.scenario) < 2**30  # without a teacher: the buffer only
+
+
+def test_train_counts_its_worker_processes_memory(cwd, capsys, monkeypatch):
+    """Each --processes worker holds an interpreter, torch, an env and a policy (about 0.5 GB):
+    64 of them do not fit a 24 GiB machine, which the default two do."""
+    monkeypatch.setattr(training, "physical_memory", lambda: 24 * 2**30)
+    _refused(capsys, train.main, ["--processes", "64"], "processes = 64 workers")
+    _nothing_made(cwd)
+    training.TrainConfig(processes=2).validate()
+    monkeypatch.setattr(training, "physical_memory", lambda: 2**30)
+    training.TrainConfig(scenario="thesis-multi5", n_envs=1, teacher="none",
+                         processes=1).validate()  # fmt: skip
+    with pytest.raises(ValueError, match="processes = 2 workers"):
+        training.TrainConfig(scenario="thesis-multi5", n_envs=1, teacher="none",
+                             processes=2).validate()  # fmt: skip
 
 
 def test_the_scenarios_memory_check_is_asked_before_any_folder(cwd, capsys):

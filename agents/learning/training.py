@@ -73,6 +73,9 @@ FINETUNE_TARGET_KL = 0.02
 MAX_TIMESTEPS = 10**10
 ROLLOUT_WORLD_STEPS = 512  # a PPO rollout: world steps over all copies (TrainConfig.ppo_steps)
 MAX_N_ENVS = 1024  # env copies (and worker processes); their memory is checked besides
+# A worker process of --processes beside its env: measured 0.25 GB (a scripted controller on
+# fields-5) to 0.52 GB (the default job's policy, torch loaded), rounded up.
+WORKER_BYTES = 640 << 20
 SINGLE_COPIES = 16  # env copies of a run on one scenario (TrainConfig.copies)
 LIMITS: dict[str, tuple[int, int] | tuple[float, float]] = {
     "dagger_rounds": (0, 1000),
@@ -372,15 +375,19 @@ class TrainConfig:
                 f"need about {worlds / 2**30:.1f} GiB, more than MAX_BATCH_BYTES = "
                 f"{MAX_BATCH_BYTES / 2**30:.1f} GiB: lower --n-envs"
             )
+        if self.processes > 1:  # each worker: its interpreter, torch, one env and policy
+            need += self.processes * (WORKER_BYTES + max(world_memory(p.scenario, 1)
+                                                         for p in parts))  # fmt: skip
         have = physical_memory()
         slots = sum(p.worlds * p.scenario.n_robots for p in parts)
         if have is not None and need > have:
             raise ValueError(
                 f"the run would need about {need / 2**30:.1f} GiB for PPO's rollout buffer "
-                f"(n_envs = {self.copies} worlds, {slots} robots) and DAgger's labels "
+                f"(n_envs = {self.copies} worlds, {slots} robots), DAgger's labels "
                 f"(dagger_rounds + 1 = {self.dagger_rounds + 1} rounds x {self.dagger_episodes} "
-                f"episodes), more than this machine's {have / 2**30:.1f} GiB: lower --n-envs, "
-                "--dagger-episodes, --dagger-rounds or --dagger-max-steps"
+                f"episodes) and processes = {self.processes} workers, more than this machine's "
+                f"{have / 2**30:.1f} GiB: lower --n-envs, --dagger-episodes, --dagger-rounds, "
+                "--dagger-max-steps or --processes"
             )
 
     def _check_seeds(self) -> None:
