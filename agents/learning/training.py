@@ -242,8 +242,9 @@ class TrainConfig:
     )
     processes: int = _field(
         2,
-        "worker processes of DAgger's rollouts and of the final table (1: in this process); the "
-        "same numbers on any number: each (part, policy) is its own seeded episodes",
+        "worker processes of DAgger's rollouts, the learning curve and the final table (1: in "
+        "this process); the same numbers on any number: each (part, policy) is its own seeded "
+        "episodes",
     )
     eval_every: int = _field(50_000, "PPO timesteps between learning-curve points")
     select_by: str = _field(
