@@ -73,13 +73,10 @@ def run(model: str, n_seeds: int, families: Sequence[str], processes: int = 2,
                           seeds, label, f, step_limit=step_limit)
             for label, policy in policies for f in families]  # fmt: skip
 
-    finished = []
-
-    def done(job) -> None:
-        finished.append(job)
+    def done(job, n: int) -> None:
         if progress:
-            print(f"[{len(finished)}/{len(jobs)}] {job.scenario_name} | {job.policy_name}",
-                  file=sys.stderr, flush=True)  # fmt: skip
+            print(f"[{n}/{len(jobs)}] {job.scenario_name} | {job.policy_name}", file=sys.stderr,
+                  flush=True)  # fmt: skip
 
     rows = []
     for job, results in zip(jobs, run_jobs(jobs, processes, done), strict=True):

@@ -138,14 +138,11 @@ def run(n_seeds: int, families=FAMILIES, processes: int = 2, progress: bool = Fa
     """Every family x condition x controller over ``n_seeds`` seeds."""
     jobs = [(f, c, k, seeds_for(f, n_seeds), step_limit) for f in families for c in CONDITIONS
             for k in CONTROLLERS]  # fmt: skip
-    finished = []
-
-    def done(job) -> None:
-        finished.append(job)
+    def done(job, n: int) -> None:
         if progress:
             family, (condition, _), (controller, _, _), _, _ = job
-            print(f"[{len(finished)}/{len(jobs)}] {family} | {condition} | {controller}",
-                  file=sys.stderr, flush=True)  # fmt: skip
+            print(f"[{n}/{len(jobs)}] {family} | {condition} | {controller}", file=sys.stderr,
+                  flush=True)  # fmt: skip
 
     with Workers(processes) as workers:
         return workers.map(_one, jobs, done)

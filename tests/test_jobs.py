@@ -39,11 +39,12 @@ def test_worker_processes_give_one_process_episodes_in_the_jobs_order(tmp_path, 
         EvaluationJob(path, other, (5,), "learned", "three"),
     ]
     done = []
-    alone = run_jobs(jobs, 1, done.append)
-    assert done == jobs
+    alone = run_jobs(jobs, 1, lambda job, n: done.append((job, n)))
+    assert done == [(job, n) for n, job in enumerate(jobs, 1)]
     done.clear()
-    spread = run_jobs(jobs, 2, done.append)
-    assert sorted(map(id, done)) == sorted(map(id, jobs))  # each reported once, as it ends
+    spread = run_jobs(jobs, 2, lambda job, n: done.append((job, n)))
+    assert [n for _, n in done] == [1, 2, 3, 4]  # each reported once, as it ends, counted
+    assert sorted(id(job) for job, _ in done) == sorted(map(id, jobs))
     assert [len(r) for r in alone] == [2, 2, 1, 1] and [len(r) for r in spread] == [2, 2, 1, 1]
     for mine, theirs in zip(alone, spread, strict=True):
         assert all(_same(a, b) for a, b in zip(mine, theirs, strict=True))

@@ -179,8 +179,9 @@ def dagger(
     if workers.processes > 1 and not all(specs):
         raise ValueError("dagger on worker processes needs every teacher as a (name, parameters) "
                          "spec")  # fmt: skip
-    teachers = [build_policy(task[0]) if spec else task[0]
-                for task, spec in zip(tasks, specs, strict=True)]  # fmt: skip
+    if workers.processes <= 1:  # the teachers act here; on workers, each job builds its own
+        teachers = [build_policy(task[0]) if spec else task[0]
+                    for task, spec in zip(tasks, specs, strict=True)]  # fmt: skip
     data: Demonstrations | None = None
     report: list[DaggerRound] = []
     learner = LearnedPolicy(model, deterministic=True)

@@ -62,7 +62,7 @@ def run_job(job: EvaluationJob) -> list[EpisodeResult]:
 
 
 def run_jobs(jobs: Sequence[EvaluationJob], processes: int = 1,
-             done: Callable[[EvaluationJob], None] | None = None,
+             done: Callable[[EvaluationJob, int], None] | None = None,
              ) -> list[list[EpisodeResult]]:  # fmt: skip
     """Every job's episodes, in the jobs' order, on ``processes`` workers (:class:`Workers`)."""
     with Workers(min(processes, len(jobs))) as workers:

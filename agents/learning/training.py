@@ -685,7 +685,7 @@ def curve_point(checkpoint: str | Path, config: TrainConfig,
     jobs, first = [], CURVE_SEED_BASE
     for (part, scenario), n in zip(seen, counts, strict=True):
         jobs.append(EvaluationJob(str(checkpoint), scenario, tuple(range(first, first + n)),
-                                  LEARNED, part.label, torch_threads=th.get_num_threads()))
+                                  LEARNED, part.label, torch_threads=config.torch_threads))
         first += n
     res, parts = [], {}
     for job, part_res in zip(jobs, (workers or Workers(1)).map(run_job, jobs), strict=True):
@@ -986,7 +986,7 @@ def _train(config: TrainConfig, parts: list[TrainingPart], workers: Workers,
                  for name, policy in policies]  # fmt: skip
     bar = tqdm(total=len(jobs), desc=f"final table ({len(seeds)} seeds)", unit="policy",
                disable=not config.progress)  # fmt: skip
-    results = [r for job in workers.map(run_job, jobs, lambda _: bar.update(1))
+    results = [r for job in workers.map(run_job, jobs, lambda *_: bar.update(1))
                for r in job]  # fmt: skip
     bar.close()
     rows = summarise(results)

@@ -40,19 +40,20 @@ class Workers:
             self._pool = None
 
     def map(self, fn: Callable[[Any], Any], jobs: Sequence[Any],
-            done: Callable[[Any], None] | None = None) -> list[Any]:  # fmt: skip
+            done: Callable[[Any, int], None] | None = None) -> list[Any]:  # fmt: skip
         """``[fn(job) for job in jobs]``, on the workers (``fn`` a module-level function);
-        ``done(job)`` is called as each job ends (a progress bar's update)."""
+        ``done(job, n)`` is called as each job ends, ``n`` the jobs ended so far (a progress
+        line's count)."""
         if self._pool is None:
             results = []
             for job in jobs:
                 results.append(fn(job))
                 if done is not None:
-                    done(job)
+                    done(job, len(results))
             return results
         futures = {self._pool.submit(fn, job): job for job in jobs}
-        for future in as_completed(futures):
+        for n, future in enumerate(as_completed(futures), 1):
             future.result()  # a job's error, raised as it ends
             if done is not None:
-                done(futures[future])
+                done(futures[future], n)
         return [future.result() for future in futures]
