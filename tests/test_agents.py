@@ -314,6 +314,14 @@ def test_ppo_smoke_save_load_and_learned_policy(tmp_path):
     # the whole episode: to the step limit, or earlier where the robots finished the map
     assert len(traces[0]) == SMALL["max_steps"] or all(term.values())
     assert np.array_equal(traces[0], traces[1])
+    # acting deterministically skips SB3's distribution: its mode, bit for bit
+    obs, _ = env.reset(seed=4)
+    policy.reset(env, 4)
+    batch = policy.view({k: np.stack([o[k] for o in obs.values()]) for k in obs["robot_0"]})
+    with th.no_grad():
+        mode = policy.model.policy.get_distribution(
+            {k: th.as_tensor(batch[k]) for k in policy.keys}).get_actions(deterministic=True)
+    assert np.array_equal(policy._forward(batch), mode.numpy())
 
     stochastic = LearnedPolicy(loaded, deterministic=False)
     obs, _ = env.reset(seed=3)

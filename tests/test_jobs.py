@@ -1,6 +1,8 @@
 """agents/learning/jobs.py on mrcov_env.evaluation.processes.Workers: jobs run on worker processes
 give the episodes one process gives, in the jobs' order, a learned policy at its own view."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -62,3 +64,29 @@ def test_a_jobs_error_reaches_the_caller_from_a_worker():
     for processes in (1, 2):
         with pytest.raises(ValueError, match="no-such-controller"):
             run_jobs(jobs, processes)
+
+
+def test_spare_jobs_run_while_the_caller_computes_and_return_in_order():
+    from mrcov_env.evaluation.processes import Workers
+
+    scenario = get_scenario("thesis-multi5").replace(**TINY)
+    spare = [EvaluationJob(("random", {}), scenario, (seed,), "random", "tiny") for seed in range(6)]
+    own = [EvaluationJob(("lawnmower", {}), scenario, (seed,), "lawnmower", "tiny")
+           for seed in (1, 2)]  # fmt: skip
+    alone = [run_job(job) for job in own + spare]
+    for processes in (1, 2):
+        with Workers(processes) as workers:
+            later = workers.spare(run_job, spare)
+            if processes > 1:  # one worker takes spare jobs while this process is busy
+                assert len(later.futures) == 1
+                later.futures[0].result()
+                deadline = time.monotonic() + 60  # its callback may run a moment after
+                while len(later.futures) < 2 and time.monotonic() < deadline:
+                    time.sleep(0.01)
+                assert len(later.futures) == 2  # the next one started as the first ended
+            mine = workers.map(run_job, own)
+            done = []
+            got = later.results(lambda job, n: done.append(n), first=own)
+        assert done == list(range(1, 9))
+        assert all(_same(a[0], b[0]) for a, b in zip(got, alone, strict=True))
+        assert all(_same(a[0], b[0]) for a, b in zip(mine, alone[:2], strict=True))

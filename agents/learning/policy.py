@@ -16,10 +16,12 @@ from typing import Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.distributions import DiagGaussianDistribution
 
 from agents.envs import heading_vector
 from agents.envs.critic_obs import CRITIC_KEY
 from agents.learning.checkpoint import load_checkpoint
+from agents.learning.ppo import actor_mean
 from agents.observation.view import LearnerView
 from mrcov_env.actions import vector_to_turn
 
@@ -119,8 +121,13 @@ class LearnedPolicy:
     def _forward(self, batch: dict[str, np.ndarray]) -> np.ndarray:
         policy = self.model.policy
         obs = {k: th.as_tensor(batch[k], device=policy.device) for k in self.keys}
-        with th.no_grad():
-            actions = policy.get_distribution(obs).get_actions(deterministic=self.deterministic)
+        with th.inference_mode():
+            if self.deterministic and isinstance(policy.action_dist, DiagGaussianDistribution):
+                # the Gaussian's mode is its mean: the same values without building the
+                # distribution, which was 40 % of a 5-robot forward (tests/test_learned_policy.py)
+                actions = actor_mean(policy, obs)
+            else:
+                actions = policy.get_distribution(obs).get_actions(deterministic=self.deterministic)
         return actions.cpu().numpy()
 
     def act(self, observations: dict, world: Any = None) -> dict:

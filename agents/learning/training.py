@@ -29,7 +29,7 @@ from agents.envs.vec_env import make_vec_env
 from agents.learning.callbacks import TeamMetricsCallback
 from agents.learning.checkpoint import save_checkpoint
 from agents.learning.dagger import dagger, default_teacher
-from agents.learning.jobs import EvaluationJob, run_job
+from agents.learning.jobs import ControllerSpec, EvaluationJob, run_job
 from agents.learning.ppo import actor_parameters, make_ppo
 from agents.learning.worlds import TrainingPart, allot, part_label, read_mixture
 from agents.observation.view import DEFAULT_POOLS, LearnerView
@@ -58,6 +58,7 @@ DAGGER_SEED_BASE = 5_000
 EVAL_SEED_BASE = 10_000
 CURVE_SEED_BASE = 20_000
 LEARNED = "learned"
+LEARNED_CHUNK = 5  # the final table's seeds per job of a learned policy (each loads it again)
 # The curve's columns a run may select its reported policy by, and how each ranks the points.
 SELECTION_RULES = {
     "T90": "the lowest mean T90 (then the highest coverage after 200 steps)",
@@ -848,6 +849,13 @@ def _learning_rate_schedule(model: Any, config: TrainConfig) -> None:
     model.lr_schedule = LinearSchedule(lr, 0.0, 1.0) if config.anneal_lr else ConstantSchedule(lr)
 
 
+def _scripted_rows(config: TrainConfig, part: TrainingPart) -> list[tuple[str, ControllerSpec]]:
+    """The final table's scripted rows of ``part``: (row name, controller); the teacher first, as
+    what imitation started from (learned - teacher on the same seeds)."""
+    teacher = [(f"{_label(part.teacher)} (teacher)", part.teacher)] if part.teacher else []
+    return teacher + [(name, (name, {})) for name in config.baselines]
+
+
 def _label(spec: tuple[str, dict[str, Any]]) -> str:
     """A controller as ``evaluate.py --policies`` spells it (the bar, the report, the table)."""
     name, params = spec
@@ -903,6 +911,13 @@ def _train(config: TrainConfig, parts: list[TrainingPart], workers: Workers,
                               "mine_features": view.mine_frontier,
                               "view": view.to_json()}  # fmt: skip
     files = [f for f in RUN_FILES if f != "dagger_model.zip"]  # added once DAgger has run
+    # The final table's scripted rows need nothing trained: they run in the workers' spare time
+    # (while this process refits and runs PPO), one episode per job.
+    seeds = tuple(EVAL_SEED_BASE + i for i in range(config.eval_episodes))
+    scripted = [EvaluationJob(policy, part.scenario, (seed,), name, part.label)
+                for part in parts for name, policy in _scripted_rows(config, part)
+                for seed in seeds]  # fmt: skip
+    scripted = workers.spare(run_job, scripted)
 
     taught = [(p, s, n) for p, s, n in zip(parts, seen, config.dagger_counts(parts), strict=True)
               if p.teacher]  # fmt: skip
@@ -967,28 +982,30 @@ def _train(config: TrainConfig, parts: list[TrainingPart], workers: Workers,
     }
     report["curve"] = curve.points
 
-    seeds = tuple(EVAL_SEED_BASE + i for i in range(config.eval_episodes))
     chosen = curve.best["timesteps"]
     learned = [(LEARNED, str(out / "model.zip"))]
     if chosen != model.num_timesteps:  # last_model.zip: the weights PPO ended with
         learned.append((f"{LEARNED} (PPO last, step {model.num_timesteps})",
                         str(out / "last_model.zip")))  # fmt: skip
     report["selected"] = curve.best
-    jobs = []  # every part's policies on the same seeds, in the table's order
-    for part in parts:
-        policies = list(learned)
-        if part.teacher:  # what imitation started from, on the same seeds: learned - teacher
-            policies.append((f"{_label(part.teacher)} (teacher)", part.teacher))
-        policies += [(name, (name, {})) for name in config.baselines]
-        # a learned policy observes the part's worlds at its view, a scripted one reads them
-        jobs += [EvaluationJob(policy, part.scenario, seeds, name, part.label,
-                               torch_threads=config.torch_threads)
-                 for name, policy in policies]  # fmt: skip
-    bar = tqdm(total=len(jobs), desc=f"final table ({len(seeds)} seeds)", unit="policy",
+    # a learned policy observes the part's worlds at its view, a scripted one reads them
+    chunks = [seeds[i : i + LEARNED_CHUNK] for i in range(0, len(seeds), LEARNED_CHUNK)]
+    learned_jobs = [EvaluationJob(path, part.scenario, chunk, name, part.label,
+                                  torch_threads=config.torch_threads)
+                    for part in parts for name, path in learned for chunk in chunks]  # fmt: skip
+    bar = tqdm(total=len(parts) * len(seeds) * len(learned) + len(scripted.jobs),
+               desc=f"final table ({len(seeds)} seeds)", unit="episode",
                disable=not config.progress)  # fmt: skip
-    results = [r for job in workers.map(run_job, jobs, lambda *_: bar.update(1))
-               for r in job]  # fmt: skip
+    jobs = learned_jobs + scripted.jobs
+    by_row: dict[tuple[str, str], list] = {}  # (part, row name): episodes in seed order
+    for job, episodes in zip(jobs, scripted.results(lambda job, _: bar.update(len(job.seeds)),
+                                                    first=learned_jobs), strict=True):  # fmt: skip
+        by_row.setdefault((job.scenario_name, job.policy_name), []).extend(episodes)
     bar.close()
+    # every part's rows in the table's order: learned, teacher, baselines
+    results = [r for part in parts
+               for name in [n for n, _ in learned] + [n for n, _ in _scripted_rows(config, part)]
+               for r in by_row[part.label, name]]  # fmt: skip
     rows = summarise(results)
     paired = paired_differences(results, LEARNED)
     table = to_markdown(rows)
