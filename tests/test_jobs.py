@@ -86,7 +86,27 @@ def test_spare_jobs_run_while_the_caller_computes_and_return_in_order():
                 assert len(later.futures) == 2  # the next one started as the first ended
             mine = workers.map(run_job, own)
             done = []
-            got = later.results(lambda job, n: done.append(n), first=own)
+            got = later.results(lambda job, n, done=done: done.append(n), first=own)
         assert done == list(range(1, 9))
         assert all(_same(a[0], b[0]) for a, b in zip(got, alone, strict=True))
         assert all(_same(a[0], b[0]) for a, b in zip(mine, alone[:2], strict=True))
+
+
+def test_a_dead_worker_under_spare_jobs_is_an_error_for_the_caller(caplog):
+    import os
+    import signal
+    from concurrent.futures.process import BrokenProcessPool
+
+    from mrcov_env.evaluation.processes import Workers
+
+    scenario = get_scenario("thesis-multi5").replace(**dict(TINY, max_steps=2000))
+    jobs = [EvaluationJob(("random", {}), scenario, (seed,), "random", "tiny") for seed in range(4)]
+    with Workers(2) as workers:
+        later = workers.spare(run_job, jobs)
+        for pid in list(workers._pool._processes):
+            os.kill(pid, signal.SIGKILL)
+        with pytest.raises(BrokenProcessPool):  # the pool knows it is broken: its callbacks ran
+            later.futures[0].result(timeout=120)
+        with pytest.raises(BrokenProcessPool):
+            later.results()
+    assert "exception calling callback" not in caplog.text  # no spare job submitted into it

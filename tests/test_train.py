@@ -100,6 +100,23 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
     assert model.observation_space["local"].shape == (7, 8, 8)
 
 
+def test_ppo_alone_gives_the_same_table_on_one_process_and_on_two(tmp_path):
+    # without DAgger the scripted rows wait for the workers' spare time from the start
+    tables = []
+    for processes in ("1", "2"):
+        out = tmp_path / processes
+        argv = ["--scenario", "thesis-multi5", "--set", *TINY, "--teacher", "none",
+                "--total-timesteps", "256", "--n-envs", "1", "--eval-episodes", "3",
+                "--curve-episodes", "1", "--baselines", "random", "lawnmower",
+                "--processes", processes, "--out", str(out), "--no-progress"]  # fmt: skip
+        assert train.main(argv) == 0
+        tables.append((out / "results.csv").read_text())
+    assert tables[0] == tables[1]
+    rows = list(csv.DictReader(tables[0].splitlines()))
+    assert [row["policy"] for row in rows][-2:] == ["random", "lawnmower"]
+    assert all(row["seeds"] == "3" for row in rows)
+
+
 def test_without_the_frontier_key_the_policy_reads_the_images_and_state_only(tmp_path):
     from agents.learning.policy import load_policy
 

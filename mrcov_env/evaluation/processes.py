@@ -16,7 +16,7 @@ from __future__ import annotations
 import multiprocessing
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import BrokenExecutor, Future, ProcessPoolExecutor, as_completed
 from typing import Any
 
 
@@ -69,14 +69,17 @@ class Workers:
                 return
             free = self.processes - (self._waiting if self._waiting else 1)
             free -= sum(s.running for s in self._spare)
-            for spare in self._spare:
-                while free > 0 and spare.next < len(spare.jobs):
-                    future = self._pool.submit(spare.fn, spare.jobs[spare.next])
-                    spare.futures[spare.next] = future
-                    spare.next += 1
-                    spare.running += 1
-                    free -= 1
-                    started.append((spare, future))
+            try:
+                for spare in self._spare:
+                    while free > 0 and spare.next < len(spare.jobs):
+                        future = self._pool.submit(spare.fn, spare.jobs[spare.next])
+                        spare.futures[spare.next] = future
+                        spare.next += 1
+                        spare.running += 1
+                        free -= 1
+                        started.append((spare, future))
+            except BrokenExecutor:  # a worker died: the caller's next job raises it
+                pass
         for spare, future in started:  # outside the lock: a done future calls back at once
             future.add_done_callback(lambda _, spare=spare: self._ended(spare))
 
