@@ -101,7 +101,7 @@ def test_train_end_to_end(tmp_path, capsys, monkeypatch):
 
 
 def test_ppo_alone_gives_the_same_table_on_one_process_and_on_two(tmp_path):
-    # without DAgger the scripted rows wait for the workers' spare time from the start
+    # the scripted rows in the workers' spare time, without DAgger: PPO's whole run
     tables = []
     for processes in ("1", "2"):
         out = tmp_path / processes

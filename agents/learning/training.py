@@ -912,14 +912,12 @@ def _train(config: TrainConfig, parts: list[TrainingPart], workers: Workers,
                               "view": view.to_json()}  # fmt: skip
     files = [f for f in RUN_FILES if f != "dagger_model.zip"]  # added once DAgger has run
     # The final table's scripted rows need nothing trained: they run in the workers' spare time
-    # (while this process refits and runs PPO), one episode per job, from the end of DAgger's
-    # first round: in a fresh clone its rollouts compile the workers' kernels, and a scripted
-    # episode started before them compiled the evaluation's own in their way (BENCHMARKS.md §5.1).
+    # (while this process refits and runs PPO), one episode per job.
     seeds = tuple(EVAL_SEED_BASE + i for i in range(config.eval_episodes))
-    scripted_jobs = [EvaluationJob(policy, part.scenario, (seed,), name, part.label)
-                     for part in parts for name, policy in _scripted_rows(config, part)
-                     for seed in seeds]  # fmt: skip
-    scripted = None
+    scripted = [EvaluationJob(policy, part.scenario, (seed,), name, part.label)
+                for part in parts for name, policy in _scripted_rows(config, part)
+                for seed in seeds]  # fmt: skip
+    scripted = workers.spare(run_job, scripted)
 
     taught = [(p, s, n) for p, s, n in zip(parts, seen, config.dagger_counts(parts), strict=True)
               if p.teacher]  # fmt: skip
@@ -934,9 +932,6 @@ def _train(config: TrainConfig, parts: list[TrainingPart], workers: Workers,
             bar.set_postfix_str(f"beta {r.beta:.2f}, {r.total_labels} labels, rollout "
                                 f"coverage@200 {cov}, loss {r.loss:.3f}")  # fmt: skip
             bar.update(1)
-            nonlocal scripted
-            if scripted is None:  # DAgger's first round has run
-                scripted = workers.spare(run_job, scripted_jobs)
 
         turn_rate = parts[0].scenario.max_turn_rate if view.heading_vector else None
         tasks = [(p.teacher, s, None, n) for p, s, n in taught]
@@ -955,8 +950,6 @@ def _train(config: TrainConfig, parts: list[TrainingPart], workers: Workers,
             model.set_imitation(data.observations, data.actions.reshape(len(data), -1),
                                 config.imitation_coef, anneal)  # fmt: skip
         _fine_tuning(model, config)
-    if scripted is None:  # no DAgger
-        scripted = workers.spare(run_job, scripted_jobs)
     _learning_rate_schedule(model, config)
 
     say("learning curve: the imitated policy before PPO")
