@@ -124,7 +124,7 @@ class LearnedPolicy:
         with th.inference_mode():
             if self.deterministic and isinstance(policy.action_dist, DiagGaussianDistribution):
                 # the Gaussian's mode is its mean: the same values without building the
-                # distribution, which was 40 % of a 5-robot forward (tests/test_learned_policy.py)
+                # distribution, which was 40 % of a 5-robot forward (tests/test_agents.py)
                 actions = actor_mean(policy, obs)
             else:
                 actions = policy.get_distribution(obs).get_actions(deterministic=self.deterministic)

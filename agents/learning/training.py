@@ -914,10 +914,11 @@ def _train(config: TrainConfig, parts: list[TrainingPart], workers: Workers,
     # The final table's scripted rows need nothing trained: they run in the workers' spare time
     # (while this process refits and runs PPO), one episode per job.
     seeds = tuple(EVAL_SEED_BASE + i for i in range(config.eval_episodes))
-    scripted = [EvaluationJob(policy, part.scenario, (seed,), name, part.label)
-                for part in parts for name, policy in _scripted_rows(config, part)
-                for seed in seeds]  # fmt: skip
-    scripted = workers.spare(run_job, scripted)
+    scripted_rows = [(i, name, policy) for i, part in enumerate(parts)
+                     for name, policy in _scripted_rows(config, part)]  # fmt: skip
+    scripted = workers.spare(run_job, [
+        EvaluationJob(policy, parts[i].scenario, (seed,), name, parts[i].label)
+        for i, name, policy in scripted_rows for seed in seeds])  # fmt: skip
 
     taught = [(p, s, n) for p, s, n in zip(parts, seen, config.dagger_counts(parts), strict=True)
               if p.teacher]  # fmt: skip
@@ -990,22 +991,24 @@ def _train(config: TrainConfig, parts: list[TrainingPart], workers: Workers,
     report["selected"] = curve.best
     # a learned policy observes the part's worlds at its view, a scripted one reads them
     chunks = [seeds[i : i + LEARNED_CHUNK] for i in range(0, len(seeds), LEARNED_CHUNK)]
-    learned_jobs = [EvaluationJob(path, part.scenario, chunk, name, part.label,
-                                  torch_threads=config.torch_threads)
-                    for part in parts for name, path in learned for chunk in chunks]  # fmt: skip
-    bar = tqdm(total=len(parts) * len(seeds) * len(learned) + len(scripted.jobs),
+    learned_jobs, keys = [], []  # keys: each job's (part index, row name)
+    for i, part in enumerate(parts):
+        for name, path in learned:
+            for chunk in chunks:
+                learned_jobs.append(EvaluationJob(path, part.scenario, chunk, name, part.label,
+                                                  torch_threads=config.torch_threads))  # fmt: skip
+                keys.append((i, name))
+    keys += [(i, name) for i, name, _ in scripted_rows for _ in seeds]
+    bar = tqdm(total=sum(len(job.seeds) for job in learned_jobs) + len(scripted.jobs),
                desc=f"final table ({len(seeds)} seeds)", unit="episode",
                disable=not config.progress)  # fmt: skip
-    jobs = learned_jobs + scripted.jobs
-    by_row: dict[tuple[str, str], list] = {}  # (part, row name): episodes in seed order
-    for job, episodes in zip(jobs, scripted.results(lambda job, _: bar.update(len(job.seeds)),
-                                                    first=learned_jobs), strict=True):  # fmt: skip
-        by_row.setdefault((job.scenario_name, job.policy_name), []).extend(episodes)
+    by_row: dict[tuple[int, str], list] = {}  # episodes in seed order
+    done = scripted.results(lambda job, _: bar.update(len(job.seeds)), first=learned_jobs)
+    for key, episodes in zip(keys, done, strict=True):
+        by_row.setdefault(key, []).extend(episodes)
     bar.close()
-    # every part's rows in the table's order: learned, teacher, baselines
-    results = [r for part in parts
-               for name in [n for n, _ in learned] + [n for n, _ in _scripted_rows(config, part)]
-               for r in by_row[part.label, name]]  # fmt: skip
+    # the table's order: part by part, its learned rows first, then the teacher and baselines
+    results = [r for key in sorted(by_row, key=lambda key: key[0]) for r in by_row[key]]
     rows = summarise(results)
     paired = paired_differences(results, LEARNED)
     table = to_markdown(rows)
