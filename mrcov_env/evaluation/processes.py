@@ -63,30 +63,24 @@ class Workers:
     def _fill(self) -> None:
         """Submit spare jobs onto the workers that neither the caller's jobs nor the caller
         itself (while it computes, one core) occupy."""
-        started: list[tuple[SpareJobs, Future]] = []
+        started: list[Future] = []
         with self._lock:
             if self._pool is None:
                 return
             free = self.processes - (self._waiting if self._waiting else 1)
-            free -= sum(s.running for s in self._spare)
+            free -= sum(not f.done() for s in self._spare for f in s.futures.values())
             try:
                 for spare in self._spare:
                     while free > 0 and spare.next < len(spare.jobs):
                         future = self._pool.submit(spare.fn, spare.jobs[spare.next])
                         spare.futures[spare.next] = future
                         spare.next += 1
-                        spare.running += 1
                         free -= 1
-                        started.append((spare, future))
+                        started.append(future)
             except BrokenExecutor:  # a worker died: the caller's next job raises it
                 pass
-        for spare, future in started:  # outside the lock: a done future calls back at once
-            future.add_done_callback(lambda _, spare=spare: self._ended(spare))
-
-    def _ended(self, spare: SpareJobs) -> None:
-        with self._lock:
-            spare.running -= 1
-        self._fill()
+        for future in started:  # outside the lock: a done future calls back at once
+            future.add_done_callback(lambda _: self._fill())  # an ended one frees its worker
 
     def map(self, fn: Callable[[Any], Any], jobs: Sequence[Any],
             done: Callable[[Any, int], None] | None = None) -> list[Any]:  # fmt: skip
@@ -131,7 +125,6 @@ class SpareJobs:
         self.workers, self.fn, self.jobs = workers, fn, jobs
         self.futures: dict[int, Future] = {}  # started on a worker, by job index
         self.next = 0  # the first job not started
-        self.running = 0
 
     def results(self, done: Callable[[Any, int], None] | None = None,
                 first: Sequence[Any] = ()) -> list[Any]:
