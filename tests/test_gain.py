@@ -183,3 +183,66 @@ def test_no_found_or_no_new_mines():
         assert_same(got, run_update(old_update, 5, 5, found, new, 2.0, 3, False, 1.0, 0))
     new = np.array([[2.5, 2.5]])
     assert np.array_equal(G.count_near_bucketed(np.zeros((0, 2)), new, 2.0, 5, 5), [0])
+
+
+old_quantise = njit(R.quantise_gain)  # the requantisation as it first was, compiled
+
+
+def quantise_case(rng, small=False):
+    """A field Phi (values from far below to far above the 255 clip), a box inside it and the
+    world's grid of blocks: any factor, partial blocks at the far edges."""
+    w, h = (int(rng.integers(1, 25 if small else 320)) for _ in range(2))
+    factor = int(rng.integers(1, 12))
+    g = max(-(-w // factor), -(-h // factor))
+    pad = int(rng.integers(0, 5))
+    total = rng.uniform(0, 2.5, (w, h)) * rng.choice([1e-3, 1.0, 3.0])
+    ix0, iy0 = int(rng.integers(0, w)), int(rng.integers(0, h))
+    box = np.array([ix0, int(rng.integers(ix0 + 1, w + 1)), iy0, int(rng.integers(iy0 + 1, h + 1))])
+    inside = np.zeros((factor * g, factor * g), bool)
+    inside[:w, :h] = True
+    block_cells = np.maximum(inside.reshape(g, factor, g, factor).sum(axis=(1, 3)), 1)
+    scale = float(rng.choice([127.5, 255.0, 90.0]))
+    return total, scale, pad, factor, block_cells, box, (w + 2 * pad, h + 2 * pad), g
+
+
+def run_quantise(quantise, case, seed):
+    total, scale, pad, factor, block_cells, box, side, g = case
+    rng = np.random.default_rng(seed)  # earlier contents, which the box's outside keeps
+    planes = rng.integers(0, 256, (5, *side), dtype=np.uint8)
+    gplanes = rng.integers(0, 256, (5, g, g), dtype=np.uint8)
+    quantise(total, scale, pad, factor, block_cells, planes, gplanes, box)
+    return planes, gplanes
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_requantisation_matches_the_plain_loops_bit_for_bit(seed):
+    rng = np.random.default_rng(1000 + seed)
+    for case in range(20):
+        c = quantise_case(rng)
+        for got, want in zip(run_quantise(G.quantise_gain, c, case),
+                             run_quantise(old_quantise, c, case), strict=True):  # fmt: skip
+            assert np.array_equal(got, want)
+    c = quantise_case(rng, small=True)  # and the reference run as plain Python
+    for got, want in zip(run_quantise(G.quantise_gain, c, 0),
+                         run_quantise(R.quantise_gain, c, 0), strict=True):  # fmt: skip
+        assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_block_sums_add_in_the_plain_loops_order(seed):
+    """Each block's float sum, not only its uint8 mean (which hides a last-bit difference):
+    the same additions in the same order as Python's loop over the block's rows, then columns."""
+    rng = np.random.default_rng(2000 + seed)
+    for _ in range(30):
+        w, h, f = int(rng.integers(1, 60)), int(rng.integers(1, 60)), int(rng.integers(1, 10))
+        total = rng.uniform(0, 1, (w, h)) * 10.0 ** rng.integers(-3, 4, (w, h))  # order matters
+        bx, by0 = int(rng.integers(0, -(-w // f))), int(rng.integers(0, -(-h // f)))
+        n = int(rng.integers(1, -(-h // f) - by0 + 1))
+        got = np.full(n, np.nan)
+        G.block_sums(total, f, bx, by0, got)
+        for j in range(n):
+            want = 0.0
+            for ix in range(bx * f, min(bx * f + f, w)):
+                for iy in range((by0 + j) * f, min((by0 + j) * f + f, h)):
+                    want += float(total[ix, iy])
+            assert got[j] == want

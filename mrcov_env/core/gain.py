@@ -112,8 +112,9 @@ def add_gaussians(total, rows, n_rows, found, new, explored, unit, r, max_amplit
             ey[iy - iy0] = math.exp(-((iy + 0.5 - y) ** 2) / two_s2)
         for ix in range(ix0, ix1):
             ex = amplitude * math.exp(-((ix + 0.5 - x) ** 2) / two_s2)
-            for iy in range(iy0, iy1):
-                total[ix, iy] += ex * ey[iy - iy0]
+            row = total[ix, iy0:iy1]  # a row view indexed from 0: the compiler vectorises it
+            for b in range(row.size):
+                row[b] += ex * ey[b]
         if not changed:
             box[0], box[1], box[2], box[3] = ix0, ix1, iy0, iy1
             changed = True
@@ -220,18 +221,39 @@ def _cell(v, n):
 @njit(cache=True, nogil=True)
 def quantise_gain(total, scale, pad, factor, block_cells, planes, gplanes, box) -> None:
     """Requantise Phi (``total``) into the padded GAIN plane of ``planes`` and the block means of
-    ``gplanes`` inside ``box`` = (ix0, ix1, iy0, iy1): the world's planes, or one robot's."""
+    ``gplanes`` inside ``box`` = (ix0, ix1, iy0, iy1): the world's planes, or one robot's
+    (``core.reference.quantise_gain`` to the bit)."""
     ix0, ix1, iy0, iy1 = box[0], box[1], box[2], box[3]
-    w, h = total.shape
+    gain = planes[GAIN]
     for ix in range(ix0, ix1):
-        for iy in range(iy0, iy1):
-            planes[GAIN, pad + ix, pad + iy] = np.uint8(min(total[ix, iy] * scale, 255.0))
-    f = factor
-    for bx in range(ix0 // f, -(-ix1 // f)):
-        for by in range(iy0 // f, -(-iy1 // f)):
-            acc = 0.0
-            for ix in range(bx * f, min(bx * f + f, w)):
-                for iy in range(by * f, min(by * f + f, h)):
-                    acc += total[ix, iy]
-            mean = acc / block_cells[bx, by]
-            gplanes[GAIN, bx, by] = np.uint8(min(mean * scale, 255.0))
+        src = total[ix, iy0:iy1]  # row views indexed from 0: the compiler vectorises them
+        dst = gain[pad + ix, pad + iy0 : pad + iy1]
+        for b in range(src.size):
+            dst[b] = np.uint8(min(src[b] * scale, 255.0))
+    by0, by1 = iy0 // factor, -(-iy1 // factor)
+    sums = np.empty(by1 - by0)
+    for bx in range(ix0 // factor, -(-ix1 // factor)):
+        block_sums(total, factor, bx, by0, sums)
+        for j in range(by1 - by0):
+            mean = sums[j] / block_cells[bx, by0 + j]
+            gplanes[GAIN, bx, by0 + j] = np.uint8(min(mean * scale, 255.0))
+
+
+@njit(cache=True, nogil=True)
+def block_sums(total, f, bx, by0, out):
+    """``out[j]``: the sum of ``total``'s cells in block (bx, by0 + j) of f x f cells (fewer at
+    the map's far edges), added in the plain loop's order: row by row, each row from low iy to
+    high. Each row feeds all the blocks at once, so their sums are independent chains the CPU
+    overlaps (one block at a time, each addition waits on the one before: 4x slower)."""
+    w, h = total.shape
+    n = out.size
+    full = min(n, h // f - by0)  # blocks of f whole columns; at most one partial block follows
+    out[:] = 0.0
+    for ix in range(bx * f, min(bx * f + f, w)):
+        row = total[ix, by0 * f :]
+        for db in range(f):
+            for j in range(full):
+                out[j] += row[j * f + db]
+        for j in range(max(full, 0), n):
+            for iy in range(j * f, min(j * f + f, h - by0 * f)):
+                out[j] += row[iy]

@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+from mrcov_env.core.kernels import GAIN
+
 
 def cell_centres(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     """Cell-centre coordinates, each of shape (width, height), indexed [ix, iy]."""
@@ -108,6 +110,25 @@ def add_gaussians(total, rows, n_rows, found, new, explored, unit, r, max_amplit
             box[0], box[1] = min(box[0], ix0), max(box[1], ix1)
             box[2], box[3] = min(box[2], iy0), max(box[3], iy1)
     return changed
+
+
+def quantise_gain(total, scale, pad, factor, block_cells, planes, gplanes, box) -> None:
+    """``gain.quantise_gain`` as it first was: Phi into the GAIN plane cell by cell inside
+    ``box``, then each block's mean, its cells summed row by row (plain loops, for ``njit``)."""
+    ix0, ix1, iy0, iy1 = box[0], box[1], box[2], box[3]
+    w, h = total.shape
+    for ix in range(ix0, ix1):
+        for iy in range(iy0, iy1):
+            planes[GAIN, pad + ix, pad + iy] = np.uint8(min(total[ix, iy] * scale, 255.0))
+    f = factor
+    for bx in range(ix0 // f, -(-ix1 // f)):
+        for by in range(iy0 // f, -(-iy1 // f)):
+            acc = 0.0
+            for ix in range(bx * f, min(bx * f + f, w)):
+                for iy in range(by * f, min(by * f + f, h)):
+                    acc += total[ix, iy]
+            mean = acc / block_cells[bx, by]
+            gplanes[GAIN, bx, by] = np.uint8(min(mean * scale, 255.0))
 
 
 def count_near(found, new, r):
