@@ -248,7 +248,7 @@ def _robots_and_own_cells(known, origins, width, height, out):
             if 0 <= a < size and 0 <= b < size:
                 out[i, ROBOTS, a, b] = 128 if j == i else 255
         K.own_intervals(known[i], i, x0, y0, size, size, lo, hi)
-        _draw_own(lo, hi, size, 1, out[i, OWN_CELL])
+        _draw_own(lo, hi, size, np.int64(1), out[i, OWN_CELL])  # not a literal: one compilation
 
 
 @njit(cache=True, nogil=True)

@@ -299,3 +299,42 @@ def test_spaces_and_sizes_match_the_single_env():
     obs, _ = batch.reset(seed=0)
     assert all(obs[k].shape == (20, *batch.single_observation_space[k].shape) for k in obs)
     assert batch.nbytes > sum(a.nbytes for a in obs.values())
+
+
+ONE_COMPILATION = """
+import numpy as np
+from mrcov_env.batched import BatchedEnv, _step_and_observe_serial
+from mrcov_env.core import batch
+small = dict(width=40, height=40, n_robots=3, n_mines=8, max_steps=6, obs_local_size=16,
+             obs_global_size=8)
+cases = [("thesis-multi5", {}), ("office-5", {"obs_frontier_path": True}), ("rooms-5", {}),
+         ("thesis-multi5", {"kinematics": "diffdrive"}), ("office-5", {"kinematics": "diffdrive"}),
+         ("sector-5", {}), ("comm-5", {})]
+for name, extra in cases:
+    over = {**small, **extra} if name in ("thesis-multi5", "sector-5", "comm-5") else extra
+    env = BatchedEnv(name, n_envs=2, parallel=False, max_episode_steps=3, **over)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(4):  # through an auto-reset
+        a = rng.uniform(env.single_action_space.low, env.single_action_space.high,
+                        (env.num_slots, *env.single_action_space.shape))
+        env.step(a.astype(np.float32))
+for fn in (batch.run_worlds_serial, _step_and_observe_serial):
+    print(fn.py_func.__qualname__, len(fn.signatures))
+"""
+
+
+def test_each_engine_kernel_compiles_once_whatever_the_scenario():
+    """Open and walled maps, unicycles and diff drives, resets and steps, the sector sensor and
+    limited communication give the engine's two entry kernels the same argument types, so numba
+    compiles (or loads) each once: a None here and an array there is a compilation more, some
+    15 s for the fused step. In a fresh process: a test before it may have called them
+    otherwise. (The kernels they call are compiled into them, and loaded from the cache with
+    them: their signatures are not counted here.)"""
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-c", ONE_COMPILATION], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    counts = dict(line.split() for line in run.stdout.splitlines())
+    assert counts == {"_run_worlds_serial": "1", "_step_and_observe_impl_serial": "1"}

@@ -36,7 +36,7 @@ def drive(s, torques, q0=(0.0, 0.0), substeps=D.SUBSTEPS, start=(500.0, 500.0), 
     out = []
     for tau in np.asarray(torques, np.float64):
         D.move_diffdrive(pos, hd, ws, tau[None, :], True, D.model_array(s), substeps, 1000, 1000,
-                         np.zeros((0, 3)), None, dist, blocked)  # fmt: skip
+                         np.zeros((0, 3)), np.zeros((0, 0), bool), dist, blocked)  # fmt: skip
         out.append([pos[0, 0], pos[0, 1], hd[0], ws[0, 0], ws[0, 1]])
     return np.array(out)
 

@@ -29,6 +29,8 @@ __all__ = ["PARALLEL_WORLDS", "BatchRecord", "WorldBatch", "run_worlds", "run_wo
 # Fewer worlds than this run in the calling thread: waking numba's threads costs ~5 us on an idle
 # machine and up to milliseconds on a busy one, more than a few worlds' step.
 PARALLEL_WORLDS = 4
+# A reset's controls: none (an empty array rather than None, for one compilation of each kernel).
+NO_CONTROLS = np.zeros((0, 0, 0))
 
 
 class BatchRecord:
@@ -80,12 +82,15 @@ class WorldBatch:
         self.n_found = np.zeros(n_worlds, np.int64)
         self.record = BatchRecord(self)
         w, s, a = self.worlds[0], scenario, self.arrays
+        # No walls: an empty grid a world, not None, so that every scenario gives the kernels the
+        # same types and numba compiles each once (None or an array: two compilations).
+        walls = a.get("walls", np.zeros((n_worlds, 0, 0), np.bool_))
         # The kernels' arguments after the world index (and the controls), fixed for the batch.
         self.sense_args = (
             a["positions"], a["headings"], a["wheel_speeds"], a["start"], a["dist"], a["blocked"],
             a["distance"], a["counts"], a["new"], a["planes"], a["quality"], a["mine_grid"],
             a["mine_finder"], a["gcounts"], a["gplanes"], self.n_found, w.kinematics, w.diffdrive,
-            w.torque_mode, w.model, w.width, w.height, w.obstacles, a.get("walls"), w.sensor,
+            w.torque_mode, w.model, w.width, w.height, w.obstacles, walls, w.sensor,
             float(s.vision_radius), float(s.sensor_half_angle), float(s.sector_coverage_threshold),
             w.pad, a["block_free_div"], w.factor, a["sensed"], bool(s.line_of_sight),
         )  # fmt: skip
@@ -152,7 +157,7 @@ class WorldBatch:
         for k, rng in zip(worlds, rngs, strict=True):
             # knowledge copies the cleared maps when it resets: clear them first, in Python
             self.worlds[k].begin_episode(rng, clear=self.python_step)
-        self._move_and_sense(worlds, None, clear=not self.python_step)
+        self._move_and_sense(worlds, NO_CONTROLS, clear=not self.python_step)
 
     def step(self, controls: np.ndarray) -> BatchRecord:
         """Move every world's robots by ``controls`` (K, N, C) and sense from the new poses: the
@@ -166,13 +171,13 @@ class WorldBatch:
         run = run_worlds if self.threads(len(worlds)) else run_worlds_serial
         args = (self.clear_args, self.sense_args, self.account_args)
         if not (self.python_step or self.sector):  # one kernel call for the whole step
-            run(worlds, controls, clear, True, *args)
+            run(worlds, controls, clear, True, *args, True)
             return
-        run(worlds, controls, clear, False, *args)
+        run(worlds, controls, clear, False, *args, True)
         if self.sector:  # chance detections, from each world's generator in turn
             for k in worlds:
                 self.n_found[k] += self.worlds[k].detect_mines_sector()
-        run(worlds, None, False, True, *args, False)
+        run(worlds, NO_CONTROLS, False, True, *args, False)
         if self.python_step:  # each robot adds what it sensed, then robots in range exchange
             for k in worlds:
                 self.worlds[k].knowledge.update()
@@ -185,13 +190,16 @@ def move_and_sense(
     torque_mode, model, width, height, obstacles, walls, sensor, radius, half_angle, threshold,
     pad, block_free_div, factor, sensed, line_of_sight,
 ):  # fmt: skip
-    """A step of world k up to the sensing; ``controls`` None: the sensing alone, from the start
-    poses (a reset's). A step's sensing visits only the cells its moves can bring into range
-    (``K.sense``'s ``incremental``), from where the last sensing was made (``sensed``); with
-    ``line_of_sight``, every unexplored cell of the footprint, each tested for line of sight."""
-    # each world's own map (walls: (K, W, H) blocked cells or None; block_free_div (K, G, G))
-    walls_k = None if walls is None else walls[k]
-    if controls is not None:
+    """A step of world k up to the sensing; ``controls`` empty (``NO_CONTROLS``): the sensing
+    alone, from the start poses (a reset's). A step's sensing visits only the cells its moves can
+    bring into range (``K.sense``'s ``incremental``), from where the last sensing was made
+    (``sensed``); with ``line_of_sight``, every unexplored cell of the footprint, each tested for
+    line of sight."""
+    # each world's own map (walls: (K, W, H) blocked cells, (K, 0, 0) on maps without walls;
+    # block_free_div (K, G, G))
+    walls_k = walls[k]
+    moving = controls.shape[0] > 0
+    if moving:
         start[k] = positions[k]
         if diffdrive:
             D.move_diffdrive(
@@ -203,15 +211,15 @@ def move_and_sense(
                 positions[k], headings[k], controls[k], kinematics, width, height, obstacles,
                 dist[k], blocked[k],
             )  # fmt: skip
-            if walls is not None:
-                stop_at_walls(start[k], positions[k], walls[k], dist[k], blocked[k])
+            if walls_k.shape[0] > 0:
+                stop_at_walls(start[k], positions[k], walls_k, dist[k], blocked[k])
         distance[k] += dist[k]
         counts[k, 1] += 1
     new[k] = 0
     n_found[k] = K.sense(
         positions[k], headings[k], sensor, radius, half_angle, threshold, pad, planes[k],
         quality[k], mine_grid[k], mine_finder[k], new[k], gcounts[k], gplanes[k],
-        block_free_div[k], factor, sensed[k], controls is not None, line_of_sight,
+        block_free_div[k], factor, sensed[k], moving, line_of_sight,
     )  # fmt: skip
     sensed[k, :, :] = positions[k]
 
@@ -257,9 +265,9 @@ def account(
 
 
 def _run_worlds(worlds, controls, clear, finish, clear_args, sense_args, account_args,
-                sense=True):  # fmt: skip
+                sense):  # fmt: skip
     """For each world k in ``worlds``: its maps cleared (``clear``: a reset's), its robots moved
-    by ``controls`` (None: a reset's first sensing) and sensed (``sense``), then, with
+    by ``controls`` (``NO_CONTROLS``: a reset's first sensing) and sensed (``sense``), then, with
     ``finish``, the step's accounting (explored count, mines and their gain, collisions)."""
     for j in prange(len(worlds)):
         k = worlds[j]

@@ -164,7 +164,7 @@ def move_diffdrive(
 ):
     """Advance every robot by one env step of ``STEP_DURATION`` s in ``substeps`` sub-steps, in
     place; fills ``distance`` (metres moved) and ``blocked`` (stopped by an obstacle or a wall).
-    ``walls``: the map file's blocked cells (bool ``[ix, iy]``), or None.
+    ``walls``: the map's blocked cells (bool ``[ix, iy]``), an empty (0, 0) grid if it has none.
 
     ``controls`` (N, 2): (turn [rad], speed [m]) over the step, tracked by ``tracking_torques``, or
     with ``torque_mode`` the wheel torques (tau_R, tau_L) [N m].
@@ -193,7 +193,7 @@ def move_diffdrive(
                 positions, i, v * dt * math.cos(mid), v * dt * math.sin(mid), width, height,
                 obstacles,
             )  # fmt: skip
-            if walls is not None and d > 0.0:
+            if walls.shape[0] > 0 and d > 0.0:
                 dx, dy = positions[i, 0] - x0, positions[i, 1] - y0
                 t = wall_hit(x0, y0, dx, dy, walls)
                 if t <= 1.0:  # as walls.stop_at_walls: 1 um short of the blocked cell

@@ -264,8 +264,9 @@ def key_cells(obstacle, frontier, pad, positions, robots, targets, lengths, ends
     best = np.full(n, np.inf)
     own = np.full(n, -1, np.int64)
     fr = frontier.reshape(-1)
-    flood(obstacle, starts, is_start, starts, np.arange(n).astype(np.int32), True, fr, total,
-          mark, 1, d, label, parent, head, nxt, node, best, own)  # fmt: skip
+    # constants go in as np.int64 / np.bool_: numba compiles a callee once per literal value
+    flood(obstacle, starts, is_start, starts, np.arange(n).astype(np.int32), np.bool_(True), fr,
+          np.int64(total), mark, np.int64(1), d, label, parent, head, nxt, node, best, own)  # fmt: skip
     for j in range(robots.shape[0]):
         i = robots[j]
         if own[i] >= 0:
@@ -293,8 +294,9 @@ def key_cells(obstacle, frontier, pad, positions, robots, targets, lengths, ends
             idle += 1
             continue
         best1[0], any1[0] = np.inf, -1
-        flood(obstacle, starts[i : i + 1], is_start, starts[i : i + 1], one, True, fr, total,
-              mark, token, d, label, parent, head, nxt, node, best1, any1)  # fmt: skip
+        flood(obstacle, starts[i : i + 1], is_start, starts[i : i + 1], one, np.bool_(True), fr,
+              np.int64(total), mark, np.int64(token), d, label, parent, head, nxt, node, best1,
+              any1)  # fmt: skip
         token += 2
         m = _trace(parent, any1[0], path, True)
         for q in range(m):
@@ -316,8 +318,9 @@ def key_cells(obstacle, frontier, pad, positions, robots, targets, lengths, ends
         if own[robots[j]] < 0 or not alone:
             mine[m] = starts[robots[j]]
             m += 1
-    flood(obstacle, mine, is_start, cells, np.zeros(total, np.int32), False, fr, total, mark,
-          token, d, label, parent, head, nxt, node, best, own)  # fmt: skip
+    flood(obstacle, mine, is_start, cells, np.zeros(total, np.int32), np.bool_(False), fr,
+          np.int64(total), mark, np.int64(token), d, label, parent, head, nxt, node, best,
+          own)  # fmt: skip
     for j in range(robots.shape[0]):
         i = robots[j]
         c = starts[i]
