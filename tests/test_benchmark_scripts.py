@@ -46,3 +46,24 @@ def test_bench_training_only_runs_the_setup_named(bench_script, monkeypatch, cap
     module.main([])
     assert asked == [[names[0]], [names[-2]], [names[-1]], [names[0], names[-2], names[-1]]]
     assert "--env-threads" in names[-1] and "today's defaults" in names[-2]
+
+
+def test_bench_gain_tiny_run(bench_script):
+    text = bench_script("bench_gain").main(["--repeats", "1", "--calls", "1"])
+    for row in ("| add a Gaussian: core.gain |", "| requantise its box: the loops before |"):
+        assert row in text
+    assert text.count("x faster (medians)") == 2
+
+
+def test_bench_compile_reports_each_function_own_time_and_compilations(bench_script):
+    rec = {"wall": 3.0, "own": {"a.f": 1.5, "b.g": 0.25}, "count": {"a.f": 2, "b.g": 1}}
+    text = bench_script("bench_compile").report(rec, top=1)
+    assert text.splitlines()[0] == "wall 3.0 s; compile 1.8 s in 3 compilations of 2 functions"
+    assert "| a.f | 2 | 1.5 |" in text and "b.g" not in text
+
+
+@pytest.mark.slow
+def test_bench_compile_measures_a_fresh_cache(bench_script):
+    """One part's teacher from an empty cache: the engine's kernels are compiled, not loaded."""
+    text = bench_script("bench_compile").main(["--parts", "1", "--top", "40"])
+    assert "mrcov_env.core.kernels.sense | 1 |" in text

@@ -63,7 +63,8 @@ class InformationGain:
     def update(self, found_xy: np.ndarray, new_xy: np.ndarray, explored_free: int):
         """Add the Gaussians earned by the mines ``new_xy`` (all found mines: ``found_xy``).
 
-        Returns the (ix0, ix1, iy0, iy1) box of cells that changed, or None.
+        Returns the (ix0, ix1, iy0, iy1) box of cells that changed (int64, as ``quantise_gain``
+        takes it from every caller: one compilation), or None.
         """
         s = self.scenario
         box = np.empty(4, np.int64)
@@ -72,7 +73,7 @@ class InformationGain:
             found_xy, new_xy, explored_free, self.unit, float(s.vig_radius),
             float(s.vig_max_amplitude), box,
         )  # fmt: skip
-        return tuple(int(b) for b in box) if changed else None
+        return box if changed else None
 
 
 @njit(cache=True, nogil=True)

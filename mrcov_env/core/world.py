@@ -260,7 +260,7 @@ class World:
     def _refresh_gain_planes(self, box) -> None:
         """Requantise Phi into the observation planes inside ``box`` = (ix0, ix1, iy0, iy1)."""
         g, args = self.gain, (self.pad, self.factor, self.block_cells, self.planes, self.gplanes)
-        quantise_gain(g.total, g.scale, *args, np.asarray(box, np.int64))  # the batch's type
+        quantise_gain(g.total, g.scale, *args, np.asarray(box, np.int64))  # as every caller
 
     # ------------------------------------------------------------------ derived state
     @property
