@@ -245,7 +245,7 @@ def block_sums(total, f, bx, by0, out):
     """``out[j]``: the sum of ``total``'s cells in block (bx, by0 + j) of f x f cells (fewer at
     the map's far edges), added in the plain loop's order: row by row, each row from low iy to
     high. Each row feeds all the blocks at once, so their sums are independent chains the CPU
-    overlaps (one block at a time, each addition waits on the one before: 4x slower)."""
+    overlaps (one block at a time, each addition waits on the one before: about 3x slower)."""
     w, h = total.shape
     n = out.size
     full = min(n, h // f - by0)  # blocks of f whole columns; at most one partial block follows
@@ -255,6 +255,6 @@ def block_sums(total, f, bx, by0, out):
         for db in range(f):
             for j in range(full):
                 out[j] += row[j * f + db]
-        for j in range(max(full, 0), n):
+        for j in range(full, n):
             for iy in range(j * f, min(j * f + f, h - by0 * f)):
                 out[j] += row[iy]
