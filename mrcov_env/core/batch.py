@@ -82,7 +82,7 @@ class WorldBatch:
         self.n_found = np.zeros(n_worlds, np.int64)
         self.record = BatchRecord(self)
         w, s, a = self.worlds[0], scenario, self.arrays
-        # No walls: an empty grid a world, not None, so that every scenario gives the kernels the
+        # No walls: an empty grid per world, not None, so that every scenario gives the kernels the
         # same types and numba compiles each once (None or an array: two compilations).
         walls = a.get("walls", np.zeros((n_worlds, 0, 0), np.bool_))
         # The kernels' arguments after the world index (and the controls), fixed for the batch.

@@ -410,8 +410,9 @@ def _apply(
                 c = log[k, e]
                 ix, iy = c // height, c % height
                 if planes[i, K.EXPLORED, ix + pad, iy + pad] == 0:
-                    K._mark_explored(ix, iy, i, pad, planes[i], mine_grid, np.bool_(False), mines[i], count,
-                                     gcounts[i], gplanes[i], gfree, factor)  # fmt: skip
+                    K._mark_explored(ix, iy, i, pad, planes[i], mine_grid, np.bool_(False),
+                                     mines[i], count, gcounts[i], gplanes[i], gfree,
+                                     factor)  # fmt: skip
             old_clock[i, k] = clock[i, k]
             for e in range(old_mine_clock[i, k], mine_clock[i, k]):
                 m = mine_log[k, e]
