@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 
 from mrcov_env.core.geometry import wrap_angle, wrap_angles
 from mrcov_env.scenario import Scenario
@@ -143,27 +144,24 @@ class ActionCodec:
             controls[..., 0] = self.turns[arr]
             controls[..., 1] = s.speed
             return controls
-        a = arr.astype(np.float64)
+        a = np.ascontiguousarray(arr, dtype=np.float64)  # C float64: one compilation below
+        if not (self.torque or self.holonomic):  # the unicycle: one kernel call, not ten numpy's
+            controls = np.empty((*a.shape[:2], 2))
+            bad = _unicycle_controls(a, s.max_turn_rate, s.speed, self.speed_control, controls)
+            if bad >= 0:
+                _refuse_non_finite(a, bad // n, bad % n)
+            return controls
         finite = np.isfinite(a).all(axis=-1)
         if not finite.all():
-            k, i = np.argwhere(~finite)[0]
-            raise ValueError(
-                f"action for world {k}, robot_{i} is {a[k, i].tolist()}: NaN and infinite values "
-                "are not allowed (finite values outside [-1, 1] are clipped)"
-            )
-        np.clip(a, -1.0, 1.0, out=a)
+            _refuse_non_finite(a, *np.argwhere(~finite)[0])
+        a = np.clip(a, -1.0, 1.0)  # a new array: ``a`` may be the caller's
         if self.torque:
             return a * s.max_torque
-        if self.holonomic:
-            v = a[..., :2] * s.speed
-            norm = np.hypot(v[..., 0], v[..., 1])
-            fast = norm > s.speed  # the speed is the largest step in any direction
-            v[fast] *= (s.speed / norm[fast])[:, None]
-            return np.concatenate([v, a[..., 2:] * s.max_turn_rate], axis=-1)
-        controls = np.empty((*a.shape[:2], 2))
-        controls[..., 0] = a[..., 0] * s.max_turn_rate
-        controls[..., 1] = (a[..., 1] + 1.0) / 2.0 * s.speed if s.speed_control else s.speed
-        return controls
+        v = a[..., :2] * s.speed  # holonomic
+        norm = np.hypot(v[..., 0], v[..., 1])
+        fast = norm > s.speed  # the speed is the largest step in any direction
+        v[fast] *= (s.speed / norm[fast])[:, None]
+        return np.concatenate([v, a[..., 2:] * s.max_turn_rate], axis=-1)
 
     def _continuous(self, agent, action) -> np.ndarray:
         shape = self.space.shape
@@ -255,6 +253,36 @@ class ActionCodec:
         if self.speed_control:
             return np.array([0.0, -1.0], np.float32)
         return np.array([1.0], np.float32)
+
+
+def _refuse_non_finite(a: np.ndarray, k: int, i: int):
+    raise ValueError(
+        f"action for world {k}, robot_{i} is {a[k, i].tolist()}: NaN and infinite values are not "
+        "allowed (finite values outside [-1, 1] are clipped)"
+    )
+
+
+@njit(cache=True, nogil=True)
+def _unicycle_controls(a, max_turn_rate, speed, speed_control, out):
+    """A batch's unicycle controls (K, N, 2) into ``out`` from its actions ``a`` (K, N, A) float64,
+    the numpy path's arithmetic op for op: each value clipped to [-1, 1], the turn times
+    ``max_turn_rate``, the speed ``speed`` or, with ``speed_control``, ``(a + 1) / 2 * speed``.
+    Returns ``k * N + i`` of the first robot with a NaN or infinite value (then ``out`` is
+    unwritten), else -1."""
+    n = a.shape[1]
+    for k in range(a.shape[0]):
+        for i in range(n):
+            for c in range(a.shape[2]):
+                if not np.isfinite(a[k, i, c]):
+                    return k * n + i
+    for k in range(a.shape[0]):
+        for i in range(n):
+            out[k, i, 0] = min(max(a[k, i, 0], -1.0), 1.0) * max_turn_rate
+            if speed_control:
+                out[k, i, 1] = (min(max(a[k, i, 1], -1.0), 1.0) + 1.0) / 2.0 * speed
+            else:
+                out[k, i, 1] = speed
+    return -1
 
 
 def as_action_array(action: Any, what: str, expected: str) -> np.ndarray:

@@ -147,7 +147,7 @@ class BatchedEnv:
         self.n_envs = k = int(n_envs)
         self.n_robots = n = s.n_robots
         self.num_slots = k * n
-        self.max_episode_steps = max_episode_steps
+        self._max_episode_steps = max_episode_steps
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self._codec = ActionCodec(s)
         self._encoder = scenario_encoder(s)
@@ -190,6 +190,10 @@ class BatchedEnv:
         # (K,) each world's free cells: a generated map's (map_generator) change every episode
         self._n_free = self._batch.arrays["n_free"][:, 0]
         self._info_keys = INFO_KEYS + (COMM_INFO_KEYS if self._batch.python_step else ())
+        limit = s.max_steps if max_episode_steps is None else min(s.max_steps, max_episode_steps)
+        self._ends = (  # _episode_ends' rule: the scenario's goals and the step limit
+            self._n_free, float(s.goal_coverage), bool(s.goal_all_mines), int(s.n_mines), int(limit)
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ API
     def reset(
@@ -251,20 +255,11 @@ class BatchedEnv:
             *self._weights, rec.new_cells, rec.mines_found, rec.collisions, rec.blocked,
             self._rewards,
         )  # fmt: skip
-        a, s = self._batch.arrays, self.scenario
-        explored, steps = a["counts"][:, 0], a["counts"][:, 1]
-        terminated = explored >= s.goal_coverage * self._n_free
-        if s.goal_all_mines:
-            terminated |= (a["mine_finder"] >= 0).sum(axis=1) == s.n_mines
-        limit = (
-            s.max_steps
-            if self.max_episode_steps is None
-            else min(s.max_steps, self.max_episode_steps)
-        )
-        truncated = ~terminated & (steps >= limit)
         info = self._info()
-        ended = np.flatnonzero(terminated | truncated)
-        info["final"] = terminated | truncated
+        terminated, truncated, info["final"] = _episode_ends(
+            self._batch.arrays["counts"], info["mines_found"], *self._ends
+        )
+        ended = np.flatnonzero(info["final"])
         if not self.autoreset:
             self._ended |= info["final"]
         elif len(ended):
@@ -311,6 +306,11 @@ class BatchedEnv:
         if create and self._rngs[k] is None:
             self._rngs[k] = np.random.default_rng()
         return self._rngs[k]
+
+    @property
+    def max_episode_steps(self) -> int | None:
+        """The time limit given to the constructor (fixed: the step's episode-end rule holds it)."""
+        return self._max_episode_steps
 
     @property
     def codec(self) -> ActionCodec:
@@ -500,6 +500,23 @@ def _step_and_observe_impl(
 
 
 _step_and_observe, _step_and_observe_serial = parallel_and_serial(_step_and_observe_impl)
+
+
+@njit(cache=True, nogil=True)
+def _episode_ends(counts, mines_found, n_free, goal_coverage, goal_all_mines, n_mines, limit):
+    """(terminated, truncated, final) (K,) bool: a world ends when it has explored
+    ``goal_coverage`` of its free cells (and, with ``goal_all_mines``, found all ``n_mines``), or
+    is cut at ``limit`` steps."""
+    k = counts.shape[0]
+    terminated = np.empty(k, np.bool_)
+    truncated = np.empty(k, np.bool_)
+    for w in range(k):
+        done = counts[w, 0] >= goal_coverage * n_free[w]
+        if goal_all_mines:
+            done = done or mines_found[w] == n_mines
+        terminated[w] = done
+        truncated[w] = not done and counts[w, 1] >= limit
+    return terminated, truncated, terminated | truncated
 
 
 def _not_int(value: Any) -> bool:

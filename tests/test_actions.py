@@ -58,6 +58,47 @@ def test_decode_speed_holonomic_and_discrete():
     assert np.array_equal(out[:, 0], [-1.0, 1.0, 0.0])
 
 
+def _decode_batch_with_numpy(c: ActionCodec, a: np.ndarray) -> np.ndarray:
+    """The batch decoding's numpy arithmetic before the unicycle's kernel (the reference)."""
+    s = c.scenario
+    a = np.clip(a.astype(np.float64), -1.0, 1.0)
+    controls = np.empty((*a.shape[:2], 2))
+    controls[..., 0] = a[..., 0] * s.max_turn_rate
+    controls[..., 1] = (a[..., 1] + 1.0) / 2.0 * s.speed if s.speed_control else s.speed
+    return controls
+
+
+@pytest.mark.parametrize("mode", ["unicycle", "speed", "thesis", "holonomic"])
+def test_decode_batch_equals_decode_world_by_world_and_the_numpy_arithmetic(mode):
+    c = codec(mode)
+    rng = np.random.default_rng(5)
+    for trial in range(50):
+        k = int(rng.integers(1, 6))
+        dtype = (np.float32, np.float64, np.int64)[trial % 3]
+        a = rng.uniform(-2.5, 2.5, (k, 3, *c.space.shape))
+        a[rng.random(a.shape) < 0.1] = 0.0
+        a = (np.round(a) if dtype is np.int64 else a).astype(dtype)
+        before = a.copy()
+        flat = a.reshape(k * 3, *c.space.shape)
+        out = c.decode_batch(flat if trial % 2 else a)
+        assert np.array_equal(a, before)  # the caller's array is not clipped in place
+        for w in range(k):
+            acts = {f"robot_{i}": a[w, i].astype(np.float64) for i in range(3)}
+            assert np.array_equal(out[w], c.decode(acts, index()))
+        if mode != "holonomic":
+            assert np.array_equal(out, _decode_batch_with_numpy(c, a))
+
+
+@pytest.mark.parametrize("mode", ["unicycle", "speed"])
+def test_decode_batch_names_the_first_robot_with_a_non_finite_value(mode):
+    c = codec(mode)
+    a = np.zeros((4, 3, *c.space.shape))
+    a[2, 1, -1] = np.inf
+    a[3, 0, 0] = np.nan
+    with pytest.raises(ValueError, match=r"world 2, robot_1 is \[.*inf\]: NaN and infinite"):
+        c.decode_batch(a)
+
+
 @pytest.mark.parametrize(
     "mode, action, error, text",
     [

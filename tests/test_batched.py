@@ -166,6 +166,28 @@ def test_max_episode_steps_truncates_sooner_and_keeps_time_left():
     assert (info["episode_step"] == 0).all() and np.allclose(obs["state"][:, 5], 1.0)
 
 
+def test_the_episode_end_rule_equals_its_numpy_expression_on_random_states():
+    """The step's episode-end kernel against the numpy expression it replaced, on random counts
+    (goals met, missed and exactly met), mine finds, goals and limits."""
+    from mrcov_env.batched import _episode_ends
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        k, m = int(rng.integers(1, 9)), int(rng.integers(0, 6))
+        n_free = rng.integers(1, 400, k)
+        counts = np.stack([rng.integers(0, 401, k), rng.integers(0, 30, k)], axis=1)
+        counts[rng.random(k) < 0.3, 0] = n_free[0]  # some exactly at the free cells
+        found = rng.integers(0, m + 1, k)
+        goal, all_mines, limit = float(rng.choice([0.5, 0.9, 1.0])), bool(rng.random() < 0.5), 17
+        terminated = counts[:, 0] >= goal * n_free
+        if all_mines:
+            terminated |= found == m
+        truncated = ~terminated & (counts[:, 1] >= limit)
+        ends = _episode_ends(counts, found, n_free, goal, all_mines, m, limit)
+        for got, want in zip(ends, (terminated, truncated, terminated | truncated), strict=True):
+            assert got.dtype == np.bool_ and np.array_equal(got, want)
+
+
 @pytest.mark.parametrize("mode", ["dict", "flat", "image"])
 def test_observations_are_two_buffers_valid_until_the_step_after_next(mode):
     batch = BatchedEnv("thesis-multi5", n_envs=2, obs_mode=mode, obs_global_size=36)
