@@ -31,7 +31,7 @@ from mrcov_env.batched import BatchedEnv
 SCENARIOS = {5: "thesis-multi5", 20: "swarm-20"}  # mrcov's preset at each agent count
 COMPACT = {"obs_local_size": 16, "obs_global_size": 12}  # the learning issue's compact observation
 FULL = {
-    "ks": [1, 4, 16, 64, 256, 1024],
+    "ks": [1, 4, 8, 16, 64, 256, 1024],
     "steps": 100,
     "episode_steps": 100,
     "repeats": 3,
@@ -301,7 +301,7 @@ def main(argv=None) -> str:
         help="timed runs per system, the median is reported (default 3; quick 1)",
     )
     p.add_argument(
-        "--ks", type=int, nargs="+", help="batch sizes K (default 1 4 16 64 256 1024; quick 1 4)"
+        "--ks", type=int, nargs="+", help="batch sizes K (default 1 4 8 16 64 256 1024; quick 1 4)"
     )
     p.add_argument(
         "--agents",

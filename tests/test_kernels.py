@@ -133,6 +133,36 @@ def test_own_cell_crop_with_coincident_robots():
         assert np.array_equal(out, np.where(np.argmin(d2, axis=0) == i, 255, 0))
 
 
+@pytest.mark.parametrize("seed", range(20))
+def test_own_intervals_are_the_brute_force_cell_where_bisectors_cross_cell_centres(seed):
+    """Robots on a quarter-metre lattice, some nudged by 1e-9 to 1e-5 m, some crops at the far
+    end of the largest map: bisectors run through cell centres or just beside them and distances
+    tie exactly, where the intervals' bounds need the exact test (ties to the lower index)."""
+    rng = np.random.default_rng(seed)
+    size = 24
+    lo, hi = np.empty(size, np.int64), np.empty(size, np.int64)
+    for trial in range(40):
+        x0 = y0 = 4096 - size if trial % 4 == 3 else 0
+        gx, gy = np.meshgrid(
+            x0 + np.arange(size) + 0.5, y0 + np.arange(size) + 0.5, indexing="ij"
+        )
+        n = int(rng.integers(1, 9))
+        positions = x0 + rng.integers(-8, 4 * size + 8, (n, 2)) / 4.0
+        if trial % 2:
+            positions += rng.choice([0.0, 1e-9, -1e-7, 1e-5], (n, 2))
+        if n > 1 and rng.random() < 0.3:
+            positions[1] = positions[0]  # coincident robots
+        d2 = (gx[None] - positions[:, 0, None, None]) ** 2 + (
+            gy[None] - positions[:, 1, None, None]
+        ) ** 2
+        owner = np.argmin(d2, axis=0)
+        for i in range(n):
+            K.own_intervals(positions, i, x0, y0, size, size, lo, hi)
+            b = np.arange(size)
+            got = (b[None, :] >= lo[:, None]) & (b[None, :] <= hi[:, None])
+            assert np.array_equal(got, owner == i), f"robot {i} of {positions.tolist()}"
+
+
 @pytest.mark.parametrize("seed", range(40))
 def test_incremental_sensing_is_the_full_scan_bit_for_bit(seed):
     """A step's disk sensing skips the cells deep inside the last sensing's disk; on random worlds

@@ -19,6 +19,10 @@ from mrcov_env.core.line_of_sight import MEMO, hidden_run, surely_through, walk
 # Indices of the shared uint8 planes (map-wide, padded) that sensing keeps up to date.
 EXPLORED, FRONTIER, GAIN, OBSTACLE, MINES = 0, 1, 2, 3, 4
 N_SHARED_PLANES = 5
+# Cells: how close an own-cell bound may come to a cell centre before own_intervals asks the
+# exact test. With robots at least 0.5 m apart in y on maps of up to MAX_MAP_SIDE = 4096 m, the
+# bounds' and the exact test's rounding errors are below 1e-7 cells.
+BOUND_SLACK = 1e-6
 
 SENSOR_DISK, SENSOR_SECTOR = 0, 1
 UNICYCLE, HOLONOMIC = 0, 1
@@ -410,12 +414,14 @@ def own_intervals(positions, i, x0, y0, size_x, size_y, lo_out, hi_out):
     inv = np.empty(k)
     c0 = np.empty(k)
     c1 = np.empty(k)
+    sharp = True  # every bisector's bound exact to BOUND_SLACK (no robot within 0.5 m in y)
     for m in range(k):
         xj, yj = positions[near[m], 0], positions[near[m], 1]
         slope[m] = 2.0 * (yi - yj)
         inv[m] = 1.0 / slope[m] if slope[m] != 0.0 else 0.0
         c0[m] = xj * xj - xi * xi + yj * yj - yi * yi
         c1[m] = -2.0 * (xj - xi)
+        sharp = sharp and abs(slope[m]) >= 1.0
     for a in range(size_x):
         lo_out[a], hi_out[a] = 0, -1
         cx = x0 + a + 0.5
@@ -433,15 +439,19 @@ def own_intervals(positions, i, x0, y0, size_x, size_y, lo_out, hi_out):
         lo = max(int(math.ceil(fl)), 0)
         hi = min(int(math.floor(fh)), size_y - 1)
         if lo <= hi:
-            while lo <= hi and not _owns(positions, i, near, k, cx, y0 + lo + 0.5):
-                lo += 1
-            while lo > 0 and _owns(positions, i, near, k, cx, y0 + lo - 0.5):
-                lo -= 1
-            while hi >= lo and not _owns(positions, i, near, k, cx, y0 + hi + 0.5):
-                hi -= 1
-            while hi >= lo and hi < size_y - 1 and _owns(positions, i, near, k, cx,
-                                                            y0 + hi + 1.5):  # fmt: skip
-                hi += 1
+            # A sharp bound farther than BOUND_SLACK from a cell centre, or off the crop, rounded
+            # to the right cell: the exact test settles only the ends a bound comes close to.
+            if not sharp or (fl >= -0.5 and abs(fl - round(fl)) <= BOUND_SLACK):
+                while lo <= hi and not _owns(positions, i, near, k, cx, y0 + lo + 0.5):
+                    lo += 1
+                while lo > 0 and _owns(positions, i, near, k, cx, y0 + lo - 0.5):
+                    lo -= 1
+            if not sharp or (fh <= size_y - 0.5 and abs(fh - round(fh)) <= BOUND_SLACK):
+                while hi >= lo and not _owns(positions, i, near, k, cx, y0 + hi + 0.5):
+                    hi -= 1
+                while hi >= lo and hi < size_y - 1 and _owns(positions, i, near, k, cx,
+                                                                y0 + hi + 1.5):  # fmt: skip
+                    hi += 1
         else:
             # The interval is empty, unless rounding hid a cell next to where the bounds cross
             # (bound errors are ~1e-11 m, so a gap of more than a cell is a truly empty column).
