@@ -55,6 +55,12 @@ def test_bench_gain_tiny_run(bench_script):
     assert text.count("x faster (medians)") == 2
 
 
+def test_bench_own_cell_tiny_run(bench_script):
+    text = bench_script("bench_own_cell").main(["--repeats", "1", "--steps", "10", "--worlds", "1"])
+    for row in ("| thesis-multi5 | 5 | own_intervals |", "| swarm-20 | 20 | per-pixel labels |"):
+        assert row in text
+
+
 def test_bench_compile_reports_each_function_own_time_and_compilations(bench_script):
     rec = {"wall": 3.0, "own": {"a.f": 1.5, "b.g": 0.25}, "count": {"a.f": 2, "b.g": 1}}
     text = bench_script("bench_compile").report(rec, top=1)
