@@ -187,12 +187,10 @@ class BatchedEnv:
         self._rngs: list[np.random.Generator | None] = [None] * k
         self._started = False
         self._ended = np.zeros(k, bool)  # without autoreset: worlds whose episode ended
-        # (K,) each world's free cells: a generated map's (map_generator) change every episode
-        self._n_free = self._batch.arrays["n_free"][:, 0]
         self._info_keys = INFO_KEYS + (COMM_INFO_KEYS if self._batch.python_step else ())
         limit = s.max_steps if max_episode_steps is None else min(s.max_steps, max_episode_steps)
-        self._ends = (  # _episode_ends' rule: the scenario's goals and the step limit
-            self._n_free, float(s.goal_coverage), bool(s.goal_all_mines), int(s.n_mines), int(limit)
+        self._goals = (  # _episode_ends' rule: the scenario's goals and the step limit
+            float(s.goal_coverage), bool(s.goal_all_mines), int(s.n_mines), int(limit)
         )  # fmt: skip
 
     # ------------------------------------------------------------------ API
@@ -257,7 +255,7 @@ class BatchedEnv:
         )  # fmt: skip
         info = self._info()
         terminated, truncated, info["final"] = _episode_ends(
-            self._batch.arrays["counts"], info["mines_found"], *self._ends
+            self._batch.arrays["counts"], info["mines_found"], self._n_free, *self._goals
         )
         ended = np.flatnonzero(info["final"])
         if not self.autoreset:
@@ -306,6 +304,13 @@ class BatchedEnv:
         if create and self._rngs[k] is None:
             self._rngs[k] = np.random.default_rng()
         return self._rngs[k]
+
+    @property
+    def _n_free(self) -> np.ndarray:
+        # (K,) each world's free cells, a view of the batch's own array, not kept: a generated
+        # map's (map_generator) change every episode, and a kept view would be a stale copy in
+        # an unpickled env
+        return self._batch.arrays["n_free"][:, 0]
 
     @property
     def max_episode_steps(self) -> int | None:

@@ -240,18 +240,25 @@ def test_resetting_some_worlds_leaves_the_others_running():
 
 
 @pytest.mark.parametrize(
-    "overrides", [{"sensor": "sector"}, {"comm_range": 50.0, "comm_loss": 0.3}]
+    ("preset", "overrides"),
+    [
+        ("thesis-multi5", {"sensor": "sector"}),
+        ("thesis-multi5", {"comm_range": 50.0, "comm_loss": 0.3}),
+        ("rooms-5", {}),  # a new generated map (and free-cell count) at every reset
+    ],
 )
-def test_pickled_batch_continues_identically(overrides):
-    batch = batched_env("thesis-multi5", n_envs=2, **overrides)
+def test_pickled_batch_continues_identically(preset, overrides):
+    batch = batched_env(preset, n_envs=2, max_episode_steps=4, **overrides)
     batch.reset(seed=3)
     acts = np.full((10, 1), 0.3, np.float32)
     batch.step(acts)
     clone = pickle.loads(pickle.dumps(batch))
-    for _ in range(3):
-        o1, r1, *_ = batch.step(acts)
-        o2, r2, *_ = clone.step(acts)
+    for _ in range(10):  # through two resets
+        o1, r1, term1, trunc1, info1 = batch.step(acts)
+        o2, r2, term2, trunc2, info2 = clone.step(acts)
         assert np.array_equal(r1, r2) and all(np.array_equal(o1[k], o2[k]) for k in o1)
+        assert np.array_equal(term1, term2) and np.array_equal(trunc1, trunc2)
+        assert np.array_equal(info1["coverage"], info2["coverage"])
 
 
 @pytest.mark.parametrize(
