@@ -23,22 +23,18 @@ from mrcov_env.core import kernels as K
 
 
 @njit(cache=True)
-def _intervals(positions, size, width, height, lo, hi):
+def _own_cells(positions, size, width, height, labels, lo, hi):
+    """Every robot's own cell on its crop: ``own_intervals``, or with ``labels`` the crop's
+    per-pixel labels (``voronoi_labels`` of the positions relative to the crop's corner)."""
     for k in range(positions.shape[0]):
         for i in range(positions.shape[1]):
             ox = min(max(int(np.floor(positions[k, i, 0])), 0), width - 1) - size // 2
             oy = min(max(int(np.floor(positions[k, i, 1])), 0), height - 1) - size // 2
-            K.own_intervals(positions[k], i, ox, oy, size, size, lo, hi)
-
-
-@njit(cache=True)
-def _labels(positions, size, width, height, lo, hi):
-    for k in range(positions.shape[0]):
-        for i in range(positions.shape[1]):
-            ox = min(max(int(np.floor(positions[k, i, 0])), 0), width - 1) - size // 2
-            oy = min(max(int(np.floor(positions[k, i, 1])), 0), height - 1) - size // 2
-            shifted = positions[k] - np.array([float(ox), float(oy)])
-            lo[0] = K.voronoi_labels(shifted, size, size, 1.0)[0, 0]
+            if labels:
+                shifted = positions[k] - np.array([float(ox), float(oy)])
+                lo[0] = K.voronoi_labels(shifted, size, size, 1.0)[0, 0]
+            else:
+                K.own_intervals(positions[k], i, ox, oy, size, size, lo, hi)
 
 
 def poses(scenario: str, worlds: int, steps: int, seed: int):
@@ -71,15 +67,14 @@ def main(argv=None) -> str:
         positions, s = poses(name, args.worlds, args.steps, args.seed)
         size = s.obs_local_size
         lo, hi = np.empty(size, np.int64), np.empty(size, np.int64)
-        kernels = {"own_intervals": _intervals, "per-pixel labels": _labels}
+        kernels = {"own_intervals": False, "per-pixel labels": True}  # name: labels
         times = {key: [] for key in kernels}
-        for kernel in kernels.values():  # compiled (or loaded from the cache) before the clock
-            kernel(positions[:1], size, s.width, s.height, lo, hi)
+        _own_cells(positions[:1], size, s.width, s.height, False, lo, hi)  # compiled (or loaded)
         robots = positions.shape[0] * positions.shape[1]
         for _ in range(args.repeats):
-            for key, kernel in kernels.items():
+            for key, labels in kernels.items():
                 t = time.process_time()
-                kernel(positions, size, s.width, s.height, lo, hi)
+                _own_cells(positions, size, s.width, s.height, labels, lo, hi)
                 times[key].append((time.process_time() - t) / robots * 1e6)
         for key, t in times.items():
             lines.append(f"| {name} | {s.n_robots} | {key} | {min(t):.2f} | "
