@@ -95,24 +95,21 @@ class ActionCodec:
         return controls
 
     def _decode_fast(self, actions: Mapping[str, Any], index: Mapping[str, int]):
-        """The common case, vectorised: every robot acting with a finite float array of shape (1,)
-        on the 1-D unicycle. None means: take the checked per-robot path."""
+        """The common case, as the batch's kernel does it: every robot of the unicycle acting
+        with a finite float array of the action's shape. None means: take the checked per-robot
+        path (which also names a NaN or infinite value)."""
         s = self.scenario
-        if self.discrete or s.speed_control or self.holonomic or self.torque:
+        if self.discrete or self.holonomic or self.torque or len(actions) != s.n_robots:
             return None
-        if len(actions) != s.n_robots:
-            return None
+        shape = self.space.shape
         acts = [actions[a] for a in index]
-        if not all(type(a) is np.ndarray and a.shape == (1,) and a.dtype.kind == "f" for a in acts):
+        if not all(type(a) is np.ndarray and a.shape == shape and a.dtype.kind == "f" for a in acts):
             return None
-        turns = np.concatenate(acts).astype(np.float64)
-        if not np.isfinite(turns).all():
+        a = np.stack(acts).astype(np.float64)[None]  # one world of a batch
+        controls = np.empty((1, s.n_robots, 2))
+        if _unicycle_controls(a, s.max_turn_rate, s.speed, self.speed_control, controls) >= 0:
             return None
-        controls = np.empty((s.n_robots, 2))
-        np.clip(turns, -1.0, 1.0, out=controls[:, 0])
-        controls[:, 0] *= s.max_turn_rate
-        controls[:, 1] = s.speed
-        return controls
+        return controls[0]
 
     def decode_batch(self, actions: Any) -> np.ndarray:
         """Controls (K, N, C) for ``WorldBatch.step`` from a batch of actions, (K, N, *A) or

@@ -45,6 +45,20 @@ def test_decode_unicycle_clips_and_fast_path_agrees():
     )
 
 
+def test_decode_speed_control_fast_path_agrees_with_the_checked_path():
+    c = codec("speed")
+    values = [[0.5, -3.0], [-0.25, 0.4], [2.0, 1.0]]
+    acts = {a: np.array(v, np.float32) for a, v in zip(index(), values, strict=True)}
+    fast = c.decode(acts, index())
+    slow = c.decode({a: [float(x) for x in v] for a, v in acts.items()}, index())
+    assert np.array_equal(fast, slow)
+    speed = c.scenario.speed
+    assert np.array_equal(fast[0], [0.5, 0.0]) and np.array_equal(fast[2], [1.0, speed])
+    nan = dict(acts, robot_1=np.array([np.nan, 0.0], np.float32))
+    with pytest.raises(ValueError, match=r"robot_1 is \[nan, 0.0\]"):
+        c.decode(nan, index())
+
+
 def test_decode_speed_holonomic_and_discrete():
     s = codec("speed").scenario
     out = codec("speed").decode({"robot_0": [0.2, -1.0], "robot_1": [0.0, 0.0]}, index())
